@@ -131,7 +131,7 @@ stages:
       - datasets/manifest.json
 
   train:
-    cmd: python -m pipeline.stages.train params.yaml datasets models/nnss reports/metrics/train.json reports/train
+    cmd: python -m pipeline.stages.train params.yaml datasets models/${train.family} reports/metrics/train.json reports/train
     params:
       - profile
       - train
@@ -147,7 +147,7 @@ stages:
       - pipeline/datasets
       - pipeline/config.py
     outs:
-      - models/nnss
+      - models/${train.family}
       - reports/train
     metrics:
       - reports/metrics/train.json:

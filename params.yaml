@@ -66,6 +66,12 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
   seed: 0
   device: auto             # cuda when present
   threads: 1
+  prior_std: null          # seed 002 eq. 9: prior on rnn_ff's physics gains (null: off)
+  structure:               # the other families (train.family), constructor arguments
+    narx:   {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid}   # seed 001 N1/N2
+    mnn:    {hidden: 10, n_out_memory: 2, activation: sigmoid}             # seed 001 3-10-2
+    rnn_ff: {hidden: [32, 32], activation: tanh, substeps: 1}              # seed 002
+    rnn:    {cell: gru, hidden: 32}                                         # needs loss: multi_step
   sizes:
     quick:    {epochs_pretrain: 20, epochs_finetune: 20}
     standard: {epochs_pretrain: 200, epochs_finetune: 200}

@@ -40,3 +40,30 @@ def write_example(path: Path, n: int = 100, *, chunk_size: int = 1024 * 1024, co
             if events_every and i % events_every == 0:
                 w.write(e, int(times[i]), EVENT.encode({"kind": "tick", "k": i}), sequence=i)
     return {"log_time_ns": times, **cols}
+
+
+STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
+
+
+def write_splits(root: Path, n: int = 400, runs: int = 2, seed: int = 0) -> Path:
+    """``root/{generated,rig}/{train,val,test}.parquet`` as the split stage writes them (columns
+    run, k, t, psi, phi, u_m, u_t, x_<state>): closed-loop runs of the nominal model with the
+    true state as the "reconstructed" one (rig: the same with other seeds). Returns ``root``."""
+    import polars as pl
+
+    from pipeline.datasets.dataset import Dataset
+    from pipeline.estimation.synthetic import nominal_run
+
+    for s_i, source in enumerate(("generated", "rig")):
+        for p_i, part in enumerate(("train", "val", "test")):
+            frames = []
+            for r in range(runs):
+                run = nominal_run(n, seed=seed + 100 * s_i + 10 * p_i + r)
+                cols = {"run": [f"{part}{r}"] * n, "k": np.arange(n), "t": np.arange(n) * run.ts,
+                        "psi": run.y[:, 0], "phi": run.y[:, 1], "u_m": run.u[:, 0], "u_t": run.u[:, 1]}
+                cols |= {f"x_{s}": run.x_true[:, i] for i, s in enumerate(STATES)}
+                frames.append(pl.DataFrame(cols))
+            ds = Dataset.from_frame(pl.concat(frames), run.ts, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
+            (root / source).mkdir(parents=True, exist_ok=True)
+            ds.to_parquet(root / source / f"{part}.parquet")
+    return root

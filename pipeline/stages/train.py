@@ -2,18 +2,18 @@
 
 ``python -m pipeline.stages.train PARAMS SPLITS_DIR MODEL_DIR METRICS_JSON LIVE_DIR``
 
-Builds the model of ``train.family`` (default: the seed's best ``nnss`` structure, one hidden
-layer of 132 sigmoid neurons) with its normalisation fitted on the generated training split,
-trains it on ``SPLITS_DIR/generated/{train,val}.parquet`` (the reconstructed states ``x_*`` and
-the applied inputs), then fine-tunes the best pretrained weights on
-``SPLITS_DIR/rig/{train,val}.parquet``, with early stopping on each validation split. Writes the
-model folder (config.json, weights.safetensors, metrics.json; :mod:`pipeline.models.io`),
-``METRICS_JSON`` (CONTRACTS.md: family, epochs_pretrain, epochs_finetune, stopped_early,
-val_loss, and per phase the best epoch and losses) and the dvclive curves under ``LIVE_DIR``.
-Epochs come from ``train.sizes[profile]``.
-
-Only the ``nnss`` family is wired to this stage so far; the other families exist in
-:mod:`pipeline.models` and are trained by the same engine once their data preparation is added.
+Builds the model of ``train.family`` (any of :data:`pipeline.models.FAMILIES`; default the
+seed's best ``nnss`` structure, one hidden layer of 132 sigmoid neurons; the other families'
+structures are ``train.structure.<family>``) with its normalisation fitted on the generated
+training split, trains it on ``SPLITS_DIR/generated/{train,val}.parquet`` (the reconstructed
+states ``x_*`` and the applied inputs), then fine-tunes the best pretrained weights on
+``SPLITS_DIR/rig/{train,val}.parquet``, with early stopping on each validation split. Each
+family meets the data through its training view (:mod:`pipeline.training.views`: delay lines
+for ``narx``, measured states only for ``mnn``/``rnn``, which train with the multi-step loss).
+Writes the model folder (config.json, weights.safetensors, metrics.json;
+:mod:`pipeline.models.io`), ``METRICS_JSON`` (CONTRACTS.md: family, epochs_pretrain,
+epochs_finetune, stopped_early, val_loss, and per phase the best epoch and losses) and the
+dvclive curves under ``LIVE_DIR``. Epochs come from ``train.sizes[profile]``.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from pipeline.config import load_profile, load_section, sizes_for
 from pipeline.errors import ConfigError, RigtwinError
@@ -31,6 +32,17 @@ from pipeline.stages.common import run_stage, write_json_atomic
 
 STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
 INPUTS = ("u_m", "u_t")
+OUTPUTS = ("psi", "phi")
+
+#: Structures of the families other than ``nnss`` (whose structure is ``hidden``/``activation``/
+#: ``increments``): the constructor's keyword arguments. Seed 001's N1/N2 and 3-10-2 MNN, seed
+#: 002's two 32-unit tanh layers, a 32-unit GRU.
+DEFAULT_STRUCTURES: dict[str, dict[str, Any]] = {
+    "narx": {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid"},
+    "mnn": {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid"},
+    "rnn_ff": {"hidden": [32, 32], "activation": "tanh", "substeps": 1},
+    "rnn": {"cell": "gru", "hidden": 32},
+}
 
 
 @dataclass(frozen=True)
@@ -57,6 +69,8 @@ class TrainParams:
     seed: int = 0
     device: str = "auto"
     threads: int = 1  # tiny networks: more threads are slower (notes/ANCHORS.md)
+    prior_std: float | None = None  # seed 002 eq. 9 prior on rnn_ff's physics gains (None: off)
+    structure: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DEFAULT_STRUCTURES))
     sizes: dict[str, TrainSizes] = field(default_factory=lambda: {
         "quick": TrainSizes(20, 20), "standard": TrainSizes(200, 200), "paper": TrainSizes(800, 800)})
 
@@ -71,17 +85,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     def body() -> None:
-        import torch
         from dvclive import Live
 
         from pipeline.datasets.dataset import Dataset
-        from pipeline.models import NNSSModel, save_model
+        from pipeline.models import FAMILIES, save_model
         from pipeline.training.data import TrainData
         from pipeline.training.engine import TrainConfig, pretrain_then_finetune
+        from pipeline.training.views import build_for_data, training_view, unwrap
 
         p: TrainParams = load_section(args.params, "train")
-        if p.family != "nnss":
-            raise ConfigError(f"{args.params}: train.family: only 'nnss' is wired to the train stage so far, got {p.family!r}")
+        if p.family not in FAMILIES:
+            raise ConfigError(f"{args.params}: train.family: expected one of {sorted(FAMILIES)}, got {p.family!r}")
         sizes = sizes_for(p.sizes, load_profile(args.params), f"{args.params}: train")
         cols = [f"x_{s}" for s in STATES]
 
@@ -89,23 +103,27 @@ def main(argv: list[str] | None = None) -> int:
             path = args.splits / source / f"{split}.parquet"
             if not path.is_file():
                 raise RigtwinError(f"train: {path}: no such split (run the split stage first)")
-            return TrainData.from_dataset(Dataset.read_parquet(path), cols, INPUTS, length=p.window)
+            td = TrainData.from_dataset(Dataset.read_parquet(path), cols, INPUTS, length=p.window)
+            return dataclasses.replace(td, states=STATES)  # x_psi -> psi: the models' state names
 
         gen_train, gen_val = data("generated", "train"), data("generated", "val")
         rig_train, rig_val = data("rig", "train"), data("rig", "val")
-        torch.manual_seed(p.seed)
-        model = NNSSModel(ts=gen_train.ts, hidden=p.hidden, activation=p.activation, increments=p.increments)
-        x, u, x_next = gen_train.pairs()
-        model.fit_normalisation(x.float(), u.float(), x_next.float())
-        common = dict(batch_size=p.batch_size, loss=p.loss, horizon=p.horizon, patience=p.patience, seed=p.seed,
-                      device=p.device, threads=p.threads)
+        model = build_for_data(p.family, family_structure(p, args.params), gen_train, OUTPUTS, seed=p.seed)
+        views = [training_view(model, d) for d in (gen_train, gen_val, rig_train, rig_val)]
+        net, loss = views[0].model, p.loss
+        if views[0].needs_multi_step and loss != "multi_step":
+            raise ConfigError(f"{args.params}: train.loss: family {p.family!r} has unmeasured memory states and "
+                              f"trains only with 'multi_step' (truncated simulation), got {loss!r}")
+        common = dict(batch_size=p.batch_size, loss=loss, horizon=p.horizon, patience=p.patience, seed=p.seed,
+                      device=p.device, threads=p.threads, weights=views[0].weights, prior_std=p.prior_std)
         cfg_pre = TrainConfig(epochs=sizes.epochs_pretrain, lr=p.lr_pretrain, **common)
         cfg_fine = TrainConfig(epochs=sizes.epochs_finetune, lr=p.lr_finetune, **common)
         t0 = time.perf_counter()
         with Live(str(args.live_dir), dvcyaml=None, save_dvc_exp=False) as live:
-            res = pretrain_then_finetune(model, gen_train, gen_val, rig_train, rig_val, cfg_pre, cfg_fine,
+            res = pretrain_then_finetune(net, *(v.data for v in views), cfg_pre, cfg_fine,
                                          log=live, progress=sys.stderr.isatty())
         seconds = time.perf_counter() - t0
+        model = unwrap(net)
         phase = {name: {"epochs": r.epochs_run, "best_epoch": r.best_epoch, "stopped_early": r.stopped_early,
                         "initial_val_loss": r.initial_val_loss, "best_val_loss": r.best_val_loss,
                         "final_train_loss": r.history["train_loss"][-1]}
@@ -123,6 +141,17 @@ def main(argv: list[str] | None = None) -> int:
               f"-> {args.model_dir}")
 
     return run_stage("train", body)
+
+
+def family_structure(p: TrainParams, params_path: Path) -> dict[str, Any]:
+    """The constructor arguments of ``p.family``: nnss from hidden/activation/increments, the
+    others from ``train.structure.<family>`` (unknown keys are the model's to reject)."""
+    if p.family == "nnss":
+        return {"hidden": list(p.hidden), "activation": p.activation, "increments": p.increments}
+    if p.family not in p.structure:
+        raise ConfigError(f"{params_path}: train.structure: no entry for family {p.family!r}; "
+                          f"expected a mapping of its constructor arguments, e.g. {DEFAULT_STRUCTURES.get(p.family)}")
+    return dict(p.structure[p.family])
 
 
 if __name__ == "__main__":
