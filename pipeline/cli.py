@@ -286,6 +286,24 @@ def log_cmd(
         f"{stats.gaps} gaps, {stats.reconnects} reconnects)", highlight=False, markup=False)
 
 
+@app.command("report")
+def report_cmd(
+    root: Annotated[Path, typer.Option("--root", help="Project folder whose artefacts the report reads.")] = Path("."),
+    out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Page to write (default ROOT/reports/index.html, or ROOT/reports/compare.html with --compare).")] = None,
+    compare: Annotated[Optional[tuple[str, str]], typer.Option("--compare", metavar="REV_A REV_B", help="Compare the metrics of two git revisions (commits, branches, DVC experiment refs) of ROOT.")] = None,
+) -> None:
+    """Write the validation report (reports/index.html), or a comparison page of two revisions."""
+    if compare is not None:
+        from pipeline.reports import build_comparison
+
+        result = build_comparison(root, compare[0], compare[1], out or root / "reports" / "compare.html")
+    else:
+        from pipeline.reports import build_report
+
+        result = build_report(root, out or root / "reports" / "index.html")
+    typer.echo(f"wrote {result.summary()}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: one-line errors unless ``--debug``."""
     args = sys.argv[1:] if argv is None else argv

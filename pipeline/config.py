@@ -61,12 +61,13 @@ class GenerateSizes:
 class GenerateParams:
     """The gray-box data generator (``generate`` stage; seed paper 000, submodule A1)."""
 
-    design: str = "interactions"  # a built-in design name or a design YAML path
+    #: built-in design names or design YAML paths; seed 000's experiments 1-3 by default
+    designs: tuple[str, ...] = ("interactions", "elevation", "azimuth")
     seed: int = 100
     noise_std_deg: tuple[float, float] = (0.3, 0.6)  # white noise on the measured (psi, phi)
     counts_per_rev: int = 4096  # the encoder resolution written with generated samples
     sizes: dict[str, GenerateSizes] = dataclasses.field(default_factory=lambda: {
-        "quick": GenerateSizes(2, 120.0), "standard": GenerateSizes(6, 600.0), "paper": GenerateSizes(20, 1200.0)})
+        "quick": GenerateSizes(1, 120.0), "standard": GenerateSizes(3, 600.0), "paper": GenerateSizes(10, 1200.0)})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +108,8 @@ LAZY_SECTIONS: dict[str, str] = {
     "reconstruct": "pipeline.estimation.ekf:ReconstructParams",
     "split": "pipeline.datasets.split:SplitParams",
     "train": "pipeline.stages.train:TrainParams",
+    "tune": "pipeline.tuning.search:TuneParams",
+    "validate": "pipeline.stages.validate:ValidateParams",
 }
 
 

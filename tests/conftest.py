@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -36,3 +41,46 @@ def _repository_files_untouched():
     yield
     changed = [p.name for p, h in before.items() if hashlib.sha256(p.read_bytes()).hexdigest() != h]
     assert not changed, f"the test run modified {changed}"
+
+
+DASK = Path(sys.executable).parent / "dask"
+
+
+@pytest.fixture(scope="session")
+def dask_cluster(tmp_path_factory):
+    """A `dask scheduler` and two `dask worker` processes on loopback; yields the address."""
+    pytest.importorskip("distributed")
+    from distributed import Client
+
+    folder = tmp_path_factory.mktemp("dask")
+    sched_file = folder / "scheduler.json"
+    procs = []
+    try:
+        procs.append(subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                                       "--scheduler-file", str(sched_file), "--no-dashboard",
+                                       "--dashboard-address", "127.0.0.1:0"],
+                                      cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      start_new_session=True))
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            assert procs[0].poll() is None, "the dask scheduler exited"
+            assert time.monotonic() < deadline, "no scheduler file after 60 s"
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        for _ in range(2):
+            procs.append(subprocess.Popen([str(DASK), "worker", "--scheduler-file", str(sched_file), "--nthreads",
+                                           "1", "--no-dashboard"], cwd=folder,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+        with Client(address, set_as_default=False) as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:  # workers first (SIGTERM: the nanny stops its worker process), then the scheduler
+        for group in (procs[1:], procs[:1]):
+            for p in group:
+                p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()

@@ -45,10 +45,12 @@ def write_example(path: Path, n: int = 100, *, chunk_size: int = 1024 * 1024, co
 STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
 
 
-def write_splits(root: Path, n: int = 400, runs: int = 2, seed: int = 0) -> Path:
+def write_splits(root: Path, n: int = 400, runs: int = 2, seed: int = 0,
+                 experiments: tuple[str, ...] = ("interactions", "elevation")) -> Path:
     """``root/{generated,rig}/{train,val,test}.parquet`` as the split stage writes them (columns
-    run, k, t, psi, phi, u_m, u_t, x_<state>): closed-loop runs of the nominal model with the
-    true state as the "reconstructed" one (rig: the same with other seeds). Returns ``root``."""
+    experiment, run, k, t, psi, phi, u_m, u_t, x_<state>): closed-loop runs of the nominal model
+    with the true state as the "reconstructed" one (rig: the same with other seeds); run ``r`` is
+    labelled ``experiments[r % len(experiments)]``. Returns ``root``."""
     import polars as pl
 
     from pipeline.datasets.dataset import Dataset
@@ -59,7 +61,8 @@ def write_splits(root: Path, n: int = 400, runs: int = 2, seed: int = 0) -> Path
             frames = []
             for r in range(runs):
                 run = nominal_run(n, seed=seed + 100 * s_i + 10 * p_i + r)
-                cols = {"run": [f"{part}{r}"] * n, "k": np.arange(n), "t": np.arange(n) * run.ts,
+                cols = {"experiment": [experiments[r % len(experiments)]] * n, "run": [f"{part}{r}"] * n,
+                        "k": np.arange(n), "t": np.arange(n) * run.ts,
                         "psi": run.y[:, 0], "phi": run.y[:, 1], "u_m": run.u[:, 0], "u_t": run.u[:, 1]}
                 cols |= {f"x_{s}": run.x_true[:, i] for i, s in enumerate(STATES)}
                 frames.append(pl.DataFrame(cols))

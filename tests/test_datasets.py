@@ -259,7 +259,7 @@ def test_split_by_experiment_and_explicit_lists():
 
 def test_split_raises_on_too_little_data():
     with pytest.raises(DatasetError, match=r"source rig: too little data for the ratios \[0\.7, 0\.15, 0\.15\].*"
-                                           r"1 block\(s\) of about 30 s.*\['train', 'val', 'test'\] need one each"):
+                                           r"1 block\(s\) of about 30 s.*\['val', 'test'\] need one each"):
         split_tables([table("short", seconds=40)], SplitParams(block_s=30.0))
     with pytest.raises(DatasetError, match=r"source rig: too little data.*2 log\(s\)"):
         split_tables([table("a", seconds=40), table("b", seconds=40)], SplitParams(by="log"))

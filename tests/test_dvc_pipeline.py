@@ -52,6 +52,9 @@ def dvc_repo(tmp_path) -> Path:
     params["train"]["lr_pretrain"] = 0.01
     params["train"]["hidden"] = [16]
     params["train"]["window"] = 10
+    params["train"]["init"] = "params"  # the 16-unit net below; the tuned start is tested in test_tuning.py
+    params["tune"]["sizes"]["quick"] = {"networks": 8, "epoch_scale": 0.005}
+    params["tune"]["stride"] = 10
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
     (root / "datasets" / "raw").mkdir(parents=True)
@@ -71,7 +74,7 @@ def _metrics(root: Path, name: str) -> dict:
 def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path):
     run("dvc", "repro", cwd=dvc_repo)
     gen = sorted(p.name for p in (dvc_repo / "datasets" / "generated" / "logs").iterdir())
-    assert gen == ["gen_000.mcap"]
+    assert gen == ["gen_azimuth_000.mcap", "gen_elevation_000.mcap", "gen_interactions_000.mcap"]
     virtual = sorted(p.name for p in (dvc_repo / "datasets" / "raw" / "virtual").iterdir())
     assert virtual == ["azimuth.mcap", "elevation.mcap", "interactions.mcap"]
     logs = _metrics(dvc_repo, "logs")
@@ -82,7 +85,8 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert counts["virtual/azimuth.mcap"]["/rig/sample"] == 4 * 40  # four lock angles
     assert logs["problems"] == {}
     ingest = _metrics(dvc_repo, "ingest")
-    assert ingest["generated.logs.gen_000"]["samples"] == 800
+    assert ingest["generated.logs.gen_interactions_000"]["samples"] == 800
+    assert ingest["generated.logs.gen_azimuth_000"]["samples"] == 4 * 800  # four lock angles
     assert set(ingest["raw.virtual.interactions"]) >= {"samples", "gaps", "interpolated", "dropped"}
     rec = _metrics(dvc_repo, "reconstruct")
     assert set(rec["rmse"]["smoother"]) == {"omega_m", "psi", "dpsi", "omega_t", "dphi", "phi"}
@@ -97,6 +101,14 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert train["family"] == "nnss" and train["epochs_pretrain"] >= 1
     # pretraining on generated CE 150 data cuts the validation loss at least 3x in 30 short epochs
     assert train["pretrain"]["best_val_loss"] < train["pretrain"]["initial_val_loss"] / 3
+    tuning = _metrics(dvc_repo, "tuning")
+    assert tuning["networks"] == 8 and {"hidden", "activation", "epochs", "dataset", "weights", "score"} <= set(tuning["best"])
+    assert (dvc_repo / "models" / "tuned.json").is_file() and (dvc_repo / "reports" / "tuning" / "results.parquet").is_file()
+    val = _metrics(dvc_repo, "validation")
+    assert val["n_step"] == 10 and val["units"] == "rad^2" and set(val["mse"]) == {"black_box", "gray_box", "truth"}
+    assert val["samples"] > 0 and len(val["mse_by_horizon"]["gray_box"]["psi"]) == 10
+    page = (dvc_repo / "reports" / "index.html").read_text()
+    assert 'id="validation"' in page and 'id="tuning"' in page
     info = json.loads(run(sys.executable, "-m", "pipeline.cli", "model", "info", "models/nnss", "--json",
                           cwd=dvc_repo).stdout)
     assert info["family"] == "nnss" and info["ts"] == 0.05 and info["parameters"] == 8 * 16 + 16 + 16 * 5 + 5
@@ -112,12 +124,15 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     (dvc_repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     out = run("dvc", "repro", cwd=dvc_repo).stdout
     ran = sorted(line.split("'")[1] for line in out.splitlines() if line.startswith("Running stage"))
-    assert ran == ["reconstruct", "split", "train"], out  # train follows its data; nothing before reruns
+    # the stages downstream of the reconstruction rerun; nothing before it
+    assert ran == ["reconstruct", "report", "split", "train", "tune", "validate"], out
     # dvc metrics show lists the metrics files
     shown = run("dvc", "metrics", "show", "--json", cwd=dvc_repo).stdout
-    assert "reconstruct.json" in shown and "ingest.json" in shown and "logs.json" in shown
+    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "validation"):
+        assert f"{name}.json" in shown, name
     plots = run("dvc", "plots", "show", "--json", cwd=dvc_repo).stdout  # the training curves are DVC plots
     assert "pretrain/val_loss.tsv" in plots and "finetune/val_loss.tsv" in plots
+    assert "points.csv" in plots and "horizon.csv" in plots
     # push to a directory remote, pull into a fresh clone
     remote = tmp_path / "remote"
     run("dvc", "remote", "modify", "--local", "local", "url", str(remote), cwd=dvc_repo)
@@ -132,6 +147,16 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert (clone / "datasets" / "rig" / "test.parquet").read_bytes() == a
     status = run("dvc", "status", cwd=clone).stdout
     assert "up to date" in status.lower() or "changed" not in status, status
+
+    # the README's comparison workflow: an experiment with a smaller network, then compare
+    run("dvc", "exp", "run", "-S", "train.hidden=[8]", "-n", "small", cwd=dvc_repo)
+    diff = run("dvc", "metrics", "diff", "--json", cwd=dvc_repo).stdout  # the experiment vs HEAD
+    assert "validation.json" in diff and "train.json" in diff
+    assert '"small"' in run("dvc", "exp", "show", "--json", cwd=dvc_repo).stdout
+    run("dvc", "exp", "branch", "small", "small-net", cwd=dvc_repo)
+    run(sys.executable, "-m", "pipeline.cli", "report", "--compare", "HEAD", "small-net", cwd=dvc_repo)
+    page = (dvc_repo / "reports" / "compare.html").read_text()
+    assert "small-net" in page and "train.hidden" in page
 
 
 @pytest.mark.slow

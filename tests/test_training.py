@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from pipeline.errors import ConfigError, RigtwinError
-from pipeline.training import (PopulationMLP, StepModel, TrainConfig, TrainData, TrainingError, benchmark_population,
+from pipeline.training import (Population, StepModel, TrainConfig, TrainData, TrainingError, benchmark_population,
                                fit, fit_population, fit_single, inverse_variance_weights, multi_step_loss,
                                one_step_loss, pretrain_then_finetune, resolve_device, weighted_mse)
 
@@ -294,60 +294,91 @@ def _pop_data(n: int = 200, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def test_population_forward_equals_extracted_models() -> None:
-    pop = PopulationMLP(3, 3, [[4, 6], [2, 5], [6, 1]], 2, "tanh", dtype=torch.float64)
+    pop = Population(3, [[4, 6], [2, 5], [6, 1]], 2, "tanh", dtype=torch.float64)
     x, _ = _pop_data(20)
-    out = pop(x)  # (3, 20, 2)
+    out = pop.forward(x)  # (3, 20, 2), shared input
+    per_model = pop.forward(x.expand(3, -1, -1))  # the same through the per-model path
     for i in range(3):
         assert torch.allclose(out[i], pop.extract(i)(x), atol=1e-12, rtol=0)
+        assert torch.allclose(per_model[i], out[i], atol=1e-12, rtol=0)
     with pytest.raises(ConfigError, match="same number"):
-        PopulationMLP(2, 3, [[4], [4, 4]], 2)
+        Population(3, [[4], [4, 4]], 2)
 
 
-def test_population_equals_one_by_one() -> None:
-    """Batched training == each extracted model trained alone with torch.optim.Adam (same init,
-    same seeds, same minibatch orders, its own lr), to 1e-6 in float64 (measured: 1.1e-16); padded
-    weights stay 0."""
-    widths, lrs, seeds = [5, 12, 8, 1], [0.01, 0.003, 0.03, 0.02], [11, 12, 13, 14]
-    pop = PopulationMLP(4, 3, widths, 2, "sigmoid", seeds=[1, 2, 3, 4], dtype=torch.float64)
-    singles = [pop.extract(i) for i in range(4)]
-    x, y = _pop_data()
-    res = fit_population(pop, x, y, epochs=3, lr=lrs, batch_size=32, seeds=seeds, x_val=x, y_val=y)
+@pytest.mark.parametrize("activation,hidden", [("sigmoid", [[5], [12], [8], [1]]),
+                                               ("tanh", [[6, 3], [4, 4], [2, 1], [6, 2]]),
+                                               ("sigmoid", [[5, 4, 3], [3, 3, 3]])])
+def test_population_equals_one_by_one(activation, hidden) -> None:
+    """Batched training == each extracted model trained alone with the plain PyTorch loop
+    (nn.Sequential + torch.optim.Adam) on the same data order, its own lr, to 1e-6 in float64
+    (measured ~1e-16); padded entries stay exactly 0."""
+    n = len(hidden)
+    lrs = [0.01, 0.003, 0.03, 0.02][:n]
+    pop = Population(3, hidden, 2, activation, seeds=list(range(1, n + 1)), lr=lrs, dtype=torch.float64)
+    singles = [pop.extract(i) for i in range(n)]
+    x, y = _pop_data(210)  # 210 = 6 full batches of 32 + one of 18
+    hist = fit_population(pop, x, y, epochs=3, batch_size=32, seed=7)
     for i, net in enumerate(singles):
-        hist = fit_single(net, x, y, epochs=3, lr=lrs[i], batch_size=32, seed=seeds[i])
-        trained = pop.extract(i)
-        for a, b in zip(trained.parameters(), net.parameters()):
+        ref = fit_single(net, x, y, epochs=3, lr=lrs[i], batch_size=32, seed=7)
+        for a, b in zip(pop.extract(i).parameters(), net.parameters()):
             assert torch.allclose(a, b, atol=1e-6, rtol=0)
-        assert [h[i] for h in res.train_loss] == pytest.approx(hist, abs=1e-9)
-        assert res.val_loss[i] == pytest.approx(float(((net(x) - y) ** 2).mean().detach()), abs=1e-9)
-    assert float(pop.weights[0][0, :, 5:].detach().abs().max()) == 0
-    assert float(pop.weights[1][0, 5:, :].detach().abs().max()) == 0
+        assert [h[i] for h in hist] == pytest.approx(ref, abs=1e-9)
+    if pop.mask is not None:
+        assert float(pop.flat[pop.mask == 0].abs().max()) == 0.0  # padded weights never moved
+
+
+def test_population_select_continues_exactly() -> None:
+    """Dropping models (successive halving) keeps the survivors' weights and Adam moments: 2
+    epochs, select, 2 more == 4 epochs for those models; the padding shrinks to the survivors."""
+    x, y = _pop_data(96)
+    hidden = [[9], [4], [6]]
+    a = Population(3, hidden, 2, "sigmoid", seeds=[1, 2, 3], lr=0.01, dtype=torch.float64)
+    b = Population(3, hidden, 2, "sigmoid", seeds=[1, 2, 3], lr=0.01, dtype=torch.float64)
+    from pipeline.training.population import batch_orders, with_ones
+    xa = with_ones(x)
+    ga, gb = batch_orders(96, 4, 5), batch_orders(96, 4, 5)
+    for e in range(4):
+        a.fit_epoch(xa, y, torch.randperm(96, generator=ga), 32, e + 1)
+    for e in range(4):
+        if e == 2:
+            b.select([2, 1])
+            assert b.pad == [6] and b.widths == [(6,), (4,)]
+        b.fit_epoch(xa, y, torch.randperm(96, generator=gb), 32, e + 1)
+    for j, i in enumerate([2, 1]):
+        for p, q in zip(a.extract(i).parameters(), b.extract(j).parameters()):
+            assert torch.allclose(p, q, atol=1e-12, rtol=0)
 
 
 def test_population_per_model_lr_honoured() -> None:
-    """Same init and seeds; lr 0 leaves a model untouched, and the first Adam step moves each
-    weight by about lr (Adam's first step is lr * sign(g))."""
-    pop = PopulationMLP(3, 3, [4, 4, 4], 2, seeds=[0, 0, 0], dtype=torch.float64)
-    w0 = pop.weights[0].detach().clone()
+    """Same init; lr 0 leaves a model untouched, and the first Adam step moves each weight by
+    about lr (Adam's first step is lr * sign(g))."""
+    pop = Population(3, [[4]] * 3, 2, seeds=[0, 0, 0], lr=[0.0, 1e-3, 1e-2], dtype=torch.float64)
+    w0 = pop.params[0].clone()
     x, y = _pop_data(32)
-    fit_population(pop, x, y, epochs=1, lr=[0.0, 1e-3, 1e-2], batch_size=32, seeds=[5, 5, 5])
-    step = (pop.weights[0].detach() - w0).abs().amax(dim=(1, 2))
+    fit_population(pop, x, y, epochs=1, batch_size=32, seed=5)
+    step = (pop.params[0] - w0).abs().amax(dim=(1, 2))
     assert step[0] == 0
     assert step[1] == pytest.approx(1e-3, rel=1e-3) and step[2] == pytest.approx(1e-2, rel=1e-3)
 
 
 def test_population_rejects_bad_lr_and_nan() -> None:
-    pop = PopulationMLP(2, 3, [4, 4], 2, dtype=torch.float64)
-    x, y = _pop_data(16)
     with pytest.raises(ConfigError, match="lr: expected one float >= 0 or 2 of them"):
-        fit_population(pop, x, y, epochs=1, lr=[0.1, 0.1, 0.1])
+        Population(3, [[4], [4]], 2, lr=[0.1, 0.1, 0.1])
+    pop = Population(3, [[4], [4]], 2, dtype=torch.float64)
+    x, y = _pop_data(16)
     x[0, 0] = math.nan
     with pytest.raises(TrainingError, match="non-finite value"):
-        fit_population(pop, x, y, epochs=1, lr=0.1)
+        fit_population(pop, x, y, epochs=1)
+    x, y = _pop_data(16)
+    big = Population(3, [[4], [4]], 2, lr=[1e30, 1e-3])  # float32: model 0's squared error overflows
+    with pytest.raises(TrainingError, match=r"population: epoch 1: non-finite training loss for model\(s\) \[0\]"):
+        fit_population(big, x, y, epochs=5, batch_size=4)
 
 
 def test_benchmark_population_runs() -> None:
     b = benchmark_population(4, 3, 8, 2, samples=256, batch_size=64, epochs=1, n_single=1)
     assert b.batched_s_per_net_epoch > 0 and b.single_s_per_net_epoch > 0 and b.n_models == 4
+    assert b.max_abs_diff < 1e-5  # float32, same data order
 
 
 def test_docs_example_runs() -> None:
@@ -393,3 +424,34 @@ def test_parameter_prior_pulls_gains_towards_their_start():
     assert abs(float(tight.gains.detach()) - 1.0) < 0.05
     with pytest.raises(ConfigError, match="prior_std: the model .* has no physics `gains`"):
         fit(torch.nn.Linear(1, 1), data, data, TrainConfig(**cfg, prior_std=1.0), progress=False)
+
+
+def test_lock_mask_from_a_dataset_and_in_the_loss() -> None:
+    """A flagged (locked) axis masks its angle and velocity; masked elements count as zero error."""
+    import polars as pl
+
+    from pipeline.datasets.dataset import Dataset
+    n = 12
+    f = pl.DataFrame({"run": ["a"] * n, "k": range(n), "t": [0.05 * k for k in range(n)], "u": [0.0] * n,
+                      "x_a": [float(k) for k in range(n)], "x_b": [1.0] * n,
+                      "a_locked": [k >= 6 for k in range(n)]})
+    td = TrainData.from_dataset(Dataset.from_frame(f, 0.05), ["x_a", "x_b"], ["u"], length=4,
+                                locks={"a_locked": ("x_a",), "nope_locked": ("x_b",)})
+    assert td.mask.shape == (3, 4, 2)
+    np.testing.assert_array_equal(td.mask[:, :, 0], [[1, 1, 1, 1], [1, 1, 0, 0], [0, 0, 0, 0]])
+    assert (td.mask[:, :, 1] == 1).all()
+    np.testing.assert_array_equal(td.pair_mask()[:, 0].numpy(), [1, 1, 1, 1, 0, 0, 0, 0, 0])
+    pred, target = torch.zeros(2, 2), torch.tensor([[1.0, 2.0], [3.0, 4.0]])
+    assert float(weighted_mse(pred, target, mask=torch.tensor([[1.0, 0.0], [0.0, 1.0]]))) == pytest.approx((1 + 16) / 4)
+
+
+def test_population_with_a_mask_equals_one_by_one() -> None:
+    x, y = _pop_data(96)
+    mask = (torch.rand(96, 2, generator=torch.Generator().manual_seed(3)) > 0.3).double()
+    pop = Population(3, [[5], [7]], 2, "tanh", seeds=[1, 2], lr=0.01, dtype=torch.float64)
+    singles = [pop.extract(i) for i in range(2)]
+    fit_population(pop, x, y, epochs=2, batch_size=32, seed=4, mask=mask)
+    for i, net in enumerate(singles):
+        fit_single(net, x, y, epochs=2, lr=0.01, batch_size=32, seed=4, mask=mask)
+        for a, b in zip(pop.extract(i).parameters(), net.parameters()):
+            assert torch.allclose(a, b, atol=1e-6, rtol=0)

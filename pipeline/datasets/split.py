@@ -9,8 +9,10 @@ per source:
    block)`` blocks of equal length, at least one); with ``by: log`` a unit is a whole log, with
    ``by: experiment`` all logs of one experiment;
 2. pins the units that ``explicit`` names (experiment names or log names, per split) to their
-   split, then deals out the others in a seeded permutation: first one to each split that is
-   still empty, then each to the split furthest below its share of the samples (``ratios``);
+   split, then deals out the others in a seeded permutation, experiment by experiment
+   (stratified: each experiment reaches every split when it has enough units): first one to
+   each split that is still empty for that experiment, then each to the split furthest below
+   its share of the experiment's samples (``ratios``);
 3. with ``by: segment``, drops a guard band of ``guard_s`` seconds (``round(guard_s / ts)``
    samples: half at the end of the earlier block, half at the start of the later) wherever two
    neighbouring blocks of a piece went to different splits, so no sample of one split is within
@@ -185,23 +187,31 @@ def _split_source(src: str, parts: list[Dataset], params: SplitParams, pinned: d
                 break
     ratios = np.array(params.ratios)
     wanted = [i for i in range(3) if ratios[i] > 0]
-    targets = ratios * n
-    got = np.array([sizes[assign == i].sum() for i in range(3)], dtype=np.float64)
     rng = np.random.default_rng([params.seed, zlib.crc32(src.encode())])
     free = rng.permutation(np.flatnonzero(assign < 0))
-    empty = [i for i in wanted if got[i] == 0]
-    if len(free) < len(empty):
+    # stratified by experiment: each experiment's free units are dealt on their own, so that
+    # every experiment reaches every split when it has enough units (the tuning search trains
+    # on one experiment group and validates on the same group)
+    strata = exps_col[first_row] if params.by != "experiment" else np.zeros(n_units, dtype=object)
+    for stratum in sorted(set(strata[free].tolist())):
+        mine = free[strata[free] == stratum]
+        in_stratum = strata == stratum
+        got = np.array([sizes[(assign == i) & in_stratum].sum() for i in range(3)], dtype=np.float64)
+        targets = ratios * sizes[in_stratum].sum()
+        empty = [i for i in wanted if got[i] == 0]
+        for i, u in zip(empty, mine[:len(empty)]):
+            assign[u] = i
+            got[i] += sizes[u]
+        for u in mine[len(empty):]:
+            i = max(wanted, key=lambda j: (targets[j] - got[j], -j))
+            assign[u] = i
+            got[i] += sizes[u]
+    empty = [i for i in wanted if not (assign == i).any()]
+    if empty:
         raise DatasetError(
             f"split: source {src}: too little data for the ratios {list(params.ratios)}: {n} samples "
             f"({n * ts:.1f} s) make {n_units} {kind} ({len(free)} not pinned), but the splits "
             f"{[SPLITS[i] for i in empty]} need one each; lower split.block_s, add data or change split.by")
-    for i, u in zip(empty, free[:len(empty)]):
-        assign[u] = i
-        got[i] += sizes[u]
-    for u in free[len(empty):]:
-        i = max(wanted, key=lambda j: (targets[j] - got[j], -j))
-        assign[u] = i
-        got[i] += sizes[u]
     split_of = assign[unit]
 
     # 3. guard bands where neighbouring blocks of a piece change split

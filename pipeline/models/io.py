@@ -22,7 +22,8 @@ from safetensors.torch import load_file, save_file
 
 from pipeline.models.base import DynamicalModel, ModelError
 
-__all__ = ["FORMAT", "save_model", "load_model", "read_config", "model_info", "export_onnx"]
+__all__ = ["FORMAT", "save_model", "load_model", "read_config", "model_info", "export_onnx", "weights_to_lists",
+           "model_from_json"]
 
 FORMAT = "rigtwin-model/1"
 CONFIG_FILE, WEIGHTS_FILE, METRICS_FILE = "config.json", "weights.safetensors", "metrics.json"
@@ -104,6 +105,36 @@ def load_model(directory: str | os.PathLike) -> DynamicalModel:
             raise ModelError(f"{wpath}: {k}: expected shape {tuple(expected[k].shape)}, got {tuple(v.shape)}")
     model.load_state_dict(state)
     model.to(next(iter(state.values())).dtype if state else torch.float32)
+    return model.eval()
+
+
+def weights_to_lists(model: DynamicalModel) -> dict[str, list]:
+    """The ``state_dict`` as nested lists of floats (a JSON artefact such as ``models/tuned.json``)."""
+    return {k: v.detach().cpu().double().tolist() for k, v in model.state_dict().items()}
+
+
+def model_from_json(obj: dict, where: str = "model") -> DynamicalModel:
+    """A model from ``{"config": model.config(), "state_dict": weights_to_lists(model)}`` (float32)."""
+    if not (isinstance(obj, dict) and isinstance(obj.get("config"), dict) and isinstance(obj.get("state_dict"), dict)):
+        raise ModelError(f"{where}: expected keys 'config' (a model config) and 'state_dict' (name -> nested lists)")
+    cfg = obj["config"]
+    fam = cfg.get("family")
+    if fam not in _families():
+        raise ModelError(f"{where}: config.family: expected one of {sorted(_families())}, got {fam!r}")
+    try:
+        model = _families()[fam].from_config({k: v for k, v in cfg.items() if k != "format"})
+        expected = model.state_dict()
+        state = {k: torch.tensor(v, dtype=torch.float32) for k, v in obj["state_dict"].items()}
+    except (ModelError, TypeError, ValueError) as e:
+        raise ModelError(f"{where}: {e}") from None
+    missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    if missing or extra:
+        raise ModelError(f"{where}: state_dict does not match the config: missing {missing}, unexpected {extra}")
+    for k, v in state.items():
+        if v.shape != expected[k].shape:
+            raise ModelError(f"{where}: state_dict.{k}: expected shape {tuple(expected[k].shape)}, "
+                             f"got {tuple(v.shape)}")
+    model.load_state_dict(state)
     return model.eval()
 
 

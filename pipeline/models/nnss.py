@@ -90,7 +90,12 @@ class NNSSModel(DynamicalModel):
     def step(self, x: Tensor, u: Tensor) -> Tensor:
         self._check_xu(x, u, "step")
         z = self.norm_inputs(self.features(x, u))  # (B, n_features)
-        out = self.norm_outputs.inverse(self.net(z))  # (B, n_net_out), physical
+        return self.next_state(x, self.norm_outputs.inverse(self.net(z)))
+
+    def next_state(self, x: Tensor, out: Tensor) -> Tensor:
+        """x(k+1) (B, nx) from x(k) (B, nx) and the net's de-normalised output ``out``
+        (B, n_net_out): increments added if configured, the integrated states integrated. The
+        tuning population uses it to simulate many nets with this model's exact semantics."""
         x_net = x[:, self._net_idx] + out if self.increments else out  # (B, n_net_out)
         cols = [None] * self.nx
         for j, i in enumerate(self._net_idx):

@@ -1,6 +1,12 @@
 """Stage ``train``: pretrain on generated data, fine-tune on rig data (seed paper 000, C2/C3).
 
-``python -m pipeline.stages.train PARAMS SPLITS_DIR MODEL_DIR METRICS_JSON LIVE_DIR``
+``python -m pipeline.stages.train PARAMS SPLITS_DIR MODEL_DIR METRICS_JSON LIVE_DIR [--tuned TUNED_JSON]``
+
+With ``train.init: tuned`` and ``--tuned`` (the ``tune`` stage's ``models/tuned.json``), the
+``nnss`` model starts from the tuned structure and its pretrained weights, and pretraining goes
+on (with early stopping) on the tuned training set's experiments only — the seed's C2 step
+continued — before the fine-tuning; ``train.init: params`` (or another family) builds the model
+from params.yaml.
 
 Builds the model of ``train.family`` (any of :data:`pipeline.models.FAMILIES`; default the
 seed's best ``nnss`` structure, one hidden layer of 132 sigmoid neurons; the other families'
@@ -20,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,6 +40,9 @@ from pipeline.stages.common import run_stage, write_json_atomic
 STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
 INPUTS = ("u_m", "u_t")
 OUTPUTS = ("psi", "phi")
+#: A mechanically locked axis (the single-axis experiments) is held by the lock, not by the
+#: dynamics: its angle and velocity do not count in the training loss there.
+LOCKS = {"psi_locked": ("x_psi", "x_dpsi"), "phi_locked": ("x_phi", "x_dphi")}
 
 #: Structures of the families other than ``nnss`` (whose structure is ``hidden``/``activation``/
 #: ``increments``): the constructor's keyword arguments. Seed 001's N1/N2 and 3-10-2 MNN, seed
@@ -60,6 +70,7 @@ class TrainParams:
     activation: str = "sigmoid"  # ... with sigmoid activations
     increments: bool = False
     loss: str = "one_step"
+    loss_finetune: str | None = None  # the fine-tuning's loss; None: as ``loss``
     horizon: int = 10
     lr_pretrain: float = 1e-3
     lr_finetune: float = 3e-4
@@ -68,6 +79,7 @@ class TrainParams:
     window: int = 50  # samples per training sequence (windows never cross runs or splits)
     seed: int = 0
     device: str = "auto"
+    init: str = "tuned"  # tuned: start from models/tuned.json (nnss); params: build from hidden/activation
     threads: int = 1  # tiny networks: more threads are slower (notes/ANCHORS.md)
     prior_std: float | None = None  # seed 002 eq. 9 prior on rnn_ff's physics gains (None: off)
     structure: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DEFAULT_STRUCTURES))
@@ -82,13 +94,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("model_dir", type=Path)
     ap.add_argument("metrics", type=Path)
     ap.add_argument("live_dir", type=Path)
+    ap.add_argument("--tuned", type=Path, default=None, help="the tune stage's models/tuned.json")
     args = ap.parse_args(argv)
 
     def body() -> None:
         from dvclive import Live
 
         from pipeline.datasets.dataset import Dataset
+        import polars as pl
+
         from pipeline.models import FAMILIES, save_model
+        from pipeline.models.io import model_from_json
         from pipeline.training.data import TrainData
         from pipeline.training.engine import TrainConfig, pretrain_then_finetune
         from pipeline.training.views import build_for_data, training_view, unwrap
@@ -96,19 +112,40 @@ def main(argv: list[str] | None = None) -> int:
         p: TrainParams = load_section(args.params, "train")
         if p.family not in FAMILIES:
             raise ConfigError(f"{args.params}: train.family: expected one of {sorted(FAMILIES)}, got {p.family!r}")
+        if p.init not in ("tuned", "params"):
+            raise ConfigError(f"{args.params}: train.init: expected 'tuned' or 'params', got {p.init!r}")
         sizes = sizes_for(p.sizes, load_profile(args.params), f"{args.params}: train")
         cols = [f"x_{s}" for s in STATES]
+        tuned = None
+        if p.init == "tuned" and p.family == "nnss" and args.tuned is not None:
+            if not args.tuned.is_file():
+                raise RigtwinError(f"train: {args.tuned}: no such file (run the tune stage, or set train.init: params)")
+            try:
+                tuned = json.loads(args.tuned.read_text())
+            except json.JSONDecodeError as e:
+                raise RigtwinError(f"train: {args.tuned}: not JSON: {e}") from None
+            if not isinstance(tuned, dict) or not isinstance(tuned.get("experiments"), list):
+                raise RigtwinError(f"train: {args.tuned}: experiments: expected a list of experiment names")
+        only = tuned["experiments"] if tuned else None
 
         def data(source: str, split: str) -> TrainData:
             path = args.splits / source / f"{split}.parquet"
             if not path.is_file():
                 raise RigtwinError(f"train: {path}: no such split (run the split stage first)")
-            td = TrainData.from_dataset(Dataset.read_parquet(path), cols, INPUTS, length=p.window)
+            ds = Dataset.read_parquet(path)
+            if only is not None and source == "generated":
+                ds = ds.filter(pl.col("experiment").is_in(only))
+                if len(ds) == 0:
+                    raise RigtwinError(f"train: {path}: no rows of the tuned training set's experiments {only}")
+            td = TrainData.from_dataset(ds, cols, INPUTS, length=p.window, locks=LOCKS)
             return dataclasses.replace(td, states=STATES)  # x_psi -> psi: the models' state names
 
         gen_train, gen_val = data("generated", "train"), data("generated", "val")
         rig_train, rig_val = data("rig", "train"), data("rig", "val")
-        model = build_for_data(p.family, family_structure(p, args.params), gen_train, OUTPUTS, seed=p.seed)
+        if tuned is not None:
+            model = model_from_json(tuned, where=str(args.tuned))
+        else:
+            model = build_for_data(p.family, family_structure(p, args.params), gen_train, OUTPUTS, seed=p.seed)
         views = [training_view(model, d) for d in (gen_train, gen_val, rig_train, rig_val)]
         net, loss = views[0].model, p.loss
         if views[0].needs_multi_step and loss != "multi_step":
@@ -117,7 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         common = dict(batch_size=p.batch_size, loss=loss, horizon=p.horizon, patience=p.patience, seed=p.seed,
                       device=p.device, threads=p.threads, weights=views[0].weights, prior_std=p.prior_std)
         cfg_pre = TrainConfig(epochs=sizes.epochs_pretrain, lr=p.lr_pretrain, **common)
-        cfg_fine = TrainConfig(epochs=sizes.epochs_finetune, lr=p.lr_finetune, **common)
+        fine_loss = p.loss_finetune or loss
+        if views[0].needs_multi_step and fine_loss != "multi_step":
+            raise ConfigError(f"{args.params}: train.loss_finetune: family {p.family!r} trains only with 'multi_step', "
+                              f"got {fine_loss!r}")
+        cfg_fine = TrainConfig(epochs=sizes.epochs_finetune, lr=p.lr_finetune, **(common | {"loss": fine_loss}))
         t0 = time.perf_counter()
         with Live(str(args.live_dir), dvcyaml=None, save_dvc_exp=False) as live:
             res = pretrain_then_finetune(net, *(v.data for v in views), cfg_pre, cfg_fine,
@@ -133,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
                    "stopped_early": res.pretrain.stopped_early or res.finetune.stopped_early,
                    "val_loss": res.finetune.best_val_loss, "seconds": round(seconds, 2),
                    "parameters": model.parameter_counts(), **phase,
+                   "init": "tuned" if tuned is not None else "params",
+                   "structure": model.structure(),
                    "train_params": dataclasses.asdict(p) | {"sizes": dataclasses.asdict(sizes)}}
         save_model(model.to("cpu"), args.model_dir, metrics=metrics)
         write_json_atomic(args.metrics, metrics)

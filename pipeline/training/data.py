@@ -33,6 +33,9 @@ class TrainData:
     states: tuple[str, ...] = ()
     inputs: tuple[str, ...] = ()
     ts: float | None = None
+    #: (S, L, nx) 0/1: which state values count in a loss (None: all). The train stage masks the
+    #: angle and velocity of a mechanically locked axis (the lock, not the dynamics, holds them).
+    mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         x = np.asarray(self.x, dtype=np.float64)
@@ -46,6 +49,11 @@ class TrainData:
         for what, names, n in (("states", self.states, x.shape[2]), ("inputs", self.inputs, u.shape[2])):
             if names and len(names) != n:
                 raise TrainingError(f"train data: {len(names)} {what} names for {n} columns")
+        if self.mask is not None:
+            m = np.asarray(self.mask, dtype=np.float64)
+            if m.shape != x.shape:
+                raise TrainingError(f"train data: mask shape {m.shape} != x shape {x.shape}")
+            object.__setattr__(self, "mask", m)
         object.__setattr__(self, "x", x)
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "states", tuple(self.states))
@@ -68,24 +76,48 @@ class TrainData:
 
     @classmethod
     def from_dataset(cls, dataset: object, states: Sequence[str], inputs: Sequence[str] | None = None, *,
-                     length: int = 50, stride: int | None = None) -> TrainData:
+                     length: int = 50, stride: int | None = None,
+                     locks: dict[str, Sequence[str]] | None = None) -> TrainData:
         """Cut ``dataset`` (a :class:`pipeline.datasets.Dataset`) into sequences of ``length``
         steps starting every ``stride`` rows (default ``length``: no overlap) inside each piece;
         the tail of a piece shorter than ``length`` is dropped. ``inputs`` default: the
-        dataset's inputs."""
+        dataset's inputs. ``locks``: flag column -> state columns it masks where it is set
+        (e.g. ``{"psi_locked": ("x_psi", "x_dpsi")}``); absent flag columns mask nothing."""
         inputs = tuple(inputs) if inputs is not None else tuple(dataset.inputs)  # type: ignore[attr-defined]
         states = tuple(states)
-        win = dataset.windows(length, (*inputs, *states), stride=stride or length)  # type: ignore[attr-defined]
+        flags = [c for c in (locks or {}) if c in dataset.frame.columns]  # type: ignore[attr-defined]
+        win = dataset.windows(length, (*inputs, *states, *flags), stride=stride or length)  # type: ignore[attr-defined]
         if len(win) == 0:
             raise TrainingError(f"train data: the dataset has no piece of {length} steps")
-        nu = len(inputs)
-        return cls(win.data[:, :, nu:], win.data[:, :, :nu], states, inputs, win.ts)
+        nu, nx = len(inputs), len(states)
+        mask = None
+        if flags:
+            mask = np.ones(win.data[:, :, nu:nu + nx].shape)
+            for j, flag in enumerate(flags):
+                on = win.data[:, :, nu + nx + j] > 0  # (S, L)
+                for name in locks[flag]:  # type: ignore[index]
+                    if name in states:
+                        mask[:, :, states.index(name)][on] = 0.0
+        return cls(win.data[:, :, nu:nu + nx], win.data[:, :, :nu], states, inputs, win.ts, mask)
 
     def pairs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One-step pairs: x(k) (P, nx), u(k) (P, nu), x(k+1) (P, nx), P = S * (L - 1)."""
         x = torch.from_numpy(self.x)
         u = torch.from_numpy(self.u)
         return (x[:, :-1].reshape(-1, self.nx), u[:, :-1].reshape(-1, self.nu), x[:, 1:].reshape(-1, self.nx))
+
+    def pair_mask(self) -> torch.Tensor | None:
+        """The mask of the one-step targets x(k+1) (P, nx), or None."""
+        if self.mask is None:
+            return None
+        return torch.from_numpy(self.mask)[:, 1:].reshape(-1, self.nx)
+
+    def horizon_mask(self, horizon: int) -> torch.Tensor | None:
+        """The mask of the multi-step targets x(1..H) (W, H, nx), or None."""
+        if self.mask is None:
+            return None
+        m = torch.from_numpy(self.mask).unfold(1, horizon + 1, 1)  # (S, L-H, nx, H+1)
+        return m[..., 1:].permute(0, 1, 3, 2).reshape(-1, horizon, self.nx).contiguous()
 
     def horizon_windows(self, horizon: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Multi-step windows: x(0) (W, nx), u(0..H-1) (W, H, nu), x(1..H) (W, H, nx),

@@ -157,7 +157,11 @@ def resolve_device(device: str) -> torch.device:
 
 
 def _tensors(data: TrainData, config: TrainConfig, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, ...]:
-    parts = data.pairs() if config.loss == "one_step" else data.horizon_windows(config.horizon)
+    if config.loss == "one_step":
+        parts, mask = data.pairs(), data.pair_mask()
+    else:
+        parts, mask = data.horizon_windows(config.horizon), data.horizon_mask(config.horizon)
+    parts = (*parts, mask) if mask is not None else parts
     return tuple(t.to(device=device, dtype=dtype) for t in parts)
 
 
@@ -238,7 +242,7 @@ def _fit(model: torch.nn.Module, train: TrainData, val: TrainData, config: Train
                                 f"checked before epoch 1")
     weights: torch.Tensor | None = None
     if config.weights == "inverse_variance":
-        weights = inverse_variance_weights(tr[-1])
+        weights = inverse_variance_weights(tr[2])  # the targets (a mask may follow)
     elif config.weights is not None:
         if len(config.weights) != train.nx:
             raise ConfigError(f"{where}: weights: expected {train.nx} (one per state), got {len(config.weights)}")

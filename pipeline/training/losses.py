@@ -35,12 +35,16 @@ class StepModel(Protocol):
         ...
 
 
-def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
-    """``mean(w * (pred - target)^2)`` over every element; ``weights`` (n_out,) broadcast over the
-    last axis (None: all 1). pred, target (..., n_out) -> scalar."""
+def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None,
+                 mask: torch.Tensor | None = None) -> torch.Tensor:
+    """``mean(w * m * (pred - target)^2)`` over every element; ``weights`` (n_out,) broadcast over
+    the last axis (None: all 1); ``mask`` (same shape as pred, 0/1; None: all 1) drops elements
+    (they count as zero error). pred, target (..., n_out) -> scalar."""
     if pred.shape != target.shape:
         raise TrainingError(f"loss: prediction shape {tuple(pred.shape)} != target shape {tuple(target.shape)}")
     err2 = (pred - target) ** 2  # (..., n_out)
+    if mask is not None:
+        err2 = err2 * mask
     if weights is not None:
         if weights.shape != (pred.shape[-1],):
             raise TrainingError(f"loss: expected weights of shape ({pred.shape[-1]},), got {tuple(weights.shape)}")
@@ -59,20 +63,20 @@ def inverse_variance_weights(target: torch.Tensor, floor: float = 1e-12) -> torc
 
 
 def one_step_loss(model: StepModel, x: torch.Tensor, u: torch.Tensor, x_next: torch.Tensor,
-                  weights: torch.Tensor | None = None) -> torch.Tensor:
+                  mask: torch.Tensor | None = None, *, weights: torch.Tensor | None = None) -> torch.Tensor:
     """Series-parallel loss: x (B, nx), u (B, nu), x_next (B, nx) -> scalar weighted MSE of
-    ``model.step(x, u)`` against ``x_next``."""
+    ``model.step(x, u)`` against ``x_next`` (``mask`` (B, nx): elements that count)."""
     pred = model.step(x, u)  # (B, nx)
-    return weighted_mse(pred, x_next, weights)
+    return weighted_mse(pred, x_next, weights, mask)
 
 
 def multi_step_loss(model: StepModel, x0: torch.Tensor, u_seq: torch.Tensor, target: torch.Tensor,
-                    weights: torch.Tensor | None = None) -> torch.Tensor:
+                    mask: torch.Tensor | None = None, *, weights: torch.Tensor | None = None) -> torch.Tensor:
     """Truncated-simulation loss: x0 (B, nx), u_seq (B, H, nu), target x(1..H) (B, H, nx) ->
     scalar weighted MSE of ``model.simulate(x0, u_seq)`` against ``target``, averaged over the
     ``H`` steps."""
     pred = model.simulate(x0, u_seq)  # (B, H, nx)
-    return weighted_mse(pred, target, weights)
+    return weighted_mse(pred, target, weights, mask)
 
 
 def parameter_prior(params: torch.Tensor, prior: torch.Tensor, std: float | torch.Tensor) -> torch.Tensor:

@@ -1,22 +1,31 @@
-"""Train a population of small MLPs at once (hyperparameter tuning): stacked weights, one GEMM each.
+"""Train a population of small MLPs at once (hyperparameter tuning): one GEMM per layer for all.
 
-:class:`PopulationMLP` holds ``N`` MLPs ``n_in -> hidden_i... -> n_out`` as stacked tensors —
-layer ``l`` has weights ``W_l`` (N, in_l, out_l) and biases ``b_l`` (N, 1, out_l) — and runs them
-with :func:`torch.baddbmm`. Models may have different hidden widths (the same depth): every layer
-is padded to the widest model and the hidden activations are multiplied by a 0/1 width mask
-after the activation, so padded units output 0 and get exactly zero gradient (their weights stay
-0). :meth:`PopulationMLP.extract` returns model ``i`` as an ordinary ``nn.Sequential`` of its
-true widths.
+:class:`Population` holds ``N`` MLPs ``n_in -> hidden... -> n_out`` of the same depth and
+activation; their widths may differ (every layer is padded to the widest model). All models see
+the **same minibatch order** (one data order per population, as in the tuning issue), which is
+what makes the layout below fast:
 
-:func:`fit_population` trains all of them together on one shared data set ``x`` (S, n_in) ->
-``y`` (S, n_out): each model draws its own minibatch order from its own seed, the loss is the
-**sum** of the per-model MSEs (so each model's gradient is the one it would get alone), and Adam is
-written out by hand (the update of :class:`torch.optim.Adam`) so each model has its own lr.
-Training the population gives the same weights as :func:`fit_single` on each extracted model
-(same seed, same data) — tests/test_training.py checks it to 1e-6 in float64.
+* activations live as ``(N, H, B)`` — per model, units by samples, contiguous;
+* the first layer reads the shared input, so it is **one** matrix product for all models:
+  ``Z0 (N*H0, B) = W0 (N*H0, n_in + 1) @ [x, 1]^T`` (the bias is the last column of ``W0``);
+  its weight gradient is one product too, ``dW0 = dZ0 @ [x, 1]``;
+* the later layers are batched products over ``N`` (``torch.baddbmm`` / ``bmm``) of contiguous
+  per-model blocks;
+* backward is written out (no autograd graph): ``sigmoid_backward``/``tanh_backward`` fuse the
+  activation derivative into one pass; every gradient is written straight into one flat
+  gradient buffer, and Adam (the update of :class:`torch.optim.Adam`, per-model lr) is a handful
+  of element-wise operations on the flat parameter buffer.
 
-:func:`benchmark_population` measures seconds per network-epoch, batched vs one at a time.
-No early stopping per model yet (see docs/training.md).
+Padding is exact: padded units keep zero outgoing weights because their gradient entries are
+masked to zero, so they never influence an output and their incoming weights get zero gradient
+(a test checks the population against the models trained one by one to 1e-6).
+
+Loss: each model's mean squared error over the batch and outputs (``torch.nn.MSELoss``); the
+models' losses are independent (the gradient of model ``i`` is the one it would get alone).
+:meth:`Population.select` keeps a subset of the models with their Adam state (for successive
+halving and for models that reached their epoch budget) and trims the padding to the survivors.
+:func:`fit_single` is the one-at-a-time reference (``nn.Sequential`` + ``torch.optim.Adam`` on the
+same data order). :func:`benchmark_population` times both (``benchmarks/tuning.py``).
 """
 
 from __future__ import annotations
@@ -32,17 +41,20 @@ from torch import nn
 from pipeline.errors import ConfigError
 from pipeline.training.errors import TrainingError
 
-__all__ = ["PopulationMLP", "PopulationResult", "PopulationBenchmark", "fit_population", "fit_single",
-           "benchmark_population", "ACTIVATIONS"]
+__all__ = ["Population", "PopulationBenchmark", "fit_population", "fit_single", "with_ones", "benchmark_population",
+           "ACTIVATIONS", "batch_orders"]
 
-#: Activation name -> (function, module class).
-ACTIVATIONS = {"sigmoid": (torch.sigmoid, nn.Sigmoid), "tanh": (torch.tanh, nn.Tanh), "relu": (torch.relu, nn.ReLU)}
+#: Activation name -> (in-place function, backward from output, module class, backward with out=).
+ACTIVATIONS = {
+    "sigmoid": (torch.sigmoid_, torch.ops.aten.sigmoid_backward, nn.Sigmoid, torch.ops.aten.sigmoid_backward.grad_input),
+    "tanh": (torch.tanh_, torch.ops.aten.tanh_backward, nn.Tanh, torch.ops.aten.tanh_backward.grad_input),
+}
 
 
-def _widths(n_models: int, hidden: Sequence[int] | Sequence[Sequence[int]]) -> list[tuple[int, ...]]:
-    if len(hidden) != n_models:
-        raise ConfigError(f"population: hidden: expected {n_models} entries (one per model), got {len(hidden)}")
+def _widths(hidden: Sequence[Sequence[int]]) -> list[tuple[int, ...]]:
     out = [tuple(int(w) for w in ((h,) if isinstance(h, int) else h)) for h in hidden]
+    if not out:
+        raise ConfigError("population: hidden: expected at least one model")
     depths = {len(w) for w in out}
     if len(depths) != 1 or 0 in depths:
         raise ConfigError(f"population: hidden: every model needs the same number (>= 1) of hidden layers, "
@@ -52,178 +64,272 @@ def _widths(n_models: int, hidden: Sequence[int] | Sequence[Sequence[int]]) -> l
     return out
 
 
-class PopulationMLP(nn.Module):
-    """``n_models`` MLPs with stacked, padded, masked weights — see the module docstring.
+def batch_orders(n_samples: int, epochs: int, seed: int) -> torch.Generator:
+    """The generator of a population's data order: epoch ``e`` uses the ``e``-th
+    ``torch.randperm(n_samples, generator=g)`` of ``g = torch.Generator().manual_seed(seed)``."""
+    del n_samples, epochs
+    return torch.Generator().manual_seed(int(seed))
 
-    ``hidden``: one hidden width per model (one hidden layer) or one list of widths per model
-    (all of the same depth). Model ``i`` is initialised like ``nn.Linear`` (uniform in
-    ``±1/sqrt(fan_in)`` of its true fan-in) from ``torch.Generator().manual_seed(seeds[i])``
-    (default seeds ``0..N-1``).
+
+class Population:
+    """``N`` MLPs with padded, stacked weights in one flat buffer (see the module docstring).
+
+    ``hidden``: one list of widths per model (all of the same depth). Model ``i`` is initialised
+    like ``nn.Linear`` (uniform in ``±1/sqrt(fan_in)`` of its true fan-in) from
+    ``torch.Generator().manual_seed(seeds[i])``. ``lr``: one learning rate or one per model.
     """
 
-    def __init__(self, n_models: int, n_in: int, hidden: Sequence[int] | Sequence[Sequence[int]], n_out: int,
-                 activation: str = "sigmoid", *, seeds: Sequence[int] | None = None,
-                 dtype: torch.dtype = torch.float32) -> None:
-        super().__init__()
-        if n_models < 1 or n_in < 1 or n_out < 1:
-            raise ConfigError(f"population: expected n_models, n_in, n_out >= 1, got {n_models}, {n_in}, {n_out}")
+    def __init__(self, n_in: int, hidden: Sequence[Sequence[int]], n_out: int, activation: str = "sigmoid", *,
+                 seeds: Sequence[int] | None = None, lr: float | Sequence[float] = 1e-3,
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
+        if n_in < 1 or n_out < 1:
+            raise ConfigError(f"population: expected n_in, n_out >= 1, got {n_in}, {n_out}")
         if activation not in ACTIVATIONS:
             raise ConfigError(f"population: activation: expected one of {sorted(ACTIVATIONS)}, got {activation!r}")
-        seeds = list(range(n_models)) if seeds is None else [int(s) for s in seeds]
-        if len(seeds) != n_models:
-            raise ConfigError(f"population: seeds: expected {n_models}, got {len(seeds)}")
-        self.n_models, self.n_in, self.n_out, self.activation = n_models, n_in, n_out, activation
-        self.widths = _widths(n_models, hidden)  # per model: its hidden widths
-        depth = len(self.widths[0])
-        pad = [max(w[l] for w in self.widths) for l in range(depth)]
-        sizes = [n_in, *pad, n_out]
-        self.weights = nn.ParameterList(
-            nn.Parameter(torch.zeros(n_models, sizes[l], sizes[l + 1], dtype=dtype)) for l in range(depth + 1))
-        self.biases = nn.ParameterList(
-            nn.Parameter(torch.zeros(n_models, 1, sizes[l + 1], dtype=dtype)) for l in range(depth + 1))
-        masks = torch.zeros(depth, n_models, 1, max(pad), dtype=dtype)
+        self.widths = _widths(hidden)
+        n = len(self.widths)
+        seeds = list(range(n)) if seeds is None else [int(s) for s in seeds]
+        if len(seeds) != n:
+            raise ConfigError(f"population: seeds: expected {n}, got {len(seeds)}")
+        self.n_in, self.n_out, self.activation = int(n_in), int(n_out), activation
+        self.betas, self.eps, self.step_count = betas, float(eps), 0
+        self.dtype, self.device = dtype, torch.device(device)
+        self._allocate(self._lr_list(lr, n))
         with torch.no_grad():
             for i, ws in enumerate(self.widths):
                 true = [n_in, *ws, n_out]
                 gen = torch.Generator().manual_seed(seeds[i])
-                for l in range(depth + 1):
+                for l in range(len(true) - 1):
                     k = 1.0 / math.sqrt(true[l])
                     w = (torch.rand(true[l + 1], true[l], generator=gen, dtype=torch.float64) * 2 - 1) * k
                     b = (torch.rand(true[l + 1], generator=gen, dtype=torch.float64) * 2 - 1) * k
-                    self.weights[l][i, :true[l], :true[l + 1]] = w.T.to(dtype)
-                    self.biases[l][i, 0, :true[l + 1]] = b.to(dtype)
-                for l, w in enumerate(ws):
-                    masks[l, i, 0, :w] = 1
-        self.register_buffer("masks", masks)
+                    self._set_layer(l, i, w, b)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x (B, n_in) shared or (N, B, n_in) per model -> (N, B, n_out)."""
-        act = ACTIVATIONS[self.activation][0]
-        h = x.expand(self.n_models, *x.shape) if x.dim() == 2 else x  # (N, B, n_in)
-        last = len(self.weights) - 1
-        for l, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.baddbmm(b, h, w)  # (N, B, out_l)
-            if l < last:
-                h = act(h) * self.masks[l, :, :, :w.shape[2]]  # padded units -> 0
-        return h
+    # --- storage --------------------------------------------------------------------------
+    @property
+    def n_models(self) -> int:
+        return len(self.widths)
+
+    @staticmethod
+    def _lr_list(lr: float | Sequence[float], n: int) -> list[float]:
+        lrs = [float(lr)] * n if isinstance(lr, (int, float)) else [float(v) for v in lr]
+        if len(lrs) != n or not all(v >= 0 and math.isfinite(v) for v in lrs):
+            raise ConfigError(f"population: lr: expected one float >= 0 or {n} of them, got {lr!r}")
+        return lrs
+
+    def _allocate(self, lrs: list[float]) -> None:
+        """Flat buffers and the per-layer views: layer 0 ``W0`` (N, H0, n_in + 1) (bias last);
+        layer l >= 1 ``W`` (N, O_l, I_l) and ``b`` (N, O_l, 1)."""
+        n, depth = self.n_models, len(self.widths[0])
+        self.pad = [max(w[l] for w in self.widths) for l in range(depth)]
+        sizes = [self.n_in, *self.pad, self.n_out]
+        shapes: list[tuple[int, ...]] = [(n, sizes[1], sizes[0] + 1)]
+        for l in range(1, depth + 1):
+            shapes += [(n, sizes[l + 1], sizes[l]), (n, sizes[l + 1], 1)]
+        self._shapes = shapes
+        total = sum(math.prod(s) for s in shapes)
+        kw = dict(dtype=self.dtype, device=self.device)
+        self.flat = torch.zeros(total, **kw)
+        self.grad = torch.zeros(total, **kw)
+        self.m = torch.zeros(total, **kw)
+        self.v = torch.zeros(total, **kw)
+        self.params, self.grads = self._views(self.flat), self._views(self.grad)
+        self._ws: dict[int, tuple[list[torch.Tensor], list[torch.Tensor]]] = {}
+        # per-element lr and the 0/1 mask of real (not padded) entries
+        self.lr_flat = torch.empty(total, **kw)
+        mask = torch.zeros(total, **kw)
+        masks = self._views(mask)
+        lr_views = self._views(self.lr_flat)
+        for i, ws in enumerate(self.widths):
+            true = [self.n_in, *ws, self.n_out]
+            masks[0][i, :true[1], :true[0]] = 1
+            masks[0][i, :true[1], sizes[0]] = 1  # the bias column
+            for l in range(1, depth + 1):
+                masks[2 * l - 1][i, :true[l + 1], :true[l]] = 1
+                masks[2 * l][i, :true[l + 1]] = 1
+            for view in lr_views:
+                view[i] = lrs[i]
+        self.lrs = lrs
+        self.mask = None if bool(mask.all()) else mask  # no padding: nothing to mask
+
+    def _views(self, buf: torch.Tensor) -> list[torch.Tensor]:
+        out, off = [], 0
+        for s in self._shapes:
+            size = math.prod(s)
+            out.append(buf[off:off + size].view(s))
+            off += size
+        return out
+
+    def _set_layer(self, l: int, i: int, w: torch.Tensor, b: torch.Tensor) -> None:
+        """Model ``i``'s layer ``l``: w (out, in), b (out,) of its true sizes."""
+        o, k = w.shape
+        if l == 0:
+            self.params[0][i, :o, :k] = w.to(self.dtype)
+            self.params[0][i, :o, self.n_in] = b.to(self.dtype)
+        else:
+            self.params[2 * l - 1][i, :o, :k] = w.to(self.dtype)
+            self.params[2 * l][i, :o, 0] = b.to(self.dtype)
+
+    def layer(self, l: int, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Model ``i``'s layer ``l`` as (weight (out, in), bias (out,)) of its true sizes (copies)."""
+        true = [self.n_in, *self.widths[i], self.n_out]
+        o, k = true[l + 1], true[l]
+        if l == 0:
+            return self.params[0][i, :o, :k].clone(), self.params[0][i, :o, self.n_in].clone()
+        return self.params[2 * l - 1][i, :o, :k].clone(), self.params[2 * l][i, :o, 0].clone()
+
+    def weights_count(self, i: int) -> int:
+        """Trainable parameters (weights and biases) of model ``i``."""
+        true = [self.n_in, *self.widths[i], self.n_out]
+        return sum((true[l] + 1) * true[l + 1] for l in range(len(true) - 1))
 
     def extract(self, i: int) -> nn.Sequential:
         """Model ``i`` as an ``nn.Sequential`` of ``nn.Linear`` layers of its true widths (a copy)."""
         true = [self.n_in, *self.widths[i], self.n_out]
         layers: list[nn.Module] = []
-        dtype = self.weights[0].dtype
         for l in range(len(true) - 1):
-            lin = nn.Linear(true[l], true[l + 1], dtype=dtype, device=self.weights[0].device)
+            lin = nn.Linear(true[l], true[l + 1], dtype=self.dtype, device=self.device)
+            w, b = self.layer(l, i)
             with torch.no_grad():
-                lin.weight.copy_(self.weights[l][i, :true[l], :true[l + 1]].T)
-                lin.bias.copy_(self.biases[l][i, 0, :true[l + 1]])
+                lin.weight.copy_(w)
+                lin.bias.copy_(b)
             layers.append(lin)
             if l < len(true) - 2:
-                layers.append(ACTIVATIONS[self.activation][1]())
+                layers.append(ACTIVATIONS[self.activation][2]())
         return nn.Sequential(*layers)
 
+    def select(self, keep: Sequence[int]) -> None:
+        """Keep only models ``keep`` (in that order), with their weights and Adam moments; the
+        padding shrinks to the widest survivor."""
+        keep = [int(k) for k in keep]
+        if not keep or any(not 0 <= k < self.n_models for k in keep):
+            raise ConfigError(f"population: select: expected indices in [0, {self.n_models}), got {keep}")
+        old = [(self._views(buf), buf) for buf in (self.flat, self.m, self.v)]
+        self.widths = [self.widths[k] for k in keep]
+        self._allocate([self.lrs[k] for k in keep])
+        idx = torch.tensor(keep, device=self.device)
+        for (views, _), new_buf in zip(old, (self.flat, self.m, self.v)):
+            for src, dst in zip(views, self._views(new_buf)):
+                # trailing padding is trimmed; layer 0's bias column stays at index n_in
+                dst.copy_(src.index_select(0, idx)[:, : dst.shape[1], : dst.shape[2]])
+        self.params, self.grads = self._views(self.flat), self._views(self.grad)
 
-@dataclass(frozen=True)
-class PopulationResult:
-    """``train_loss[e][i]``: model ``i``'s mean minibatch MSE in epoch ``e + 1``; ``val_loss[i]``:
-    its MSE on the validation data after the last epoch (empty without validation data)."""
+    # --- compute --------------------------------------------------------------------------
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Outputs (N, B, n_out) for x (B, n_in) shared by all models or (N, B, n_in) per model."""
+        with torch.no_grad():
+            return self._forward(x, keep=False)[-1].transpose(1, 2)
 
-    train_loss: list[list[float]]
-    val_loss: list[float]
-    seconds: float
+    def _forward(self, x: torch.Tensor, keep: bool = True) -> list[torch.Tensor]:
+        act = ACTIVATIONS[self.activation][0]
+        n, depth = self.n_models, len(self.pad)
+        w0 = self.params[0]  # (N, H0, n_in + 1)
+        if x.dim() == 2:
+            z = torch.addmm(w0[:, :, -1].reshape(-1, 1), w0[:, :, :-1].reshape(n * self.pad[0], self.n_in), x.T)
+            h = act(z).view(n, self.pad[0], x.shape[0])             # (N, H0, B)
+        else:
+            h = act(torch.baddbmm(w0[:, :, -1:], w0[:, :, :-1], x.transpose(1, 2)))  # (N, H0, B)
+        acts = [h]
+        for l in range(1, depth + 1):
+            w, b = self.params[2 * l - 1], self.params[2 * l]
+            z = torch.baddbmm(b, w, h)                               # (N, O_l, B)
+            h = act(z) if l < depth else z                           # (N, O_l, B)
+            acts.append(h)
+        return acts
+
+    def _workspace(self, B: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Activation and gradient buffers for batches of ``B`` samples, allocated once: a fresh
+        megabyte-sized tensor per operation costs as much as the operation (page faults)."""
+        ws = self._ws.get(B)
+        if ws is None:
+            kw = dict(dtype=self.dtype, device=self.device)
+            n, sizes = self.n_models, [*self.pad, self.n_out]
+            acts = [torch.empty(n, o, B, **kw) for o in sizes]
+            das = [torch.empty(n, o, B, **kw) for o in self.pad]
+            ws = self._ws[B] = (acts, das)
+        return ws
+
+    def train_step(self, xa: torch.Tensor, yt: torch.Tensor, mt: torch.Tensor | None = None) -> torch.Tensor:
+        """One Adam step of every model on the batch ``xa`` (B, n_in + 1) (last column 1) ->
+        ``yt`` (n_out, B); ``mt`` (n_out, B) 0/1 drops target entries (zero error). Returns each
+        model's batch MSE before the step (N,)."""
+        n, depth = self.n_models, len(self.pad)
+        act, act_bw = ACTIVATIONS[self.activation][0], ACTIVATIONS[self.activation][3]
+        B = xa.shape[0]
+        acts, das = self._workspace(B)
+        rows = n * self.pad[0]
+        torch.mm(self.params[0].view(rows, self.n_in + 1), xa.T, out=acts[0].view(rows, B))
+        act(acts[0])                                                 # (N, H0, B)
+        for l in range(1, depth + 1):
+            torch.baddbmm(self.params[2 * l], self.params[2 * l - 1], acts[l - 1], out=acts[l])  # (N, O_l, B)
+            if l < depth:
+                act(acts[l])
+        err = acts[-1].sub_(yt)                                      # (N, n_out, B), in place
+        if mt is not None:
+            err.mul_(mt)
+        loss = err.pow(2).mean(dim=(1, 2))                           # (N,)
+        d = err.mul_(2.0 / (B * self.n_out))                         # dLoss/dOut
+        for l in range(depth, 0, -1):
+            a_prev = acts[l - 1]                                     # (N, I_l, B)
+            torch.bmm(d, a_prev.transpose(1, 2), out=self.grads[2 * l - 1])
+            torch.sum(d, dim=2, keepdim=True, out=self.grads[2 * l])
+            da = das[l - 1]
+            torch.bmm(self.params[2 * l - 1].transpose(1, 2), d, out=da)   # (N, I_l, B)
+            d = act_bw(da, a_prev, grad_input=da)                    # activation derivative, in place
+        torch.mm(d.view(rows, B), xa, out=self.grads[0].view(rows, self.n_in + 1))
+        if self.mask is not None:
+            self.grad.mul_(self.mask)
+        self._adam()
+        return loss
+
+    def _adam(self) -> None:
+        """torch.optim.Adam's update (no weight decay, no amsgrad) with a per-element lr."""
+        b1, b2 = self.betas
+        self.step_count += 1
+        bc1, bc2 = 1 - b1 ** self.step_count, 1 - b2 ** self.step_count
+        g = self.grad
+        self.m.lerp_(g, 1 - b1)
+        self.v.mul_(b2).addcmul_(g, g, value=1 - b2)
+        denom = self.v.sqrt().div_(math.sqrt(bc2)).add_(self.eps)
+        upd = torch.div(self.m, denom).mul_(self.lr_flat)
+        self.flat.sub_(upd, alpha=1.0 / bc1)
+
+    def fit_epoch(self, xa: torch.Tensor, y: torch.Tensor, order: torch.Tensor, batch_size: int,
+                  epoch: int = 0, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """One pass over the samples in ``order``: xa (S, n_in + 1) with the ones column, y (S, n_out).
+        Returns each model's mean minibatch MSE (weighted by batch size), (N,). The data are put in
+        epoch order once (one gather), so every batch is a contiguous slice; a non-finite loss is
+        detected at the end of the epoch (a NaN stays NaN) and raises naming the epoch and models."""
+        total = torch.zeros(self.n_models, dtype=self.dtype, device=self.device)
+        s = order.shape[0]
+        xs = xa.index_select(0, order)                     # (S, n_in + 1), epoch order
+        yt = y.index_select(0, order).T.contiguous()       # (n_out, S)
+        mt = None if mask is None else mask.index_select(0, order).T.contiguous()
+        for b0 in range(0, s, batch_size):
+            b1 = min(b0 + batch_size, s)
+            total.add_(self.train_step(xs[b0:b1], yt[:, b0:b1], None if mt is None else mt[:, b0:b1]), alpha=b1 - b0)
+        if not bool(torch.isfinite(total).all()):
+            bad = torch.nonzero(~torch.isfinite(total)).flatten().tolist()
+            raise TrainingError(f"population: epoch {epoch}: non-finite training loss for model(s) {bad[:10]}")
+        return total / s
 
 
-def _lr_tensor(lr: float | Sequence[float], n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    lrs = [float(lr)] * n if isinstance(lr, (int, float)) else [float(v) for v in lr]
-    if len(lrs) != n or not all(v >= 0 and math.isfinite(v) for v in lrs):
-        raise ConfigError(f"population: lr: expected one float >= 0 or {n} of them, got {lr!r}")
-    return torch.tensor(lrs, dtype=dtype, device=device)
-
-
-def fit_population(pop: PopulationMLP, x: torch.Tensor, y: torch.Tensor, *, epochs: int, lr: float | Sequence[float],
-                   batch_size: int = 256, seeds: Sequence[int] | None = None, betas: tuple[float, float] = (0.9, 0.999),
-                   eps: float = 1e-8, x_val: torch.Tensor | None = None, y_val: torch.Tensor | None = None,
-                   threads: int | None = None) -> PopulationResult:
-    """Train every model of ``pop`` in place on x (S, n_in) -> y (S, n_out) with Adam at its own lr.
-
-    ``seeds[i]`` (default ``0..N-1``) seeds model ``i``'s own generator of minibatch orders
-    (``torch.randperm(S)`` per epoch). A non-finite loss raises :class:`TrainingError` naming the
-    epoch, the batch and the models.
-    """
-    n = pop.n_models
-    seeds = list(range(n)) if seeds is None else [int(s) for s in seeds]
-    if len(seeds) != n:
-        raise ConfigError(f"population: seeds: expected {n}, got {len(seeds)}")
-    if epochs < 1 or batch_size < 1:
-        raise ConfigError(f"population: expected epochs >= 1 and batch_size >= 1, got {epochs}, {batch_size}")
-    p0 = pop.weights[0]
-    x, y = x.to(p0.device, p0.dtype), y.to(p0.device, p0.dtype)
-    if x.shape[0] != y.shape[0] or x.shape[1:] != (pop.n_in,) or y.shape[1:] != (pop.n_out,):
-        raise ConfigError(f"population: expected x (S, {pop.n_in}) and y (S, {pop.n_out}), got {tuple(x.shape)}, "
-                          f"{tuple(y.shape)}")
-    if not (torch.isfinite(x).all() and torch.isfinite(y).all()):
-        raise TrainingError("population: the training data has a non-finite value; checked before epoch 1")
-    lr_t = _lr_tensor(lr, n, p0.dtype, p0.device)
-    params = list(pop.parameters())
-    m = [torch.zeros_like(p) for p in params]
-    v = [torch.zeros_like(p) for p in params]
-    gens = [torch.Generator().manual_seed(s) for s in seeds]
-    b1, b2 = betas
-    s_count = x.shape[0]
-    n_batches = math.ceil(s_count / batch_size)
-    old_threads = torch.get_num_threads()
-    if threads is not None:
-        torch.set_num_threads(threads)
-    t0 = time.perf_counter()
-    history: list[list[float]] = []
-    step = 0
-    try:
-        for epoch in range(1, epochs + 1):
-            order = torch.stack([torch.randperm(s_count, generator=g) for g in gens]).to(p0.device)  # (N, S)
-            total = torch.zeros(n, dtype=p0.dtype, device=p0.device)
-            for b in range(n_batches):
-                idx = order[:, b * batch_size:(b + 1) * batch_size]  # (N, B)
-                err = pop(x[idx]) - y[idx]                            # (N, B, n_out)
-                per_model = (err ** 2).mean(dim=(1, 2))               # (N,)
-                if not torch.isfinite(per_model).all():
-                    bad = torch.nonzero(~torch.isfinite(per_model)).flatten().tolist()
-                    raise TrainingError(f"population: epoch {epoch}, batch {b + 1}/{n_batches}: non-finite loss "
-                                        f"for model(s) {bad[:10]}")
-                for p in params:
-                    p.grad = None
-                per_model.sum().backward()  # sum, not mean: each model gets its own gradient
-                step += 1
-                bc1, bc2 = 1 - b1 ** step, 1 - b2 ** step
-                with torch.no_grad():
-                    for p, mi, vi in zip(params, m, v):
-                        g = p.grad
-                        mi.lerp_(g, 1 - b1)
-                        vi.mul_(b2).addcmul_(g, g, value=1 - b2)
-                        denom = (vi.sqrt() / math.sqrt(bc2)).add_(eps)
-                        step_size = (lr_t / bc1).view(n, *([1] * (p.dim() - 1)))  # (N, 1, 1)
-                        p.sub_(step_size * mi / denom)
-                total += per_model.detach() * idx.shape[1]
-            history.append((total / s_count).tolist())
-        val: list[float] = []
-        if x_val is not None and y_val is not None:
-            with torch.no_grad():
-                xv, yv = x_val.to(p0.device, p0.dtype), y_val.to(p0.device, p0.dtype)
-                val = ((pop(xv) - yv) ** 2).mean(dim=(1, 2)).tolist()
-    finally:
-        if threads is not None:
-            torch.set_num_threads(old_threads)
-    return PopulationResult(history, val, time.perf_counter() - t0)
+def with_ones(x: torch.Tensor) -> torch.Tensor:
+    """``[x, 1]`` (S, n_in + 1): the input layout of :meth:`Population.fit_epoch`."""
+    return torch.cat([x, torch.ones(x.shape[0], 1, dtype=x.dtype, device=x.device)], dim=1).contiguous()
 
 
 def fit_single(net: nn.Module, x: torch.Tensor, y: torch.Tensor, *, epochs: int, lr: float, batch_size: int = 256,
-               seed: int = 0, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> list[float]:
-    """The one-at-a-time reference: ``net`` trained with :class:`torch.optim.Adam` on the
-    minibatch orders drawn from ``torch.Generator().manual_seed(seed)`` exactly as
-    :func:`fit_population` draws them. Returns the mean minibatch MSE per epoch."""
+               seed: int = 0, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+               mask: torch.Tensor | None = None) -> list[float]:
+    """The one-at-a-time reference: ``net`` trained with :class:`torch.optim.Adam` and the plain
+    PyTorch loop on the data order of :func:`batch_orders` (seed ``seed``), exactly as a population
+    with that seed sees it. Returns the mean minibatch MSE per epoch."""
     p0 = next(net.parameters())
     x, y = x.to(p0.device, p0.dtype), y.to(p0.device, p0.dtype)
     opt = torch.optim.Adam(net.parameters(), lr=lr, betas=betas, eps=eps)
-    gen = torch.Generator().manual_seed(seed)
+    gen = batch_orders(x.shape[0], epochs, seed)
     s_count = x.shape[0]
     history = []
     for epoch in range(1, epochs + 1):
@@ -231,7 +337,10 @@ def fit_single(net: nn.Module, x: torch.Tensor, y: torch.Tensor, *, epochs: int,
         total = 0.0
         for b in range(math.ceil(s_count / batch_size)):
             idx = order[b * batch_size:(b + 1) * batch_size]
-            loss = ((net(x[idx]) - y[idx]) ** 2).mean()
+            err = net(x[idx]) - y[idx]
+            if mask is not None:
+                err = err * mask[idx]
+            loss = (err ** 2).mean()
             if not torch.isfinite(loss):
                 raise TrainingError(f"fit_single: epoch {epoch}, batch {b + 1}: non-finite loss")
             opt.zero_grad(set_to_none=True)
@@ -240,6 +349,28 @@ def fit_single(net: nn.Module, x: torch.Tensor, y: torch.Tensor, *, epochs: int,
             total += float(loss.detach()) * idx.shape[0]
         history.append(total / s_count)
     return history
+
+
+def fit_population(pop: Population, x: torch.Tensor, y: torch.Tensor, *, epochs: int, batch_size: int = 256,
+                   seed: int = 0, mask: torch.Tensor | None = None) -> list[list[float]]:
+    """Train every model of ``pop`` for ``epochs`` on x (S, n_in) -> y (S, n_out) with the data
+    order of :func:`batch_orders` (seed ``seed``). Returns the per-epoch losses [epoch][model]."""
+    if epochs < 1 or batch_size < 1:
+        raise ConfigError(f"population: expected epochs >= 1 and batch_size >= 1, got {epochs}, {batch_size}")
+    x, y = x.to(pop.device, pop.dtype), y.to(pop.device, pop.dtype)
+    if x.shape[0] != y.shape[0] or x.shape[1:] != (pop.n_in,) or y.shape[1:] != (pop.n_out,):
+        raise ConfigError(f"population: expected x (S, {pop.n_in}) and y (S, {pop.n_out}), got {tuple(x.shape)}, "
+                          f"{tuple(y.shape)}")
+    if not (torch.isfinite(x).all() and torch.isfinite(y).all()):
+        raise TrainingError("population: the training data has a non-finite value; checked before epoch 1")
+    xa = with_ones(x)
+    gen = batch_orders(x.shape[0], epochs, seed)
+    hist = []
+    for epoch in range(1, epochs + 1):
+        order = torch.randperm(x.shape[0], generator=gen).to(pop.device)
+        m = None if mask is None else mask.to(pop.device, pop.dtype)
+        hist.append(pop.fit_epoch(xa, y, order, batch_size, epoch, m).tolist())
+    return hist
 
 
 @dataclass(frozen=True)
@@ -256,15 +387,16 @@ class PopulationBenchmark:
     widths: tuple[int, int, int]
     threads: int
     device: str
+    max_abs_diff: float  # largest weight difference population vs one at a time (same data order)
 
 
-def benchmark_population(n_models: int = 16, n_in: int = 7, hidden: int = 132, n_out: int = 5, *,
+def benchmark_population(n_models: int = 32, n_in: int = 8, hidden: int = 132, n_out: int = 5, *,
                          samples: int = 20_000, batch_size: int = 256, epochs: int = 2, n_single: int = 2,
                          threads: int = 1, activation: str = "sigmoid", device: str = "cpu",
                          seed: int = 0) -> PopulationBenchmark:
-    """Time :func:`fit_population` on ``n_models`` nets against :func:`fit_single` on
-    ``n_single`` of them (``nn.Sequential`` + ``torch.optim.Adam``) on random data. Not asserted
-    anywhere; for docs/training.md and the tuning issue."""
+    """Time a :class:`Population` of ``n_models`` nets against :func:`fit_single` on ``n_single``
+    of them (``nn.Sequential`` + ``torch.optim.Adam``) on random data, and compare their weights.
+    Not asserted anywhere; for ``benchmarks/tuning.py`` and docs/training.md."""
     dev = torch.device(device)
     n_single = min(n_single, n_models)
     gen = torch.Generator().manual_seed(seed)
@@ -273,21 +405,28 @@ def benchmark_population(n_models: int = 16, n_in: int = 7, hidden: int = 132, n
     old = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        pop = PopulationMLP(n_models, n_in, [hidden] * n_models, n_out, activation).to(dev)
-        fit_population(pop, x[:batch_size * 2], y[:batch_size * 2], epochs=1, lr=1e-3, batch_size=batch_size)  # warm-up
-        res = fit_population(pop, x, y, epochs=epochs, lr=1e-3, batch_size=batch_size)
+        hidden_l = [[hidden]] * n_models
+        warm = Population(n_in, hidden_l, n_out, activation, device=dev)
+        fit_population(warm, x[:batch_size * 2], y[:batch_size * 2], epochs=1, batch_size=batch_size)
+        pop = Population(n_in, hidden_l, n_out, activation, device=dev)
+        start = [pop.extract(i) for i in range(n_single)]
+        t0 = time.perf_counter()
+        fit_population(pop, x, y, epochs=epochs, batch_size=batch_size, seed=seed)
         if dev.type == "cuda":
             torch.cuda.synchronize()
-        batched = res.seconds / (epochs * n_models)
-        fit_single(pop.extract(0), x[:batch_size * 2], y[:batch_size * 2], epochs=1, lr=1e-3,
-                   batch_size=batch_size)  # warm-up
+        batched = (time.perf_counter() - t0) / (epochs * n_models)
+        fit_single(pop.extract(0), x[:batch_size * 2], y[:batch_size * 2], epochs=1, lr=1e-3, batch_size=batch_size)
         t0 = time.perf_counter()
-        for i in range(n_single):
-            fit_single(pop.extract(i), x, y, epochs=epochs, lr=1e-3, batch_size=batch_size, seed=i)
+        for net in start:
+            fit_single(net, x, y, epochs=epochs, lr=1e-3, batch_size=batch_size, seed=seed)
         if dev.type == "cuda":
             torch.cuda.synchronize()
         single = (time.perf_counter() - t0) / (epochs * n_single)
+        diff = 0.0
+        for i, net in enumerate(start):
+            for a, b in zip(net.parameters(), pop.extract(i).parameters()):
+                diff = max(diff, float((a - b).detach().abs().max()))
     finally:
         torch.set_num_threads(old)
     return PopulationBenchmark(batched, single, single / batched, n_models, n_single, samples, batch_size,
-                               (n_in, hidden, n_out), threads, str(dev))
+                               (n_in, hidden, n_out), threads, str(dev), diff)

@@ -95,6 +95,12 @@ def _columns(data: TrainData, names: tuple[str, ...], who: str) -> np.ndarray:
     return data.x[:, :, [data.states.index(n) for n in names]]
 
 
+def _mask_columns(data: TrainData, names: tuple[str, ...]) -> np.ndarray | None:
+    if data.mask is None:
+        return None
+    return data.mask[:, :, [data.states.index(n) for n in names]]
+
+
 def _moments(v: np.ndarray) -> tuple[list[float], list[float]]:
     flat = v.reshape(-1, v.shape[-1])
     std = flat.std(axis=0)
@@ -182,7 +188,12 @@ def _delay_data(model: DynamicalModel, data: TrainData) -> TrainData:
         raise TrainingError(f"training_view (narx): sequences of {L} steps are too short for {d} steps of history")
     blocks = [y[:, d - j: L - j] for j in range(ny_p)] + [u[:, d - j: L - j] for j in range(1, nu_p + 1)]
     x = np.concatenate(blocks, axis=2)  # (S, L - d, nx), newest first like NARXModel
-    return TrainData(x, u[:, d:], model.state_names, data.inputs, data.ts)
+    mask = None
+    ym = _mask_columns(data, model.output_names)
+    if ym is not None:  # the newest output block carries the outputs' mask; the rest weigh 0 anyway
+        mask = np.ones_like(x)
+        mask[:, :, : ym.shape[2]] = ym[:, d:]
+    return TrainData(x, u[:, d:], model.state_names, data.inputs, data.ts, mask)
 
 
 def training_view(model: DynamicalModel, data: TrainData) -> TrainingView:
@@ -190,7 +201,8 @@ def training_view(model: DynamicalModel, data: TrainData) -> TrainingView:
     fam = model.family
     if fam in ("nnss", "rnn_ff"):
         x = _columns(data, model.state_names, f"training_view ({fam})")
-        return TrainingView(model, TrainData(x, data.u, model.state_names, data.inputs, data.ts))
+        return TrainingView(model, TrainData(x, data.u, model.state_names, data.inputs, data.ts,
+                                             _mask_columns(data, model.state_names)))
     if fam == "narx":
         ny = len(model.output_names)
         w = tuple(1.0 if i < ny else 0.0 for i in range(model.nx))
@@ -202,5 +214,6 @@ def training_view(model: DynamicalModel, data: TrainData) -> TrainingView:
     else:
         raise ModelError(f"training_view: no rule for family {fam!r}")
     x = _columns(data, names, f"training_view ({fam})")
-    return TrainingView(ObservedModel(model, len(names)), TrainData(x, data.u, names, data.inputs, data.ts),
+    return TrainingView(ObservedModel(model, len(names)),
+                        TrainData(x, data.u, names, data.inputs, data.ts, _mask_columns(data, names)),
                         needs_multi_step=True)
