@@ -6,7 +6,7 @@ stages:
     cmd: python -m pipeline.stages.generate params.yaml datasets/generated/logs
     params:
       - profile
-      - generate.design
+      - generate.designs
       - generate.seed
       - generate.noise_std_deg
       - generate.counts_per_rev
@@ -130,8 +130,32 @@ stages:
       - datasets/rig/test.parquet
       - datasets/manifest.json
 
+  tune:
+    # reports/tuning_chunks/ (git-ignored, not an output) keeps the finished chunks of an interrupted
+    # search: rerunning the stage resumes there; a changed search starts afresh
+    cmd: python -m pipeline.stages.tune params.yaml datasets reports/tuning models/tuned.json reports/metrics/tuning.json reports/tuning_chunks
+    params:
+      - profile
+      - tune
+    deps:
+      - datasets/generated/train.parquet
+      - datasets/generated/val.parquet
+      - pipeline/stages/tune.py
+      - pipeline/stages/common.py
+      - pipeline/tuning
+      - pipeline/training/population.py
+      - pipeline/models
+      - pipeline/datasets
+      - pipeline/config.py
+    outs:
+      - reports/tuning
+      - models/tuned.json
+    metrics:
+      - reports/metrics/tuning.json:
+          cache: false
+
   train:
-    cmd: python -m pipeline.stages.train params.yaml datasets models/${train.family} reports/metrics/train.json reports/train
+    cmd: python -m pipeline.stages.train params.yaml datasets models/${train.family} reports/metrics/train.json reports/train --tuned models/tuned.json
     params:
       - profile
       - train
@@ -140,6 +164,7 @@ stages:
       - datasets/generated/val.parquet
       - datasets/rig/train.parquet
       - datasets/rig/val.parquet
+      - models/tuned.json
       - pipeline/stages/train.py
       - pipeline/stages/common.py
       - pipeline/models
@@ -153,5 +178,57 @@ stages:
       - reports/metrics/train.json:
           cache: false
 
+  validate:
+    cmd: python -m pipeline.stages.validate params.yaml datasets models/${train.family} reports/metrics/validation.json reports/validation
+    params:
+      - validate
+      - rig.truth
+    deps:
+      - datasets/rig/test.parquet
+      - datasets/generated/test.parquet
+      - models/${train.family}
+      - pipeline/stages/validate.py
+      - pipeline/stages/common.py
+      - pipeline/validation
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/datasets
+      - pipeline/config.py
+    outs:
+      - reports/validation
+    metrics:
+      - reports/metrics/validation.json:
+          cache: false
+
+  report:
+    cmd: python -m pipeline.stages.report . reports/index.html
+    params:
+      - profile
+    deps:
+      - reports/metrics/logs.json
+      - reports/metrics/ingest.json
+      - reports/metrics/reconstruct.json
+      - reports/metrics/tuning.json
+      - reports/metrics/train.json
+      - reports/metrics/validation.json
+      - reports/tuning
+      - reports/validation
+      - reports/train
+      - datasets/manifest.json
+      - datasets/states
+      - pipeline/reports
+      - pipeline/stages/report.py
+      - pipeline/stages/common.py
+    outs:
+      - reports/index.html
+
 plots:
-  - reports/train/plots/metrics: {x: step}   # the dvclive curves of the train stage (pretrain/, finetune/)
+  - reports/tuning/points.csv:   # the tuning search: score vs weights (and error) per network
+      x: weights
+      y: score
+      template: scatter
+  - reports/train/plots/metrics: {x: step}
+  - reports/validation/horizon.csv:   # n-step MSE vs horizon (validate stage)
+      x: horizon
+      y: [black_box_psi, gray_box_psi, black_box_phi, gray_box_phi]
+      template: linear   # the dvclive curves of the train stage (pretrain/, finetune/)

@@ -13,14 +13,14 @@ rig:
   truth: null              # truth-parameter YAML of the virtual rig (`rigtwin sim-rig --dump-truth`); null = default
 
 generate:                  # seed paper 000, A1: the gray-box model as data generator
-  design: interactions     # closed loop, random trapezoids on both axes
+  designs: [interactions, elevation, azimuth]   # seed 000's experiments 1-3 (elevation/azimuth: other axis locked)
   seed: 100
   noise_std_deg: [0.3, 0.6]   # white noise added to the measured psi, phi
   counts_per_rev: 4096
   sizes:
-    quick:    {logs: 2, duration_s: 120}
-    standard: {logs: 6, duration_s: 600}
-    paper:    {logs: 20, duration_s: 1200}
+    quick:    {logs: 1, duration_s: 120}    # logs per design
+    standard: {logs: 3, duration_s: 600}
+    paper:    {logs: 10, duration_s: 1200}
 
 record:                    # seed paper 000, A2/A3: the three experiments on the virtual rig
   experiments: [interactions, elevation, azimuth]
@@ -51,20 +51,53 @@ split:                     # by experiment and segment, never by shuffled sample
   guard_s: 1.0             # dropped at each block boundary: n-step windows never straddle splits
   explicit: {}             # e.g. {test: [elevation]} pins experiments or logs to a split
 
+tune:                      # seed paper 000, section 3.2: random search over nnss structures (docs/tuning.md)
+  seed: 0
+  space:                   # Table 1 of seed 000, exactly
+    layers:                # hidden layers -> [min, max] neurons per layer (widths descend)
+      1: [[36, 200]]
+      2: [[36, 128], [12, 48]]
+      3: [[36, 100], [22, 96], [10, 32]]
+    activations: [sigmoid, tanh]
+    epochs: {min: 250, max: 900, step: 50}
+    datasets:              # training set -> generated experiments
+      interactions: [interactions]          # experiment 1
+      separate: [elevation, azimuth]        # experiments 2 and 3
+  n_step: 10               # the n-step-ahead predictor (as the validation stage)
+  stride: 5                # predictor starts on the generated validation split
+  window: 50               # training pairs from sequences of 50 samples (never across runs)
+  batch_size: 256
+  lr: 0.001
+  chunk_size: 32           # networks trained together as one population
+  error_weight: 0.9        # score = 0.9 normalised error + 0.1 normalised complexity
+  complexity_weight: 0.1
+  halving: {enabled: true, min_epochs: 50, eta: 3}   # successive-halving rungs at 50, 150, 450 epochs
+  executor: inprocess      # inprocess | dask
+  scheduler: null          # dask: tcp://host:8786 (null: DASK_SCHEDULER_ADDRESS, else a local cluster)
+  workers: null            # dask local cluster: worker processes
+  threads: 1
+  device: cpu              # cpu | cuda | auto
+  sizes:                   # networks, and the fraction of each network's epochs that is trained
+    quick:    {networks: 16, epoch_scale: 0.01}
+    standard: {networks: 160, epoch_scale: 0.1}
+    paper:    {networks: 10000, epoch_scale: 1.0}
+
 train:                     # seed paper 000, C2/C3: pretrain on generated data, fine-tune on rig data
   family: nnss             # the MLP state-space model (pipeline/models/nnss.py)
   hidden: [132]            # the seed's best structure: 1 hidden layer, 132 sigmoid neurons
   activation: sigmoid
   increments: false
   loss: one_step           # one_step (series-parallel) | multi_step (truncated simulation)
+  loss_finetune: multi_step  # the fine-tuning on rig data: 10-step truncated simulation (horizon)
   horizon: 10
   lr_pretrain: 0.001
   lr_finetune: 0.0003
   batch_size: 256
-  patience: 5              # seed 000: early stopping after 5 epochs without improvement
+  patience: 10             # seed 000 stops after 5 epochs without improvement; 10 measured better here (docs/training.md)
   window: 50
   seed: 0
   device: auto             # cuda when present
+  init: params             # params: the seed's structure above; tuned: start from models/tuned.json (docs/training.md)
   threads: 1
   prior_std: null          # seed 002 eq. 9: prior on rnn_ff's physics gains (null: off)
   structure:               # the other families (train.family), constructor arguments
@@ -76,3 +109,10 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
     quick:    {epochs_pretrain: 20, epochs_finetune: 20}
     standard: {epochs_pretrain: 200, epochs_finetune: 200}
     paper:    {epochs_pretrain: 800, epochs_finetune: 800}
+
+validate:                  # seed paper 000, section 3.4: n-step-ahead prediction vs the gray-box model
+  n_step: 10               # Table 2: 10-step-ahead MSE
+  stride: 1                # a predictor start at every sample of the split
+  source: rig              # the "real system": the rig (here the virtual rig) ...
+  split: test              # ... its test split
+  truth: true              # also the virtual rig's truth (rig.truth) as a reference

@@ -52,9 +52,11 @@ def dvc_repo(tmp_path) -> Path:
     params["train"]["lr_pretrain"] = 0.01
     params["train"]["hidden"] = [16]
     params["train"]["window"] = 10
+    params["train"]["horizon"] = 5  # the multi-step fine-tuning needs horizon < window
     params["train"]["init"] = "params"  # the 16-unit net below; the tuned start is tested in test_tuning.py
     params["tune"]["sizes"]["quick"] = {"networks": 8, "epoch_scale": 0.005}
     params["tune"]["stride"] = 10
+    params["tune"]["window"] = 10
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
     (root / "datasets" / "raw").mkdir(parents=True)

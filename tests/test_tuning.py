@@ -264,7 +264,7 @@ def test_train_starts_from_the_tuned_network(reference, splits, tmp_path) -> Non
     tuned = json.loads((root / "tuned.json").read_text())
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     params["profile"] = "quick"
-    params["train"] |= {"window": 20, "batch_size": 32}
+    params["train"] |= {"window": 20, "batch_size": 32, "init": "tuned"}
     params["train"]["sizes"]["quick"] = {"epochs_pretrain": 2, "epochs_finetune": 1}
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
     rc = train_stage.main([str(tmp_path / "params.yaml"), str(splits), str(tmp_path / "m"), str(tmp_path / "t.json"),

@@ -79,7 +79,7 @@ class TrainParams:
     window: int = 50  # samples per training sequence (windows never cross runs or splits)
     seed: int = 0
     device: str = "auto"
-    init: str = "tuned"  # tuned: start from models/tuned.json (nnss); params: build from hidden/activation
+    init: str = "params"  # params: build from hidden/activation; tuned: start from models/tuned.json (nnss)
     threads: int = 1  # tiny networks: more threads are slower (notes/ANCHORS.md)
     prior_std: float | None = None  # seed 002 eq. 9 prior on rnn_ff's physics gains (None: off)
     structure: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DEFAULT_STRUCTURES))

@@ -81,6 +81,7 @@ class TuneParams:
     seed: int = 0
     n_step: int = 10            # the predictor's horizon (seed 000: 10-step-ahead)
     stride: int = 5             # predictor starts every `stride` samples of the validation split
+    window: int = 50            # training pairs come from sequences of this many samples (within runs)
     batch_size: int = 256
     lr: float = 1e-3            # Adam (seed 000)
     chunk_size: int = 32        # networks per population
@@ -97,7 +98,8 @@ class TuneParams:
 
     def __post_init__(self) -> None:
         SearchSpace.from_mapping(self.space, "tune.space")  # raises naming the key
-        for name, low in (("n_step", 1), ("stride", 1), ("batch_size", 1), ("chunk_size", 1), ("threads", 1)):
+        for name, low in (("n_step", 1), ("stride", 1), ("window", 2), ("batch_size", 1), ("chunk_size", 1),
+                          ("threads", 1)):
             v = getattr(self, name)
             if v < low:
                 raise ConfigError(f"tune.{name}: expected an int >= {low}, got {v}")
@@ -153,7 +155,7 @@ def _template(ts: float, hidden: Sequence[int], activation: str, normalisation: 
 
 
 def build_tuning_data(train: Any, val: Any, datasets: Mapping[str, Sequence[str]], n_step: int, stride: int,
-                      who: str = "tune") -> TuningData:
+                      who: str = "tune", window: int = 50) -> TuningData:
     """Payload from the generated ``train`` and ``val`` splits (:class:`~pipeline.datasets.Dataset`
     with columns ``experiment``, ``x_<state>``, ``u_m``, ``u_t``, ``psi``, ``phi``)."""
     from pipeline.training.data import TrainData
@@ -167,7 +169,7 @@ def build_tuning_data(train: Any, val: Any, datasets: Mapping[str, Sequence[str]
             have = sorted(set(train.frame["experiment"].unique().to_list()))
             raise ConfigError(f"{who}: tune.space.datasets.{name}: the generated train split has no rows of "
                               f"experiments {list(exps)}; it has {have}")
-        td = TrainData.from_dataset(tr, cols, INPUTS, length=50, locks=LOCKS)
+        td = TrainData.from_dataset(tr, cols, INPUTS, length=window, locks=LOCKS)
         x, u, x_next = (t.float() for t in td.pairs())
         pm = td.pair_mask()
         model = _template(ts, [8], "sigmoid")
