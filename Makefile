@@ -31,8 +31,10 @@ repro: $(STAMP)
 test: $(STAMP)
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/python -m pytest -q
 
+BENCHES ?= ingest ekf tuning
+
 bench: $(STAMP)
-	$(BIN)/python benchmarks/ingest.py $(if $(QUICK),--quick,)
+	set -e; for b in $(BENCHES); do $(BIN)/python benchmarks/$$b.py $(if $(QUICK),--quick,); done
 
 clean-venv:
 	rm -rf $(VENV)
