@@ -77,10 +77,10 @@ tune:                      # seed paper 000, section 3.2: random search over nns
   workers: null            # dask local cluster: worker processes
   threads: 1
   device: cpu              # cpu | cuda | auto
-  sizes:                   # networks, and the fraction of each network's epochs that is trained
-    quick:    {networks: 16, epoch_scale: 0.01}
-    standard: {networks: 160, epoch_scale: 0.1}
-    paper:    {networks: 10000, epoch_scale: 1.0}
+  sizes:                   # networks, the fraction of each network's epochs, one-step pairs per training set
+    quick:    {networks: 16, epoch_scale: 0.01, max_pairs: 5000}
+    standard: {networks: 160, epoch_scale: 0.1, max_pairs: 20000}
+    paper:    {networks: 10000, epoch_scale: 1.0, max_pairs: 20000}
 
 train:                     # seed paper 000, C2/C3: pretrain on generated data, fine-tune on rig data
   family: nnss             # the MLP state-space model (pipeline/models/nnss.py)

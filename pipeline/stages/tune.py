@@ -102,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise RigtwinError(f"tune: {path}: no such split (run the split stage first)")
         t0 = time.perf_counter()
         data = build_tuning_data(Dataset.read_parquet(paths["train"]), Dataset.read_parquet(paths["val"]),
-                                 space.datasets, p.n_step, p.stride, window=p.window)
+                                 space.datasets, p.n_step, p.stride, window=p.window, max_pairs=sizes.max_pairs,
+                                 seed=p.seed)
         device = resolve_device(p.device)
         payload = {"data": data, "scale": sizes.epoch_scale, "lr": p.lr, "batch_size": p.batch_size,
                    "halving": {"enabled": p.halving.enabled, "min_epochs": p.halving.min_epochs, "eta": p.halving.eta},
@@ -111,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         chunks = plan_chunks(configs, p.chunk_size, p.seed)
         data_hash = hashlib.sha256(b"".join(path.read_bytes() for path in paths.values())).hexdigest()
         definition = {"space": p.space, "seed": p.seed, "networks": sizes.networks, "epoch_scale": sizes.epoch_scale,
+                      "max_pairs": sizes.max_pairs,
                       "n_step": p.n_step, "stride": p.stride, "window": p.window, "batch_size": p.batch_size, "lr": p.lr,
                       "chunk_size": p.chunk_size, "halving": payload["halving"], "data": data_hash,
                       "weights": [p.error_weight, p.complexity_weight], "device": str(device)}

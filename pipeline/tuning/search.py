@@ -64,6 +64,7 @@ RESULT_COLUMNS = ("config_id", "chunk", "layers", "hidden", "width", "activation
 class TuneSizes:
     networks: int
     epoch_scale: float
+    max_pairs: int | None = None  # one-step pairs per training set (a seeded subset; None: all)
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,8 @@ class TuneParams:
     threads: int = 1             # torch threads per worker
     device: str = "cpu"          # cpu | cuda | auto
     sizes: dict[str, TuneSizes] = field(default_factory=lambda: {
-        "quick": TuneSizes(16, 0.01), "standard": TuneSizes(160, 0.1), "paper": TuneSizes(10_000, 1.0)})
+        "quick": TuneSizes(16, 0.01, 5000), "standard": TuneSizes(160, 0.1, 20_000),
+        "paper": TuneSizes(10_000, 1.0, 20_000)})
 
     def __post_init__(self) -> None:
         SearchSpace.from_mapping(self.space, "tune.space")  # raises naming the key
@@ -155,7 +157,8 @@ def _template(ts: float, hidden: Sequence[int], activation: str, normalisation: 
 
 
 def build_tuning_data(train: Any, val: Any, datasets: Mapping[str, Sequence[str]], n_step: int, stride: int,
-                      who: str = "tune", window: int = 50) -> TuningData:
+                      who: str = "tune", window: int = 50, max_pairs: int | None = None,
+                      seed: int = 0) -> TuningData:
     """Payload from the generated ``train`` and ``val`` splits (:class:`~pipeline.datasets.Dataset`
     with columns ``experiment``, ``x_<state>``, ``u_m``, ``u_t``, ``psi``, ``phi``)."""
     from pipeline.training.data import TrainData
@@ -178,8 +181,12 @@ def build_tuning_data(train: Any, val: Any, datasets: Mapping[str, Sequence[str]
             feats = model.norm_inputs(model.features(x, u))
             target = model.norm_outputs(x_next[:, model._net_idx])
         mask = None if pm is None else pm[:, model._net_idx].numpy().astype(np.float32)
-        out[name] = DatasetArrays(x=feats.numpy().astype(np.float32), y=target.numpy().astype(np.float32),
-                                  normalisation=dict(model.config()["normalisation"]), mask=mask)
+        keep = np.arange(feats.shape[0])
+        if max_pairs is not None and feats.shape[0] > max_pairs:  # a seeded subset, in time order
+            keep = np.sort(np.random.default_rng([seed, 1]).choice(feats.shape[0], max_pairs, replace=False))
+        out[name] = DatasetArrays(x=feats.numpy()[keep].astype(np.float32), y=target.numpy()[keep].astype(np.float32),
+                                  normalisation=dict(model.config()["normalisation"]),
+                                  mask=None if mask is None else mask[keep])
     from pipeline.validation.nstep import NStepWindows
 
     w = NStepWindows.from_dataset(val, n_step, stride, 1, where=f"{who}: the generated validation split")
