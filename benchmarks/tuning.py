@@ -42,15 +42,10 @@ from pipeline.tuning.space import SearchSpace
 SPACE = {"layers": {1: [[36, 200]], 2: [[36, 128], [12, 48]], 3: [[36, 100], [22, 96], [10, 32]]},
          "activations": ["sigmoid", "tanh"], "epochs": {"min": 250, "max": 900, "step": 50},
          "datasets": {"interactions": ["interactions"], "separate": ["elevation", "azimuth"]}}
-STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
 
 
 def _frame(experiment: str, n: int, seed: int, **locks) -> pl.DataFrame:
-    run = nominal_run(n, seed, **locks)
-    cols = {"experiment": [experiment] * n, "run": [f"{experiment}{seed}"] * n, "k": np.arange(n),
-            "t": np.arange(n) * run.ts, "psi": run.y[:, 0], "phi": run.y[:, 1], "u_m": run.u[:, 0], "u_t": run.u[:, 1]}
-    cols |= {f"x_{s}": run.x_true[:, i] for i, s in enumerate(STATES)}
-    return pl.DataFrame(cols)
+    return nominal_run(n, seed, **locks).frame(f"{experiment}{seed}", experiment)
 
 
 def make_data(samples: int, seed: int = 0) -> tuple[Dataset, Dataset]:

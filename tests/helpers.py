@@ -61,11 +61,7 @@ def write_splits(root: Path, n: int = 400, runs: int = 2, seed: int = 0,
             frames = []
             for r in range(runs):
                 run = nominal_run(n, seed=seed + 100 * s_i + 10 * p_i + r)
-                cols = {"experiment": [experiments[r % len(experiments)]] * n, "run": [f"{part}{r}"] * n,
-                        "k": np.arange(n), "t": np.arange(n) * run.ts,
-                        "psi": run.y[:, 0], "phi": run.y[:, 1], "u_m": run.u[:, 0], "u_t": run.u[:, 1]}
-                cols |= {f"x_{s}": run.x_true[:, i] for i, s in enumerate(STATES)}
-                frames.append(pl.DataFrame(cols))
+                frames.append(run.frame(f"{part}{r}", experiments[r % len(experiments)]))
             ds = Dataset.from_frame(pl.concat(frames), run.ts, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
             (root / source).mkdir(parents=True, exist_ok=True)
             ds.to_parquet(root / source / f"{part}.parquet")

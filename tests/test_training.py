@@ -336,7 +336,7 @@ def test_population_select_continues_exactly() -> None:
     b = Population(3, hidden, 2, "sigmoid", seeds=[1, 2, 3], lr=0.01, dtype=torch.float64)
     from pipeline.training.population import batch_orders, with_ones
     xa = with_ones(x)
-    ga, gb = batch_orders(96, 4, 5), batch_orders(96, 4, 5)
+    ga, gb = batch_orders(5), batch_orders(5)
     for e in range(4):
         a.fit_epoch(xa, y, torch.randperm(96, generator=ga), 32, e + 1)
     for e in range(4):

@@ -24,9 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _dataset(noise: bool = True, n: int = 300, seed: int = 0) -> Dataset:
     run = nominal_run(n, seed) if noise else nominal_run(n, seed, noise_std_deg=(0.0, 0.0), counts_per_rev=None)
-    cols = {"run": ["a"] * n, "k": np.arange(n), "t": np.arange(n) * run.ts, "psi": run.y[:, 0], "phi": run.y[:, 1],
-            "u_m": run.u[:, 0], "u_t": run.u[:, 1]} | {f"x_{s}": run.x_true[:, i] for i, s in enumerate(STATES)}
-    return Dataset.from_frame(pl.DataFrame(cols), run.ts, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
+    return Dataset.from_frame(run.frame("a"), run.ts, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
 
 
 def test_windows_by_hand() -> None:

@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.errors import ConfigError, RigtwinError
-from pipeline.plants.ce150 import NOMINAL_STATES, CE150Nominal
+from pipeline.plants.ce150 import STATE_NAMES, CE150Nominal
 
 __all__ = [
     "STATE_NAMES",
@@ -84,8 +84,8 @@ __all__ = [
     "rmse",
 ]
 
-#: Names of the nominal state, in order (the columns of every ``x_*`` array).
-STATE_NAMES: tuple[str, ...] = tuple(s.name for s in NOMINAL_STATES)
+#: Names of the nominal state, in order (the columns of every ``x_*`` array): ``STATE_NAMES`` of
+#: :mod:`pipeline.plants.ce150`, imported above.
 #: Indices of the measured states (psi, phi) in the state vector.
 MEASURED: tuple[int, int] = (1, 5)
 #: Indices of the unmeasured states (omega_m, dpsi, omega_t, dphi).

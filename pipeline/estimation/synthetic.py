@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from pipeline.estimation.ekf import EstimationError
 from pipeline.experiments.controller import DataCollectionController
 from pipeline.experiments.excitation import random_trapezoids
 from pipeline.plants.ce150 import TS, CE150Nominal, CE150Truth, CE150TruthParams, TruthRig
+
+if TYPE_CHECKING:
+    import polars as pl
 
 __all__ = ["SyntheticRun", "nominal_run", "truth_run", "PSI_RANGE", "PHI_RANGE"]
 
@@ -44,6 +48,18 @@ class SyntheticRun:
     ts: float
     source: str
     seed: int
+
+    def frame(self, run: str, experiment: str = "interactions") -> pl.DataFrame:
+        """The run as a table with the columns of the split stage's output: ``experiment, run,
+        k, t, psi, phi, u_m, u_t`` and the true state as the "reconstructed" ``x_<state>``."""
+        import polars as pl
+
+        from pipeline.plants.ce150 import STATE_NAMES
+
+        n = len(self.y)
+        cols = {"experiment": [experiment] * n, "run": [run] * n, "k": np.arange(n), "t": np.arange(n) * self.ts,
+                "psi": self.y[:, 0], "phi": self.y[:, 1], "u_m": self.u[:, 0], "u_t": self.u[:, 1]}
+        return pl.DataFrame(cols | {f"x_{s}": self.x_true[:, i] for i, s in enumerate(STATE_NAMES)})
 
 
 def _references(n: int, ts: float, seed: int) -> np.ndarray:

@@ -87,6 +87,11 @@ NOMINAL_STATES: tuple[Signal, ...] = (
     Signal("dphi", "rad/s"),
     Signal("phi", "rad", -PHI_STOP, PHI_STOP),
 )
+#: Names of the nominal state, the inputs and the outputs, in order: the ``x_<state>``, input and
+#: output columns of the datasets.
+STATE_NAMES: tuple[str, ...] = tuple(s.name for s in NOMINAL_STATES)
+INPUT_NAMES: tuple[str, ...] = tuple(s.name for s in INPUTS)
+OUTPUT_NAMES: tuple[str, ...] = tuple(s.name for s in OUTPUTS)
 TRUTH_STATES: tuple[Signal, ...] = (
     Signal("omega_1", "MU"),
     Signal("domega_1", "MU/s"),

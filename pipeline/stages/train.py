@@ -37,12 +37,9 @@ from pipeline.config import load_profile, load_section, sizes_for
 from pipeline.errors import ConfigError, RigtwinError
 from pipeline.stages.common import run_stage, write_json_atomic
 
-STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
-INPUTS = ("u_m", "u_t")
-OUTPUTS = ("psi", "phi")
-#: A mechanically locked axis (the single-axis experiments) is held by the lock, not by the
-#: dynamics: its angle and velocity do not count in the training loss there.
-LOCKS = {"psi_locked": ("x_psi", "x_dpsi"), "phi_locked": ("x_phi", "x_dphi")}
+from pipeline.plants.ce150 import INPUT_NAMES as INPUTS
+from pipeline.plants.ce150 import OUTPUT_NAMES as OUTPUTS
+from pipeline.plants.ce150 import STATE_NAMES as STATES
 
 #: Structures of the families other than ``nnss`` (whose structure is ``hidden``/``activation``/
 #: ``increments``): the constructor's keyword arguments. Seed 001's N1/N2 and 3-10-2 MNN, seed
@@ -105,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from pipeline.models import FAMILIES, save_model
         from pipeline.models.io import model_from_json
-        from pipeline.training.data import TrainData
+        from pipeline.training.data import LOCKED_AXES, TrainData
         from pipeline.training.engine import TrainConfig, pretrain_then_finetune
         from pipeline.training.views import build_for_data, training_view, unwrap
 
@@ -137,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                 ds = ds.filter(pl.col("experiment").is_in(only))
                 if len(ds) == 0:
                     raise RigtwinError(f"train: {path}: no rows of the tuned training set's experiments {only}")
-            td = TrainData.from_dataset(ds, cols, INPUTS, length=p.window, locks=LOCKS)
+            td = TrainData.from_dataset(ds, cols, INPUTS, length=p.window, locks=LOCKED_AXES)
             return dataclasses.replace(td, states=STATES)  # x_psi -> psi: the models' state names
 
         gen_train, gen_val = data("generated", "train"), data("generated", "val")
@@ -147,17 +144,14 @@ def main(argv: list[str] | None = None) -> int:
         else:
             model = build_for_data(p.family, family_structure(p, args.params), gen_train, OUTPUTS, seed=p.seed)
         views = [training_view(model, d) for d in (gen_train, gen_val, rig_train, rig_val)]
-        net, loss = views[0].model, p.loss
-        if views[0].needs_multi_step and loss != "multi_step":
-            raise ConfigError(f"{args.params}: train.loss: family {p.family!r} has unmeasured memory states and "
-                              f"trains only with 'multi_step' (truncated simulation), got {loss!r}")
+        net, loss, fine_loss = views[0].model, p.loss, p.loss_finetune or p.loss
+        for key, value in (("loss", loss), ("loss_finetune", fine_loss)):
+            if views[0].needs_multi_step and value != "multi_step":
+                raise ConfigError(f"{args.params}: train.{key}: family {p.family!r} has unmeasured memory states and "
+                                  f"trains only with 'multi_step' (truncated simulation), got {value!r}")
         common = dict(batch_size=p.batch_size, loss=loss, horizon=p.horizon, patience=p.patience, seed=p.seed,
                       device=p.device, threads=p.threads, weights=views[0].weights, prior_std=p.prior_std)
         cfg_pre = TrainConfig(epochs=sizes.epochs_pretrain, lr=p.lr_pretrain, **common)
-        fine_loss = p.loss_finetune or loss
-        if views[0].needs_multi_step and fine_loss != "multi_step":
-            raise ConfigError(f"{args.params}: train.loss_finetune: family {p.family!r} trains only with 'multi_step', "
-                              f"got {fine_loss!r}")
         cfg_fine = TrainConfig(epochs=sizes.epochs_finetune, lr=p.lr_finetune, **(common | {"loss": fine_loss}))
         t0 = time.perf_counter()
         with Live(str(args.live_dir), dvcyaml=None, save_dvc_exp=False) as live:

@@ -21,7 +21,12 @@ import torch
 
 from pipeline.training.errors import TrainingError
 
-__all__ = ["TrainData"]
+__all__ = ["TrainData", "LOCKED_AXES"]
+
+#: The ``locks`` of :meth:`TrainData.from_dataset` for the CE 150 datasets: a mechanically locked
+#: axis (the single-axis experiments) is held by the lock, not by the dynamics, so its angle and
+#: velocity do not count in a training loss there.
+LOCKED_AXES: dict[str, tuple[str, ...]] = {"psi_locked": ("x_psi", "x_dpsi"), "phi_locked": ("x_phi", "x_dphi")}
 
 
 @dataclass(frozen=True, eq=False)

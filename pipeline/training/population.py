@@ -64,10 +64,9 @@ def _widths(hidden: Sequence[Sequence[int]]) -> list[tuple[int, ...]]:
     return out
 
 
-def batch_orders(n_samples: int, epochs: int, seed: int) -> torch.Generator:
+def batch_orders(seed: int) -> torch.Generator:
     """The generator of a population's data order: epoch ``e`` uses the ``e``-th
     ``torch.randperm(n_samples, generator=g)`` of ``g = torch.Generator().manual_seed(seed)``."""
-    del n_samples, epochs
     return torch.Generator().manual_seed(int(seed))
 
 
@@ -179,11 +178,6 @@ class Population:
             return self.params[0][i, :o, :k].clone(), self.params[0][i, :o, self.n_in].clone()
         return self.params[2 * l - 1][i, :o, :k].clone(), self.params[2 * l][i, :o, 0].clone()
 
-    def weights_count(self, i: int) -> int:
-        """Trainable parameters (weights and biases) of model ``i``."""
-        true = [self.n_in, *self.widths[i], self.n_out]
-        return sum((true[l] + 1) * true[l + 1] for l in range(len(true) - 1))
-
     def extract(self, i: int) -> nn.Sequential:
         """Model ``i`` as an ``nn.Sequential`` of ``nn.Linear`` layers of its true widths (a copy)."""
         true = [self.n_in, *self.widths[i], self.n_out]
@@ -205,38 +199,29 @@ class Population:
         keep = [int(k) for k in keep]
         if not keep or any(not 0 <= k < self.n_models for k in keep):
             raise ConfigError(f"population: select: expected indices in [0, {self.n_models}), got {keep}")
-        old = [(self._views(buf), buf) for buf in (self.flat, self.m, self.v)]
+        old = [self._views(buf) for buf in (self.flat, self.m, self.v)]
         self.widths = [self.widths[k] for k in keep]
-        self._allocate([self.lrs[k] for k in keep])
+        self._allocate([self.lrs[k] for k in keep])  # new buffers and views
         idx = torch.tensor(keep, device=self.device)
-        for (views, _), new_buf in zip(old, (self.flat, self.m, self.v)):
+        for views, new_buf in zip(old, (self.flat, self.m, self.v)):
             for src, dst in zip(views, self._views(new_buf)):
                 # trailing padding is trimmed; layer 0's bias column stays at index n_in
                 dst.copy_(src.index_select(0, idx)[:, : dst.shape[1], : dst.shape[2]])
-        self.params, self.grads = self._views(self.flat), self._views(self.grad)
 
     # --- compute --------------------------------------------------------------------------
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Outputs (N, B, n_out) for x (B, n_in) shared by all models or (N, B, n_in) per model."""
-        with torch.no_grad():
-            return self._forward(x, keep=False)[-1].transpose(1, 2)
-
-    def _forward(self, x: torch.Tensor, keep: bool = True) -> list[torch.Tensor]:
         act = ACTIVATIONS[self.activation][0]
-        n, depth = self.n_models, len(self.pad)
-        w0 = self.params[0]  # (N, H0, n_in + 1)
+        depth = len(self.pad)
         if x.dim() == 2:
-            z = torch.addmm(w0[:, :, -1].reshape(-1, 1), w0[:, :, :-1].reshape(n * self.pad[0], self.n_in), x.T)
-            h = act(z).view(n, self.pad[0], x.shape[0])             # (N, H0, B)
-        else:
+            x = x.expand(self.n_models, *x.shape)
+        w0 = self.params[0]  # (N, H0, n_in + 1), the bias last
+        with torch.no_grad():
             h = act(torch.baddbmm(w0[:, :, -1:], w0[:, :, :-1], x.transpose(1, 2)))  # (N, H0, B)
-        acts = [h]
-        for l in range(1, depth + 1):
-            w, b = self.params[2 * l - 1], self.params[2 * l]
-            z = torch.baddbmm(b, w, h)                               # (N, O_l, B)
-            h = act(z) if l < depth else z                           # (N, O_l, B)
-            acts.append(h)
-        return acts
+            for l in range(1, depth + 1):
+                z = torch.baddbmm(self.params[2 * l], self.params[2 * l - 1], h)  # (N, O_l, B)
+                h = act(z) if l < depth else z
+        return h.transpose(1, 2)
 
     def _workspace(self, B: int) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         """Activation and gradient buffers for batches of ``B`` samples, allocated once: a fresh
@@ -329,7 +314,7 @@ def fit_single(net: nn.Module, x: torch.Tensor, y: torch.Tensor, *, epochs: int,
     p0 = next(net.parameters())
     x, y = x.to(p0.device, p0.dtype), y.to(p0.device, p0.dtype)
     opt = torch.optim.Adam(net.parameters(), lr=lr, betas=betas, eps=eps)
-    gen = batch_orders(x.shape[0], epochs, seed)
+    gen = batch_orders(seed)
     s_count = x.shape[0]
     history = []
     for epoch in range(1, epochs + 1):
@@ -364,7 +349,7 @@ def fit_population(pop: Population, x: torch.Tensor, y: torch.Tensor, *, epochs:
     if not (torch.isfinite(x).all() and torch.isfinite(y).all()):
         raise TrainingError("population: the training data has a non-finite value; checked before epoch 1")
     xa = with_ones(x)
-    gen = batch_orders(x.shape[0], epochs, seed)
+    gen = batch_orders(seed)
     hist = []
     for epoch in range(1, epochs + 1):
         order = torch.randperm(x.shape[0], generator=gen).to(pop.device)

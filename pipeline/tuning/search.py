@@ -41,6 +41,8 @@ import polars as pl
 import torch
 
 from pipeline.errors import ConfigError
+from pipeline.plants.ce150 import INPUT_NAMES as INPUTS
+from pipeline.plants.ce150 import STATE_NAMES as STATES
 from pipeline.tuning.executors import Chunk, chunk_seed
 from pipeline.tuning.space import SearchSpace, n_weights
 
@@ -49,11 +51,6 @@ __all__ = ["TuneParams", "TuneSizes", "HalvingParams", "TuningData", "DatasetArr
            "train_chunk", "score_table",
            "choose", "retrain", "nstep_errors", "RESULT_COLUMNS"]
 
-STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
-INPUTS = ("u_m", "u_t")
-OUTPUTS = ("psi", "phi")
-#: as in the train stage: a locked axis's angle and velocity are held by the lock, not learned
-LOCKS = {"psi_locked": ("x_psi", "x_dpsi"), "phi_locked": ("x_phi", "x_dphi")}
 
 #: Columns of one chunk's table (and of reports/tuning/results.parquet, before scoring).
 RESULT_COLUMNS = ("config_id", "chunk", "layers", "hidden", "width", "activation", "epochs", "dataset", "seed",
@@ -161,7 +158,7 @@ def build_tuning_data(train: Any, val: Any, datasets: Mapping[str, Sequence[str]
                       seed: int = 0) -> TuningData:
     """Payload from the generated ``train`` and ``val`` splits (:class:`~pipeline.datasets.Dataset`
     with columns ``experiment``, ``x_<state>``, ``u_m``, ``u_t``, ``psi``, ``phi``)."""
-    from pipeline.training.data import TrainData
+    from pipeline.training.data import LOCKED_AXES, TrainData
 
     out = {}
     ts = float(train.ts)
@@ -172,7 +169,7 @@ def build_tuning_data(train: Any, val: Any, datasets: Mapping[str, Sequence[str]
             have = sorted(set(train.frame["experiment"].unique().to_list()))
             raise ConfigError(f"{who}: tune.space.datasets.{name}: the generated train split has no rows of "
                               f"experiments {list(exps)}; it has {have}")
-        td = TrainData.from_dataset(tr, cols, INPUTS, length=window, locks=LOCKS)
+        td = TrainData.from_dataset(tr, cols, INPUTS, length=window, locks=LOCKED_AXES)
         x, u, x_next = (t.float() for t in td.pairs())
         pm = td.pair_mask()
         model = _template(ts, [8], "sigmoid")
@@ -260,15 +257,14 @@ def nstep_errors(pop: Any, template: Any, data: TuningData, n_step: int, rows: i
     """Squared n-step errors of every model of ``pop``: (N, 2) mean over the validation windows
     of (psi, phi) at step ``n_step`` [rad^2]; a model whose simulation leaves the finite range
     gets ``inf``."""
-    from pipeline.validation.nstep import STATES as NSTATES
-    from pipeline.validation.nstep import _held, _state_index
+    from pipeline.validation.nstep import hold_locked, state_index
 
     x0 = torch.from_numpy(data.x0)
     u = torch.from_numpy(data.u)
     y = torch.from_numpy(data.y_val)
     n = pop.n_models
     W = x0.shape[0]
-    index = _state_index(NSTATES)
+    index = state_index(STATES)
     out = torch.zeros(n, 2, dtype=torch.float64)
     for a in range(0, W, rows):
         b = min(a + rows, W)
@@ -281,7 +277,7 @@ def nstep_errors(pop: Any, template: Any, data: TuningData, n_step: int, rows: i
             o = pop.forward(z)                                            # (N, w, n_out)
             x = template.next_state(x, template.norm_outputs.inverse(o.reshape(n * (b - a), -1)))
             x = torch.nan_to_num(x, nan=1e6, posinf=1e6, neginf=-1e6).clamp(-1e6, 1e6)
-            x = _held(x, locked, start, index)                            # locked axes stay
+            x = hold_locked(x, locked, start, index)                      # locked axes stay
         pred = x.view(n, b - a, 6)[:, :, [1, 5]]                          # (N, w, 2): psi, phi
         out += ((pred - y[a:b]) ** 2).sum(dim=1).double()
     err = (out / W).numpy()
@@ -289,8 +285,12 @@ def nstep_errors(pop: Any, template: Any, data: TuningData, n_step: int, rows: i
     return err
 
 
-def _local_scores(err: np.ndarray, weights: np.ndarray, we: float, wc: float) -> np.ndarray:
-    return we * _norm(np.log10(_safe(err))) + wc * _norm(weights.astype(float))
+def _scores(err: np.ndarray, weights: np.ndarray, we: float, wc: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised error, normalised complexity and score (module docstring, step 4) of a set of
+    networks: the whole table, or the networks of a chunk at a rung."""
+    en = _norm(np.log10(_safe(err)))
+    cn = _norm(np.asarray(weights, dtype=float))
+    return en, cn, we * en + wc * cn
 
 
 def _safe(err: np.ndarray) -> np.ndarray:
@@ -303,12 +303,20 @@ def _norm(v: np.ndarray) -> np.ndarray:
     return np.zeros_like(v, dtype=float) if hi - lo <= 0 else (v - lo) / (hi - lo)
 
 
+def _arrays(ds: DatasetArrays, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """A training set on ``device``: inputs with the ones column, targets, mask."""
+    from pipeline.training.population import with_ones
+
+    mask = None if ds.mask is None else torch.from_numpy(ds.mask).to(device)
+    return with_ones(torch.from_numpy(ds.x).to(device)), torch.from_numpy(ds.y).to(device), mask
+
+
 def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
     """Train one chunk (same depth, activation and training set) as a population; one row per
     configuration (:data:`RESULT_COLUMNS`). ``payload``: ``{"data": TuningData, "scale":
     epoch_scale, "lr", "batch_size", "halving": {...}, "error_weight", "complexity_weight",
     "device"}``. Deterministic given the chunk (its seed fixes the data order)."""
-    from pipeline.training.population import Population, with_ones
+    from pipeline.training.population import Population, batch_orders
 
     data: TuningData = payload["data"]
     items = list(chunk.items)
@@ -323,10 +331,8 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
     target = np.array([_epochs(c, payload["scale"]) for c in items])
     weights = np.array([n_weights(n_in, c["hidden"], n_out) for c in items])
     rungs = set(_rungs(payload["halving"], payload["scale"], int(target.max())))
-    xa = with_ones(torch.from_numpy(ds.x).to(device))
-    y = torch.from_numpy(ds.y).to(device)
-    mask = None if ds.mask is None else torch.from_numpy(ds.mask).to(device)
-    gen = torch.Generator().manual_seed(chunk.seed)
+    xa, y, mask = _arrays(ds, device)
+    gen = batch_orders(chunk.seed)
     alive = list(range(len(items)))                   # population row -> item index
     result: dict[int, dict[str, Any]] = {}
     epoch = 0
@@ -334,18 +340,18 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
         epoch += 1
         order = torch.randperm(xa.shape[0], generator=gen).to(device)
         pop.fit_epoch(xa, y, order, payload["batch_size"], epoch, mask)
-        done = [r for r, i in enumerate(alive) if target[i] == epoch]
-        rung = epoch in rungs and len(alive) - len(done) > 1
+        done = [r for r, i in enumerate(alive) if target[i] == epoch]  # population rows at their budget
+        keep = [r for r, i in enumerate(alive) if target[i] != epoch]
+        rung = epoch in rungs and len(keep) > 1
         if not done and not rung:
             continue
         err = nstep_errors(pop, template, data, data.n_step)     # (N, 2)
-        keep = [r for r in range(len(alive)) if r not in done]
         for r in done:
             result[alive[r]] = {"epochs_trained": epoch, "pruned": False, "mse": err[r]}
-        if rung and len(keep) > 1:
+        if rung:
             tot = err[keep].sum(axis=1)
-            sc = _local_scores(tot, weights[[alive[r] for r in keep]], payload["error_weight"],
-                               payload["complexity_weight"])
+            sc = _scores(tot, weights[[alive[r] for r in keep]], payload["error_weight"],
+                         payload["complexity_weight"])[2]
             n_keep = max(1, math.ceil(len(keep) / payload["halving"]["eta"]))
             ranked = [keep[j] for j in np.argsort(sc, kind="stable")]
             for r in ranked[n_keep:]:
@@ -370,12 +376,8 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
 
 def score_table(df: pl.DataFrame, error_weight: float = 0.9, complexity_weight: float = 0.1) -> pl.DataFrame:
     """Add ``error_norm``, ``complexity_norm`` and ``score`` (module docstring, step 4)."""
-    err = df["error"].to_numpy()
-    w = df["weights"].to_numpy()
-    en = _norm(np.log10(_safe(err)))
-    cn = _norm(w.astype(float))
-    return df.with_columns(pl.Series("error_norm", en), pl.Series("complexity_norm", cn),
-                           pl.Series("score", error_weight * en + complexity_weight * cn))
+    en, cn, score = _scores(df["error"].to_numpy(), df["weights"].to_numpy(), error_weight, complexity_weight)
+    return df.with_columns(pl.Series("error_norm", en), pl.Series("complexity_norm", cn), pl.Series("score", score))
 
 
 def choose(scored: pl.DataFrame) -> dict[str, Any]:
@@ -389,17 +391,15 @@ def choose(scored: pl.DataFrame) -> dict[str, Any]:
 def retrain(row: Mapping[str, Any], chunk_seed_value: int, payload: dict[str, Any]) -> Any:
     """Train configuration ``row`` alone, with its chunk's data order, to its full epochs;
     returns the :class:`~pipeline.models.NNSSModel` (cpu, float32) with those weights."""
-    from pipeline.training.population import Population, with_ones
+    from pipeline.training.population import Population, batch_orders
 
     data: TuningData = payload["data"]
     ds = data.datasets[row["dataset"]]
     device = torch.device(payload.get("device", "cpu"))
     pop = Population(ds.x.shape[1], [list(row["hidden"])], ds.y.shape[1], row["activation"], seeds=[row["seed"]],
                      lr=payload["lr"], device=device)
-    xa = with_ones(torch.from_numpy(ds.x).to(device))
-    y = torch.from_numpy(ds.y).to(device)
-    mask = None if ds.mask is None else torch.from_numpy(ds.mask).to(device)
-    gen = torch.Generator().manual_seed(int(chunk_seed_value))
+    xa, y, mask = _arrays(ds, device)
+    gen = batch_orders(chunk_seed_value)
     for epoch in range(1, _epochs(row, payload["scale"]) + 1):
         order = torch.randperm(xa.shape[0], generator=gen).to(device)
         pop.fit_epoch(xa, y, order, payload["batch_size"], epoch, mask)

@@ -36,13 +36,12 @@ import numpy as np
 import torch
 
 from pipeline.errors import RigtwinError
+from pipeline.plants.ce150 import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
 
 __all__ = ["NStepWindows", "ValidationError", "predict_model", "predict_gray_box", "predict_truth", "mse_by_horizon",
-           "history_needed", "STATES", "INPUTS", "OUTPUTS"]
+           "history_needed", "hold_locked", "state_index", "STATES", "INPUTS", "OUTPUTS"]
 
-STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
-INPUTS = ("u_m", "u_t")
-OUTPUTS = ("psi", "phi")
+STATES, INPUTS, OUTPUTS = STATE_NAMES, INPUT_NAMES, OUTPUT_NAMES
 
 
 class ValidationError(RigtwinError, ValueError):
@@ -108,30 +107,27 @@ def history_needed(model: object) -> int:
     return 1
 
 
-def _held(x, locked, start, index):
-    """``x`` with the locked axes held: angle at its start value ``start`` (W, 2), velocity 0.
-    ``x``: (W, nx) tensor or array; ``locked`` (W, 2) or None; ``index``: state positions."""
+def hold_locked(x: np.ndarray | torch.Tensor, locked: np.ndarray | None, start: np.ndarray,
+                index: dict[str, int | None]) -> np.ndarray | torch.Tensor:
+    """``x`` (W, nx) with the locked axes held: angle at its start value ``start`` (W, 2: psi,
+    phi), velocity 0. ``locked`` (W, 2) or None; ``index``: the states' positions
+    (:func:`state_index`). A copy when anything is held."""
     if locked is None or not locked.any():
         return x
-    x = x.clone() if isinstance(x, torch.Tensor) else x.copy()
+    tensor = isinstance(x, torch.Tensor)
+    x = x.clone() if tensor else x.copy()
     for j, (angle, vel) in enumerate((("psi", "dpsi"), ("phi", "dphi"))):
         rows = np.flatnonzero(locked[:, j])
         if len(rows) == 0 or index.get(angle) is None:
             continue
         value = start[rows, j]
-        if isinstance(x, torch.Tensor):
-            rows_t = torch.from_numpy(rows)
-            x[rows_t, index[angle]] = torch.from_numpy(value).to(x.dtype)
-            if index.get(vel) is not None:
-                x[rows_t, index[vel]] = 0.0
-        else:
-            x[rows, index[angle]] = value
-            if index.get(vel) is not None:
-                x[rows, index[vel]] = 0.0
+        x[rows, index[angle]] = torch.as_tensor(value, dtype=x.dtype) if tensor else value
+        if index.get(vel) is not None:
+            x[rows, index[vel]] = 0.0
     return x
 
 
-def _state_index(names: tuple[str, ...]) -> dict[str, int | None]:
+def state_index(names: tuple[str, ...]) -> dict[str, int | None]:
     def find(*cands: str) -> int | None:
         return next((names.index(c) for c in cands if c in names), None)
     return {"psi": find("psi", "psi[k]"), "dpsi": find("dpsi"), "phi": find("phi", "phi[k]"), "dphi": find("dphi")}
@@ -143,7 +139,7 @@ def predict_model(model: object, w: NStepWindows, rows: int = 8192) -> np.ndarra
     held at their start angle after every step."""
     fam = getattr(model, "family", None)
     dtype = next(model.parameters()).dtype  # type: ignore[attr-defined]
-    index = _state_index(tuple(model.state_names))  # type: ignore[attr-defined]
+    index = state_index(tuple(model.state_names))  # type: ignore[attr-defined]
     order = [list(model.output_names).index(o) for o in OUTPUTS]  # type: ignore[attr-defined]
     out = []
     for a in range(0, len(w), rows):
@@ -171,7 +167,7 @@ def predict_model(model: object, w: NStepWindows, rows: int = 8192) -> np.ndarra
         start = w.x0[a:b][:, [1, 5]]
         ys = []
         for k in range(w.n):
-            x = _held(model.step(x, u[:, k]), locked, start, index)  # type: ignore[attr-defined]
+            x = hold_locked(model.step(x, u[:, k]), locked, start, index)  # type: ignore[attr-defined]
             ys.append(model.observe(x)[:, order])  # type: ignore[attr-defined]
         out.append(torch.stack(ys, dim=1).double().numpy())
     return np.concatenate(out)
@@ -184,10 +180,10 @@ def predict_gray_box(w: NStepWindows, plant: object | None = None, ts: float = 0
     plant = plant or CE150Nominal()
     x = w.x0.astype(float).copy()
     out = np.empty((len(w), w.n, 2))
-    index = _state_index(STATES)
+    index = state_index(STATES)
     start = w.x0[:, [1, 5]]
     for k in range(w.n):
-        x = _held(plant.step(x, w.u[:, k], ts), w.locked, start, index)  # type: ignore[attr-defined]
+        x = hold_locked(plant.step(x, w.u[:, k], ts), w.locked, start, index)  # type: ignore[attr-defined]
         out[:, k] = x[:, [1, 5]]
     return out
 
@@ -208,7 +204,7 @@ def predict_truth(w: NStepWindows, params: object | None = None, ts: float = 0.0
     start = w.x0[:, [1, 5]]
     for k in range(w.n):
         uk = u_all[:, max(delay, 1) + k - delay]
-        x = _held(plant.step(x, plant.saturate(uk), ts), w.locked, start, index9)
+        x = hold_locked(plant.step(x, plant.saturate(uk), ts), w.locked, start, index9)
         out[:, k] = CE150Truth.to_nominal_state(x)[:, [1, 5]]
     return out
 
