@@ -6,7 +6,9 @@ best structure with the trigonometric input layer) trained for ``--epochs`` epoc
 versus one at a time with the plain PyTorch loop (``nn.Sequential`` + ``torch.optim.Adam``,
 :func:`~pipeline.training.population.fit_single`) on the same data order, both with 1 torch thread,
 in this run. Equal results: the largest weight difference between the two is printed. Also the
-same with mixed widths drawn from Table 1 (one hidden layer, sorted, one population).
+same with mixed widths drawn from Table 1 (one hidden layer, sorted, one population), and the
+population with the PyTorch-operations step (``kernel="torch"``) beside the compiled kernel that
+``auto`` picks (pipeline/training/population_kernel.c).
 
 Part 2, the whole search (the second target). ``--configs`` configurations drawn from the real
 search space (seed 000, Table 1; epochs scaled by ``--epoch-scale``) on closed-loop data of the
@@ -35,7 +37,7 @@ import torch
 
 from pipeline.datasets.dataset import Dataset
 from pipeline.estimation.synthetic import nominal_run
-from pipeline.training.population import Population, fit_population, fit_single
+from pipeline.training.population import Population, fit_population, fit_single, resolve_kernel_name
 from pipeline.tuning.search import build_tuning_data, by_cost, plan_chunks, score_table, train_chunk
 from pipeline.tuning.space import SearchSpace
 
@@ -58,13 +60,13 @@ def make_data(samples: int, seed: int = 0) -> tuple[Dataset, Dataset]:
 
 
 def per_network_epoch(nets: int, samples: int, epochs: int, single: int, widths: list[int] | None,
-                      threads: int = 1) -> dict:
+                      threads: int = 1, kernel: str = "auto") -> dict:
     g = torch.Generator().manual_seed(0)
     x, y = torch.randn(samples, 8, generator=g), torch.randn(samples, 5, generator=g)
     hidden = [[w] for w in (widths or [132] * nets)]
-    warm = Population(8, hidden[:2], 5)
+    warm = Population(8, hidden[:2], 5, kernel=kernel)
     fit_population(warm, x[:512], y[:512], epochs=1)
-    pop = Population(8, hidden, 5, seeds=list(range(len(hidden))))
+    pop = Population(8, hidden, 5, seeds=list(range(len(hidden))), kernel=kernel)
     picked = np.linspace(0, len(hidden) - 1, min(single, len(hidden))).round().astype(int).tolist()  # spread
     starts = [pop.extract(i) for i in picked]
     torch.set_num_threads(threads)
@@ -132,7 +134,9 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     t_all = time.perf_counter()
 
+    kernel = resolve_kernel_name("auto")
     p_same = per_network_epoch(args.nets, args.samples, args.epochs, 2, None, args.threads)
+    p_torch = per_network_epoch(args.nets, args.samples, args.epochs, 1, None, args.threads, "torch")
     rng = np.random.default_rng(0)
     widths = sorted(int(w) for w in rng.integers(36, 201, args.nets))
     p_mixed = per_network_epoch(args.nets, args.samples, args.epochs, 4, widths, args.threads)
@@ -165,9 +169,11 @@ def main(argv: list[str] | None = None) -> None:
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}"
     print(f"tuning benchmark ({machine}; population/search: {args.threads} torch thread(s), one-at-a-time loop: 1)")
     print(f"part 1: {args.samples} pairs, batch 256, Adam, {args.epochs} epochs; ms per network-epoch")
-    print(f"  {'':<34}{'population':>12}{'one at a time':>15}{'ratio':>8}{'max |dw|':>11}")
-    for label, r in ((f"{args.nets} x 8-132-5", p_same), (f"{args.nets} x 8-[36..200]-5 (sorted)", p_mixed)):
-        print(f"  {label:<34}{r['batched_ms']:>12.2f}{r['single_ms']:>15.2f}{r['ratio']:>7.1f}x{r['max_abs_diff']:>11.1e}")
+    print(f"  {'':<36}{'population':>12}{'one at a time':>15}{'ratio':>8}{'max |dw|':>11}")
+    for label, r in ((f"{args.nets} x 8-132-5 ({kernel} kernel)", p_same),
+                     (f"{args.nets} x 8-[36..200]-5 (sorted)", p_mixed),
+                     (f"{args.nets} x 8-132-5 (torch kernel)", p_torch)):
+        print(f"  {label:<36}{r['batched_ms']:>12.2f}{r['single_ms']:>15.2f}{r['ratio']:>7.1f}x{r['max_abs_diff']:>11.1e}")
     print(f"part 2: {args.configs} configurations of Table 1, epochs x {args.epoch_scale}, {len(chunks)} chunks")
     print(f"  search with successive halving : {t_halving:8.1f} s  ({net_epochs_h} network-epochs)")
     print(f"  search, full training          : {t_full:8.1f} s  ({net_epochs_f} network-epochs)")
@@ -185,6 +191,9 @@ def main(argv: list[str] | None = None) -> None:
         "threads": args.threads,
         "per_network_epoch_ms": {"population": p_same["batched_ms"], "one_at_a_time": p_same["single_ms"],
                                  "ratio": p_same["ratio"], "max_abs_weight_diff": p_same["max_abs_diff"]},
+        "kernel": kernel,
+        "per_network_epoch_torch_kernel_ms": {"population": p_torch["batched_ms"],
+                                              "one_at_a_time": p_torch["single_ms"], "ratio": p_torch["ratio"]},
         "per_network_epoch_mixed_widths_ms": {"population": p_mixed["batched_ms"],
                                               "one_at_a_time": p_mixed["single_ms"], "ratio": p_mixed["ratio"]},
         "search": {"configs": args.configs, "epoch_scale": args.epoch_scale, "halving_s": t_halving,

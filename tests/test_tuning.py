@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -243,6 +244,8 @@ def test_kill_and_resume_gives_the_same_table(reference, splits, tmp_path) -> No
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert f"({len(kept)} already done)" in r.stdout
+    # no terminal: progress is logged, one line per chunk, with the best (provisional) score so far
+    assert re.search(r"tune: 16/16 networks \(100%\), best score 0\.\d+, ETA 0:00:00", r.stderr), r.stderr
     for name, mtime in kept.items():  # finished chunks were not redone
         assert (tmp_path / "chunks" / name).stat().st_mtime_ns == mtime
     df = pl.read_parquet(tmp_path / "tuning" / "results.parquet")
@@ -254,6 +257,25 @@ def test_kill_and_resume_gives_the_same_table(reference, splits, tmp_path) -> No
                           str(again / "tuning.json"), str(again / "chunks")])
     assert rc == 0
     assert pl.read_parquet(again / "tuning" / "results.parquet").drop("seconds").equals(df.drop("seconds"))
+
+
+def test_changed_chunk_code_starts_afresh(splits, tmp_path, monkeypatch, capsys) -> None:
+    """The fingerprint hashes the code a chunk runs: kept chunks of other code are not resumed."""
+    assert _tune(tmp_path, splits) == 0
+    metrics = json.loads((tmp_path / "tuning.json").read_text())
+    n = metrics["chunks"]
+    assert metrics["chunks_resumed"] == 0 and n >= 4  # 16 networks in chunks of <= 4
+    capsys.readouterr()
+    assert _tune(tmp_path, splits) == 0  # same code: every chunk resumed
+    assert f"({n} already done)" in capsys.readouterr().out
+    assert json.loads((tmp_path / "tuning.json").read_text())["chunks_resumed"] == n
+    fake = tmp_path / "pkg" / "tuning"
+    fake.mkdir(parents=True)
+    (fake / "search.py").write_text("# another trainer\n")
+    monkeypatch.setattr(tune_stage, "PACKAGE", tmp_path / "pkg")
+    assert _tune(tmp_path, splits) == 0
+    captured = capsys.readouterr()
+    assert "holds another search's chunks; starting afresh" in captured.err and "(0 already done)" in captured.out
 
 
 def test_train_starts_from_the_tuned_network(reference, splits, tmp_path) -> None:

@@ -238,6 +238,24 @@ def test_progress_log_lines(caplog):
     assert progress.eta_s() is not None and progress.eta_s() >= 0
 
 
+def test_progress_with_a_table_wide_scorer(caplog):
+    """The scorer sees every chunk so far; its minimum is the best, and may rise (by hand: the
+    min-max normalisation of [2, 4] gives 0 for 2; of [2, 4, 1] gives 1/3 for 2, 0 for 1)."""
+    def scorer(df):  # min-max normalised 'error', only rows that count ('keep')
+        e = df["error"]
+        return ((e - e.min()) / (e.max() - e.min()) + 1.0).filter(df["keep"])
+
+    progress = SearchProgress(6, live=False, scorer=scorer)
+    with caplog.at_level(logging.INFO, logger="pipeline.tuning.progress"):
+        progress.update(pl.DataFrame({"error": [2.0, 4.0], "keep": [True, True]}))
+        assert progress.best == 1.0
+        progress.update(pl.DataFrame({"error": [1.0], "keep": [False]}))  # widens the range, does not count
+        assert progress.best == pytest.approx(1 + 1 / 3)
+        progress.update(pl.DataFrame({"error": [1.5], "keep": [True]}))
+        assert progress.best == pytest.approx(1 + 1 / 6)
+    assert [r.getMessage().split(", ETA")[0] for r in caplog.records][0] == "search: 2/6 networks (33%), best score 1"
+
+
 def test_progress_bar_on_a_terminal():
     from rich.console import Console
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import logging
 import sys
 import time
 from pathlib import Path
@@ -26,6 +27,11 @@ from typing import Any
 from pipeline.config import load_profile, load_section, sizes_for
 from pipeline.errors import RigtwinError
 from pipeline.stages.common import atomic_dir, run_stage, write_json_atomic
+
+PACKAGE = Path(__file__).resolve().parents[1]
+#: The packages whose code decides a chunk's table (hashed into the search's fingerprint).
+CHUNK_CODE = ("tuning", "training", "models", "validation", "plants")
+
 
 def pareto_mask(weights: list[int], error: list[float]) -> list[bool]:
     """True where no other network has fewer-or-equal weights and a lower error."""
@@ -80,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument(name, type=Path)
     ap.add_argument("--fresh", action="store_true", help="forget chunks kept from an interrupted run")
     args = ap.parse_args(argv)
+    if not logging.getLogger().handlers:  # progress lines (and the kernel's build) when no terminal shows the bar
+        logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
+        logging.getLogger("pipeline").setLevel(logging.INFO)
 
     def body() -> None:
         import polars as pl
@@ -88,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         from pipeline.datasets.dataset import Dataset
         from pipeline.models.io import weights_to_lists
         from pipeline.training.engine import resolve_device
+        from pipeline.training.population import resolve_kernel_name
         from pipeline.tuning import ChunkStore, FingerprintMismatchError, SearchProgress, run_chunks, search_fingerprint
         from pipeline.tuning.search import (TuneParams, build_tuning_data, by_cost, choose, plan_chunks, retrain,
                                             score_table, train_chunk)
@@ -105,17 +115,23 @@ def main(argv: list[str] | None = None) -> int:
                                  space.datasets, p.n_step, p.stride, window=p.window, max_pairs=sizes.max_pairs,
                                  seed=p.seed)
         device = resolve_device(p.device)
+        kernel = resolve_kernel_name(p.kernel, device)  # one choice for every worker (and the fingerprint)
         payload = {"data": data, "scale": sizes.epoch_scale, "lr": p.lr, "batch_size": p.batch_size,
                    "halving": {"enabled": p.halving.enabled, "min_epochs": p.halving.min_epochs, "eta": p.halving.eta},
-                   "error_weight": p.error_weight, "complexity_weight": p.complexity_weight, "device": str(device)}
+                   "error_weight": p.error_weight, "complexity_weight": p.complexity_weight, "device": str(device),
+                   "kernel": kernel}
         configs = space.sample(sizes.networks, p.seed)
         chunks = plan_chunks(configs, p.chunk_size, p.seed)
         data_hash = hashlib.sha256(b"".join(path.read_bytes() for path in paths.values())).hexdigest()
+        code = hashlib.sha256()  # the code a chunk runs: a change starts the search afresh
+        for path in sorted(f for pkg in CHUNK_CODE for f in (PACKAGE / pkg).rglob("*") if f.suffix in (".py", ".c")):
+            code.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0" + path.read_bytes())
         definition = {"space": p.space, "seed": p.seed, "networks": sizes.networks, "epoch_scale": sizes.epoch_scale,
                       "max_pairs": sizes.max_pairs,
                       "n_step": p.n_step, "stride": p.stride, "window": p.window, "batch_size": p.batch_size, "lr": p.lr,
-                      "chunk_size": p.chunk_size, "halving": payload["halving"], "data": data_hash,
-                      "weights": [p.error_weight, p.complexity_weight], "device": str(device)}
+                      "chunk_size": p.chunk_size, "halving": payload["halving"], "data": data_hash, "code": code.hexdigest(),
+                      "weights": [p.error_weight, p.complexity_weight], "device": str(device),
+                      "kernel": kernel}
         fingerprint = search_fingerprint(definition)
         try:
             store = ChunkStore(args.chunks_dir, fingerprint, reset=args.fresh)
@@ -124,11 +140,14 @@ def main(argv: list[str] | None = None) -> int:
             store = ChunkStore(args.chunks_dir, fingerprint, reset=True)
         done = len(store.done())
         print(f"tune: {sizes.networks} networks in {len(chunks)} chunks ({done} already done), epoch scale "
-              f"{sizes.epoch_scale:g}, executor {p.executor}, device {device}", flush=True)
+              f"{sizes.epoch_scale:g}, executor {p.executor}, device {device}, kernel {kernel}", flush=True)
         kw: dict[str, Any] = {}
         if p.executor == "dask":
             kw = {"scheduler": p.scheduler, "workers": p.workers}
-        with SearchProgress.resuming(store, chunks, description="tune") as progress:
+        def provisional(df: pl.DataFrame) -> pl.Series:  # the score over the networks finished so far
+            return score_table(df, p.error_weight, p.complexity_weight).filter(~pl.col("pruned"))["score"]
+
+        with SearchProgress.resuming(store, chunks, description="tune", scorer=provisional) as progress:
             table = run_chunks(train_chunk, by_cost(chunks, sizes.epoch_scale), payload, store, executor=p.executor,
                                threads=p.threads, progress=progress, **kw)
         scored = score_table(table, p.error_weight, p.complexity_weight)
@@ -163,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
             "networks": scored.height, "seconds": round(seconds, 2), "best": best_out,
             "pruned": int(scored["pruned"].sum()), "network_epochs": net_epochs,
             "network_epochs_without_halving": full_epochs, "epoch_scale": sizes.epoch_scale,
-            "executor": p.executor, "device": str(device)})
+            "chunks": len(chunks), "chunks_resumed": done,
+            "executor": p.executor, "device": str(device), "kernel": kernel})
         print(f"tune: {scored.height} networks ({int(scored['pruned'].sum())} pruned, {net_epochs} of {full_epochs} "
               f"network-epochs) in {seconds:.1f} s; chosen {best['layers']} layer(s) {list(best['hidden'])} "
               f"{best['activation']}, {best['dataset']}: error {best['error']:.3e} rad^2, {best['weights']} weights, "

@@ -20,6 +20,15 @@ Padding is exact: padded units keep zero outgoing weights because their gradient
 masked to zero, so they never influence an output and their incoming weights get zero gradient
 (a test checks the population against the models trained one by one to 1e-6).
 
+Two implementations of the step (``kernel``): ``"torch"`` is the layout above, one PyTorch
+operation at a time over all models' activations (memory-bound: each operation streams the whole
+``(N, H, B)`` block); ``"native"`` is ``population_kernel.c`` (built with gcc on first use,
+:mod:`pipeline.training.native`), which runs the same forward, backward and Adam step **one model
+at a time with everything in the core's cache**, on the true widths only (padding costs nothing)
+and over threads by model (``torch.get_num_threads()``; results do not depend on the thread
+count). ``"auto"`` (default) takes ``native`` for float32 on the CPU when it builds, else torch;
+float64 and CUDA always run the torch path. Both agree to float32 rounding (tests).
+
 Loss: each model's mean squared error over the batch and outputs (``torch.nn.MSELoss``); the
 models' losses are independent (the gradient of model ``i`` is the one it would get alone).
 :meth:`Population.select` keeps a subset of the models with their Adam state (for successive
@@ -42,7 +51,7 @@ from pipeline.errors import ConfigError
 from pipeline.training.errors import TrainingError
 
 __all__ = ["Population", "PopulationBenchmark", "fit_population", "fit_single", "with_ones", "benchmark_population",
-           "ACTIVATIONS", "batch_orders"]
+           "ACTIVATIONS", "KERNELS", "batch_orders", "resolve_kernel_name"]
 
 #: Activation name -> (in-place function, backward from output, module class, backward with out=).
 ACTIVATIONS = {
@@ -81,7 +90,8 @@ class Population:
     def __init__(self, n_in: int, hidden: Sequence[Sequence[int]], n_out: int, activation: str = "sigmoid", *,
                  seeds: Sequence[int] | None = None, lr: float | Sequence[float] = 1e-3,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
-                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
+                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
+                 kernel: str = "auto") -> None:
         if n_in < 1 or n_out < 1:
             raise ConfigError(f"population: expected n_in, n_out >= 1, got {n_in}, {n_out}")
         if activation not in ACTIVATIONS:
@@ -94,6 +104,7 @@ class Population:
         self.n_in, self.n_out, self.activation = int(n_in), int(n_out), activation
         self.betas, self.eps, self.step_count = betas, float(eps), 0
         self.dtype, self.device = dtype, torch.device(device)
+        self.native = _resolve_kernel(kernel, dtype, self.device)
         self._allocate(self._lr_list(lr, n))
         with torch.no_grad():
             for i, ws in enumerate(self.widths):
@@ -151,6 +162,12 @@ class Population:
                 view[i] = lrs[i]
         self.lrs = lrs
         self.mask = None if bool(mask.all()) else mask  # no padding: nothing to mask
+        if self.native is not None:  # the compiled kernel's view of the sizes (it reads true widths only)
+            self._k_pad = torch.tensor(self.pad, dtype=torch.int32)
+            self._k_widths = torch.tensor(self.widths, dtype=torch.int32).reshape(n, depth).contiguous()
+            self._k_lr = torch.tensor(lrs, dtype=torch.float32)
+            self._k_loss = torch.empty(n, dtype=torch.float32)
+            self._k_work: dict[tuple[int, int], torch.Tensor] = {}
 
     def _views(self, buf: torch.Tensor) -> list[torch.Tensor]:
         out, off = [], 0
@@ -239,6 +256,10 @@ class Population:
         """One Adam step of every model on the batch ``xa`` (B, n_in + 1) (last column 1) ->
         ``yt`` (n_out, B); ``mt`` (n_out, B) 0/1 drops target entries (zero error). Returns each
         model's batch MSE before the step (N,)."""
+        if self.native is not None:
+            x = xa.T.contiguous()
+            yt, mt = yt.contiguous(), None if mt is None else mt.contiguous()
+            return self._native_step(x, yt, mt, 0, xa.shape[0], xa.shape[0]).clone()
         n, depth = self.n_models, len(self.pad)
         act, act_bw = ACTIVATIONS[self.activation][0], ACTIVATIONS[self.activation][3]
         B = xa.shape[0]
@@ -268,6 +289,25 @@ class Population:
         self._adam()
         return loss
 
+    def _native_step(self, x: torch.Tensor, yt: torch.Tensor, mt: torch.Tensor | None, b0: int, b1: int,
+                     ld: int) -> torch.Tensor:
+        """The compiled kernel's step on columns ``b0:b1`` of the feature-major x (n_in + 1, ld),
+        yt and mt (n_out, ld); returns the loss buffer (reused by the next step)."""
+        threads = max(1, torch.get_num_threads())
+        key = (b1 - b0, threads)
+        work = self._k_work.get(key)
+        if work is None:
+            work = self._k_work[key] = self.native.workspace(self._k_pad, self.n_in + 1, self.n_out, b1 - b0, threads)
+        self.step_count += 1
+        item = x.element_size()
+        self.native.train_step(pad=self._k_pad, widths=self._k_widths, n_in1=self.n_in + 1, n_out=self.n_out,
+                               activation=self.activation, flat=self.flat, m=self.m, v=self.v, lr=self._k_lr,
+                               x=x.data_ptr() + b0 * item, y=yt.data_ptr() + b0 * item,
+                               mask=None if mt is None else mt.data_ptr() + b0 * item, ld=ld, batch=b1 - b0,
+                               betas=self.betas, eps=self.eps, step=self.step_count, loss=self._k_loss, work=work,
+                               threads=threads)
+        return self._k_loss
+
     def _adam(self) -> None:
         """torch.optim.Adam's update (no weight decay, no amsgrad) with a per-element lr."""
         b1, b2 = self.betas
@@ -288,16 +328,52 @@ class Population:
         detected at the end of the epoch (a NaN stays NaN) and raises naming the epoch and models."""
         total = torch.zeros(self.n_models, dtype=self.dtype, device=self.device)
         s = order.shape[0]
-        xs = xa.index_select(0, order)                     # (S, n_in + 1), epoch order
         yt = y.index_select(0, order).T.contiguous()       # (n_out, S)
         mt = None if mask is None else mask.index_select(0, order).T.contiguous()
-        for b0 in range(0, s, batch_size):
-            b1 = min(b0 + batch_size, s)
-            total.add_(self.train_step(xs[b0:b1], yt[:, b0:b1], None if mt is None else mt[:, b0:b1]), alpha=b1 - b0)
+        if self.native is not None:
+            xt = xa.T.index_select(1, order).contiguous()  # (n_in + 1, S), epoch order, feature-major
+            for b0 in range(0, s, batch_size):
+                b1 = min(b0 + batch_size, s)
+                total.add_(self._native_step(xt, yt, mt, b0, b1, s), alpha=b1 - b0)
+        else:
+            xs = xa.index_select(0, order)                 # (S, n_in + 1), epoch order
+            for b0 in range(0, s, batch_size):
+                b1 = min(b0 + batch_size, s)
+                total.add_(self.train_step(xs[b0:b1], yt[:, b0:b1], None if mt is None else mt[:, b0:b1]),
+                           alpha=b1 - b0)
         if not bool(torch.isfinite(total).all()):
             bad = torch.nonzero(~torch.isfinite(total)).flatten().tolist()
             raise TrainingError(f"population: epoch {epoch}: non-finite training loss for model(s) {bad[:10]}")
         return total / s
+
+
+KERNELS = ("auto", "native", "torch")
+
+
+def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device):
+    """The compiled kernel for ``kernel='native'`` (raises when it cannot be had), ``'auto'`` (when
+    float32 on the CPU and it builds, unless ``RIGTWIN_POPULATION_KERNEL=torch``), else None."""
+    import os
+
+    from pipeline.training import native
+
+    if kernel not in KERNELS:
+        raise ConfigError(f"population: kernel: expected one of {list(KERNELS)}, got {kernel!r}")
+    if kernel == "torch":
+        return None
+    fits = dtype == torch.float32 and device.type == "cpu"
+    if kernel == "native":
+        if not fits:
+            raise ConfigError(f"population: kernel 'native' runs float32 on the CPU, got {dtype} on {device}")
+        return native.population_kernel()
+    if not fits or os.environ.get("RIGTWIN_POPULATION_KERNEL", "auto") == "torch" or not native.native_available():
+        return None
+    return native.population_kernel()
+
+
+def resolve_kernel_name(kernel: str, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32) -> str:
+    """``'native'`` or ``'torch'``: what ``Population(kernel=kernel)`` would run (``'auto'`` decided here)."""
+    return "torch" if _resolve_kernel(kernel, dtype, torch.device(device)) is None else "native"
 
 
 def with_ones(x: torch.Tensor) -> torch.Tensor:

@@ -9,7 +9,10 @@ draws a rich progress bar; otherwise it logs one line per chunk (``logging``, IN
 
 The best score is the minimum of the finite values of the column ``score`` (the name is a
 parameter) over all chunks seen, resumed ones included; a table without that column leaves it
-unchanged. The ETA is the remaining networks over the rate since this process started — chunks
+unchanged. A search whose score is normalised over the whole table (the tune stage's) passes
+``scorer``: a function from the table of every chunk seen so far to the scores that count; the
+best is then the minimum of those, recomputed at each chunk (a provisional score: it may rise
+when a new chunk widens the normalisation range). The ETA is the remaining networks over the rate since this process started — chunks
 done before a resume count towards the total but not towards the rate.
 """
 
@@ -19,7 +22,7 @@ import logging
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Self
 
 import polars as pl
@@ -42,7 +45,8 @@ class SearchProgress:
     """
 
     def __init__(self, total_items: int, *, done_items: int = 0, best: float | None = None, score: str = "score",
-                 description: str = "search", live: bool | None = None, console: Any = None) -> None:
+                 description: str = "search", live: bool | None = None, console: Any = None,
+                 scorer: Callable[[pl.DataFrame], pl.Series] | None = None) -> None:
         if not isinstance(total_items, int) or total_items < 0:
             raise ConfigError(f"SearchProgress: total_items: expected an int >= 0, got {total_items!r}")
         if not isinstance(done_items, int) or not 0 <= done_items <= total_items:
@@ -58,6 +62,8 @@ class SearchProgress:
         self._live = live
         self._bar: Any = None
         self._task: Any = None
+        self._scorer = scorer
+        self._frames: list[pl.DataFrame] = []
 
     @classmethod
     def resuming(cls, store: ChunkStore, chunks: Sequence[Chunk], **kwargs: Any) -> SearchProgress:
@@ -115,16 +121,21 @@ class SearchProgress:
         return f"best {self.score} {best}{sep}ETA {'?' if eta is None else _hms(eta)}"
 
     def _track_best(self, frame: pl.DataFrame) -> None:
-        if self.score not in frame.columns:
+        if self._scorer is not None:
+            self._frames.append(frame)
+            values = self._scorer(pl.concat(self._frames, how="vertical_relaxed"))
+            previous, self.best = self.best, None
+        elif self.score not in frame.columns:
             return
-        values = frame[self.score]
+        else:
+            values, previous = frame[self.score], self.best
         if not values.dtype.is_numeric():
             return
         values = values.cast(pl.Float64)
         finite = values.filter(values.is_finite())
         if finite.len():
             low = float(finite.min())
-            self.best = low if self.best is None else min(self.best, low)
+            self.best = low if previous is None or self._scorer is not None else min(previous, low)
 
     def _ensure_bar(self) -> bool:
         if self._bar is not None:

@@ -91,6 +91,7 @@ class TuneParams:
     workers: int | None = None   # dask local cluster: worker processes (None: 1)
     threads: int = 1             # torch threads per worker
     device: str = "cpu"          # cpu | cuda | auto
+    kernel: str = "auto"         # auto | native | torch: the population's training step (docs/tuning.md)
     sizes: dict[str, TuneSizes] = field(default_factory=lambda: {
         "quick": TuneSizes(16, 0.01, 5000), "standard": TuneSizes(160, 0.1, 20_000),
         "paper": TuneSizes(10_000, 1.0, 20_000)})
@@ -108,6 +109,8 @@ class TuneParams:
             raise ConfigError(f"tune.executor: expected 'inprocess' or 'dask', got {self.executor!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise ConfigError(f"tune.device: expected 'cpu', 'cuda' or 'auto', got {self.device!r}")
+        if self.kernel not in ("auto", "native", "torch"):
+            raise ConfigError(f"tune.kernel: expected 'auto', 'native' or 'torch', got {self.kernel!r}")
         if self.halving.eta < 2 or self.halving.min_epochs < 1:
             raise ConfigError(f"tune.halving: expected eta >= 2 and min_epochs >= 1, got {self.halving}")
         if self.error_weight < 0 or self.complexity_weight < 0 or self.error_weight + self.complexity_weight <= 0:
@@ -315,7 +318,7 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
     """Train one chunk (same depth, activation and training set) as a population; one row per
     configuration (:data:`RESULT_COLUMNS`). ``payload``: ``{"data": TuningData, "scale":
     epoch_scale, "lr", "batch_size", "halving": {...}, "error_weight", "complexity_weight",
-    "device"}``. Deterministic given the chunk (its seed fixes the data order)."""
+    "device", "kernel"}``. Deterministic given the chunk (its seed fixes the data order) and the kernel."""
     from pipeline.training.population import Population, batch_orders
 
     data: TuningData = payload["data"]
@@ -327,7 +330,8 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
     template = _template(data.ts, first["hidden"], first["activation"], ds.normalisation)
     n_in, n_out = ds.x.shape[1], ds.y.shape[1]
     pop = Population(n_in, [c["hidden"] for c in items], n_out, first["activation"], seeds=[c["seed"] for c in items],
-                     lr=payload["lr"], device=device)
+                     lr=payload["lr"], device=device,
+                     kernel=payload.get("kernel", "auto"))
     target = np.array([_epochs(c, payload["scale"]) for c in items])
     weights = np.array([n_weights(n_in, c["hidden"], n_out) for c in items])
     rungs = set(_rungs(payload["halving"], payload["scale"], int(target.max())))
@@ -397,7 +401,8 @@ def retrain(row: Mapping[str, Any], chunk_seed_value: int, payload: dict[str, An
     ds = data.datasets[row["dataset"]]
     device = torch.device(payload.get("device", "cpu"))
     pop = Population(ds.x.shape[1], [list(row["hidden"])], ds.y.shape[1], row["activation"], seeds=[row["seed"]],
-                     lr=payload["lr"], device=device)
+                     lr=payload["lr"], device=device,
+                     kernel=payload.get("kernel", "auto"))
     xa, y, mask = _arrays(ds, device)
     gen = batch_orders(chunk_seed_value)
     for epoch in range(1, _epochs(row, payload["scale"]) + 1):
