@@ -159,6 +159,9 @@ def test_kernel_choice(kernel, monkeypatch):
     with pytest.raises(ConfigError, match="float32 on the CPU, got torch.float64"):
         Population(3, [[4]], 2, dtype=torch.float64, kernel="native")
     assert Population(3, [[4]], 2, dtype=torch.float64).native is None  # auto: float64 runs torch
+    assert Population(3, [[4] * 9], 2).native is None  # auto: deeper than the kernel's 8 layers runs torch
+    with pytest.raises(ConfigError, match="up to 8 hidden layers, got 9"):
+        Population(3, [[4] * 9], 2, kernel="native")
     assert resolve_kernel_name("auto") == "native" and resolve_kernel_name("torch") == "torch"
     monkeypatch.setenv("RIGTWIN_POPULATION_KERNEL", "torch")
     assert resolve_kernel_name("auto") == "torch" and resolve_kernel_name("native") == "native"

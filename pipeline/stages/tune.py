@@ -86,9 +86,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument(name, type=Path)
     ap.add_argument("--fresh", action="store_true", help="forget chunks kept from an interrupted run")
     args = ap.parse_args(argv)
-    if not logging.getLogger().handlers:  # progress lines (and the kernel's build) when no terminal shows the bar
-        logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
-        logging.getLogger("pipeline").setLevel(logging.INFO)
+    ours = logging.getLogger("pipeline")
+    if not logging.getLogger().handlers and not ours.handlers:
+        # progress lines (and the kernel's build) when no terminal shows the bar; only ours: Dask's
+        # INFO chatter stays behind the root logger's default WARNING
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        ours.addHandler(handler)
+        ours.setLevel(logging.INFO)
 
     def body() -> None:
         import polars as pl

@@ -105,6 +105,11 @@ class Population:
         self.betas, self.eps, self.step_count = betas, float(eps), 0
         self.dtype, self.device = dtype, torch.device(device)
         self.native = _resolve_kernel(kernel, dtype, self.device)
+        if self.native is not None and len(self.widths[0]) > MAX_NATIVE_DEPTH:
+            if kernel == "native":
+                raise ConfigError(f"population: kernel 'native' takes up to {MAX_NATIVE_DEPTH} hidden layers, "
+                                  f"got {len(self.widths[0])}")
+            self.native = None
         self._allocate(self._lr_list(lr, n))
         with torch.no_grad():
             for i, ws in enumerate(self.widths):
@@ -348,6 +353,7 @@ class Population:
 
 
 KERNELS = ("auto", "native", "torch")
+MAX_NATIVE_DEPTH = 8  # MAXDEPTH in population_kernel.c
 
 
 def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device):
