@@ -146,6 +146,20 @@ def test_train_step_routes_through_the_kernel(kernel):
     assert float((ref.flat - fast.flat).abs().max()) < 1e-6
 
 
+def test_float64_inputs_are_converted_for_the_kernel(kernel):
+    """The kernel reads raw float32 memory: float64 data handed to fit_epoch/train_step is converted."""
+    x, y = _data(96)
+    xa = with_ones(x)
+    order = torch.randperm(96, generator=torch.Generator().manual_seed(1))
+    a = Population(3, [[5], [3]], 2, seeds=[1, 2], lr=1e-2, kernel="native")
+    b = Population(3, [[5], [3]], 2, seeds=[1, 2], lr=1e-2, kernel="native")
+    a.fit_epoch(xa, y, order, 32, 1, torch.ones(96, 2))
+    b.fit_epoch(xa.double(), y.double(), order, 32, 1, torch.ones(96, 2, dtype=torch.float64))
+    assert torch.equal(a.flat, b.flat)
+    la, lb = a.train_step(xa[:20], y[:20].T), b.train_step(xa[:20].double(), y[:20].T.double())
+    assert torch.equal(la, lb) and torch.equal(a.flat, b.flat)
+
+
 def test_non_finite_loss_is_reported_by_the_kernel_too(kernel):
     x, y = _data(16)
     pop = Population(3, [[4], [4]], 2, lr=[1e30, 1e-3], kernel="native")  # model 0's squared error overflows

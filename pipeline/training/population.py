@@ -261,9 +261,9 @@ class Population:
         """One Adam step of every model on the batch ``xa`` (B, n_in + 1) (last column 1) ->
         ``yt`` (n_out, B); ``mt`` (n_out, B) 0/1 drops target entries (zero error). Returns each
         model's batch MSE before the step (N,)."""
-        if self.native is not None:
-            x = xa.T.contiguous()
-            yt, mt = yt.contiguous(), None if mt is None else mt.contiguous()
+        if self.native is not None:  # the kernel reads raw float32 memory: convert and lay out first
+            x = xa.T.to(self.dtype).contiguous()
+            yt, mt = yt.to(self.dtype).contiguous(), None if mt is None else mt.to(self.dtype).contiguous()
             return self._native_step(x, yt, mt, 0, xa.shape[0], xa.shape[0]).clone()
         n, depth = self.n_models, len(self.pad)
         act, act_bw = ACTIVATIONS[self.activation][0], ACTIVATIONS[self.activation][3]
@@ -335,8 +335,9 @@ class Population:
         s = order.shape[0]
         yt = y.index_select(0, order).T.contiguous()       # (n_out, S)
         mt = None if mask is None else mask.index_select(0, order).T.contiguous()
-        if self.native is not None:
-            xt = xa.T.index_select(1, order).contiguous()  # (n_in + 1, S), epoch order, feature-major
+        if self.native is not None:  # the kernel reads raw float32 memory
+            xt = xa.T.index_select(1, order).to(self.dtype).contiguous()  # (n_in + 1, S), epoch order
+            yt, mt = yt.to(self.dtype), None if mt is None else mt.to(self.dtype)
             for b0 in range(0, s, batch_size):
                 b1 = min(b0 + batch_size, s)
                 total.add_(self._native_step(xt, yt, mt, b0, b1, s), alpha=b1 - b0)
