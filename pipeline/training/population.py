@@ -104,12 +104,7 @@ class Population:
         self.n_in, self.n_out, self.activation = int(n_in), int(n_out), activation
         self.betas, self.eps, self.step_count = betas, float(eps), 0
         self.dtype, self.device = dtype, torch.device(device)
-        self.native = _resolve_kernel(kernel, dtype, self.device)
-        if self.native is not None and len(self.widths[0]) > MAX_NATIVE_DEPTH:
-            if kernel == "native":
-                raise ConfigError(f"population: kernel 'native' takes up to {MAX_NATIVE_DEPTH} hidden layers, "
-                                  f"got {len(self.widths[0])}")
-            self.native = None
+        self.native = _resolve_kernel(kernel, dtype, self.device, len(self.widths[0]))
         self._allocate(self._lr_list(lr, n))
         with torch.no_grad():
             for i, ws in enumerate(self.widths):
@@ -357,9 +352,10 @@ KERNELS = ("auto", "native", "torch")
 MAX_NATIVE_DEPTH = 8  # MAXDEPTH in population_kernel.c
 
 
-def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device):
+def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device, depth: int = 1):
     """The compiled kernel for ``kernel='native'`` (raises when it cannot be had), ``'auto'`` (when
-    float32 on the CPU and it builds, unless ``RIGTWIN_POPULATION_KERNEL=torch``), else None."""
+    float32 on the CPU, at most MAX_NATIVE_DEPTH hidden layers and it builds, unless
+    ``RIGTWIN_POPULATION_KERNEL=torch``), else None."""
     import os
 
     from pipeline.training import native
@@ -368,8 +364,10 @@ def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device):
         raise ConfigError(f"population: kernel: expected one of {list(KERNELS)}, got {kernel!r}")
     if kernel == "torch":
         return None
-    fits = dtype == torch.float32 and device.type == "cpu"
+    fits = dtype == torch.float32 and device.type == "cpu" and depth <= MAX_NATIVE_DEPTH
     if kernel == "native":
+        if depth > MAX_NATIVE_DEPTH:
+            raise ConfigError(f"population: kernel 'native' takes up to {MAX_NATIVE_DEPTH} hidden layers, got {depth}")
         if not fits:
             raise ConfigError(f"population: kernel 'native' runs float32 on the CPU, got {dtype} on {device}")
         return native.population_kernel()
