@@ -77,7 +77,7 @@ tune:                      # seed paper 000, section 3.2: random search over nns
   workers: null            # dask local cluster: worker processes
   threads: 1
   device: cpu              # cpu | cuda | auto
-  kernel: auto             # auto | native | torch: the compiled population kernel (gcc) or PyTorch operations
+  kernel: auto             # auto | native | torch: auto times both once per machine and takes the faster (docs/tuning.md)
   sizes:                   # networks, the fraction of each network's epochs, one-step pairs per training set
     quick:    {networks: 16, epoch_scale: 0.01, max_pairs: 5000}
     standard: {networks: 160, epoch_scale: 0.1, max_pairs: 20000}

@@ -19,6 +19,13 @@ is ``sum(epochs_i x t_i)`` with ``t_i`` one epoch of network ``i`` timed with th
 this run. Quality: the network the halving search chooses vs the best that full training finds,
 both scored on one normalisation (the union of the two tables).
 
+The run names the machine: the CPU model, the highest x86-64 level it runs (v2 SSE4.2, v3 AVX2,
+v4 AVX-512), the kernel's target and the choice of ``kernel="auto"`` with its probe figures; part 1
+checks that choice against both paths timed here (the issue's target: ``auto`` within 10 % of the
+faster). ``--march x86-64-v3`` builds the kernel for another target (``RIGTWIN_KERNEL_MARCH``):
+on an AVX-512 machine it emulates an AVX2-only one (the kernel's code; PyTorch's own kernels still
+use what the CPU has, so the torch path is not emulated).
+
 Prints a table and, as the last line, one JSON object ``{"bench": "tuning", ...}``.
 ``--quick``: < 1 minute.
 """
@@ -30,6 +37,7 @@ import json
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 import polars as pl
@@ -37,6 +45,7 @@ import torch
 
 from pipeline.datasets.dataset import Dataset
 from pipeline.estimation.synthetic import nominal_run
+from pipeline.training import kernel_choice, native
 from pipeline.training.population import Population, fit_population, fit_single, resolve_kernel_name
 from pipeline.tuning.search import build_tuning_data, by_cost, plan_chunks, score_table, train_chunk
 from pipeline.tuning.space import SearchSpace
@@ -85,6 +94,30 @@ def per_network_epoch(nets: int, samples: int, epochs: int, single: int, widths:
             "nets": len(hidden)}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux, else what platform says)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.split(":")[0].strip() in ("model name", "Model", "Hardware"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def isa_level() -> str:
+    """The highest x86-64 micro-architecture level this CPU runs (asked of the compiler), or the machine."""
+    if platform.machine() != "x86_64":
+        return platform.machine()
+    try:
+        for level in ("x86-64-v4", "x86-64-v3", "x86-64-v2"):
+            if native.target_runs_here(level):
+                return level
+    except Exception:  # no compiler: the level is not known  # noqa: BLE001
+        return "x86-64 (level unknown: no compiler)"
+    return "x86-64"
+
+
 def single_epoch_seconds(cfg: dict, data, batch_size: int) -> float:
     """One epoch of ``cfg``'s network alone with the plain loop (nn.Sequential + Adam)."""
     ds = data.datasets[cfg["dataset"]]
@@ -126,17 +159,29 @@ def main(argv: list[str] | None = None) -> None:
                     help="part 2 also on a local Dask cluster of this many worker processes (1: in-process only)")
     ap.add_argument("--min-epochs", type=int, default=50, help="first successive-halving rung (before the scale)")
     ap.add_argument("--eta", type=int, default=3, help="keep the best 1/eta at each rung")
+    ap.add_argument("--march", default=None,
+                    help="build the compiled kernel for this -march target (default: $RIGTWIN_KERNEL_MARCH or native); "
+                         "e.g. x86-64-v3 emulates an AVX2-only machine on an AVX-512 one")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads of the population and the search (the one-at-a-time loop: always 1, its fastest)")
     args = ap.parse_args(argv)
     if args.quick:
         args.samples, args.configs, args.epoch_scale, args.nets = 5000, 48, 0.03, 16
+    if args.march:
+        os.environ["RIGTWIN_KERNEL_MARCH"] = args.march  # this process, its Dask workers and auto's probe
     torch.set_num_threads(1)
     t_all = time.perf_counter()
 
+    choice = kernel_choice.auto_choice()
     kernel = resolve_kernel_name("auto")
-    p_same = per_network_epoch(args.nets, args.samples, args.epochs, 2, None, args.threads)
+    has_native = native.native_available()
+    isa = native.population_kernel().isa if has_native else "none (no compiler)"
+    p_native = per_network_epoch(args.nets, args.samples, args.epochs, 2, None, args.threads, "native") \
+        if has_native else None
     p_torch = per_network_epoch(args.nets, args.samples, args.epochs, 1, None, args.threads, "torch")
+    p_same = p_native if kernel == "native" else p_torch  # what auto runs
+    best_ms = min(r["batched_ms"] for r in (p_native, p_torch) if r is not None)
+    auto_over_best = p_same["batched_ms"] / best_ms - 1
     rng = np.random.default_rng(0)
     widths = sorted(int(w) for w in rng.integers(36, 201, args.nets))
     p_mixed = per_network_epoch(args.nets, args.samples, args.epochs, 4, widths, args.threads)
@@ -166,14 +211,20 @@ def main(argv: list[str] | None = None) -> None:
     gap = (h["score"] - f["score"]) / f["score"] if f["score"] > 0 else (0.0 if h["score"] == f["score"] else float("inf"))
     net_epochs_h, net_epochs_f = int(halving["epochs_trained"].sum()), int(full["epochs_trained"].sum())
 
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}"
+    machine = f"{cpu_model()}, {isa_level()}, {os.cpu_count()} cores, torch {torch.__version__}"
+    march = native.default_march()
     print(f"tuning benchmark ({machine}; population/search: {args.threads} torch thread(s), one-at-a-time loop: 1)")
+    print(f"kernel: -march={march}: {isa}; auto chose {kernel} ({choice.reason}"
+          + (f": native {choice.native_ms:.2f}, torch {choice.torch_ms:.2f} ms per network-epoch on its probe)"
+             if choice.native_ms is not None else ")"))
     print(f"part 1: {args.samples} pairs, batch 256, Adam, {args.epochs} epochs; ms per network-epoch")
     print(f"  {'':<36}{'population':>12}{'one at a time':>15}{'ratio':>8}{'max |dw|':>11}")
-    for label, r in ((f"{args.nets} x 8-132-5 ({kernel} kernel)", p_same),
-                     (f"{args.nets} x 8-[36..200]-5 (sorted)", p_mixed),
-                     (f"{args.nets} x 8-132-5 (torch kernel)", p_torch)):
+    rows = [(f"{args.nets} x 8-132-5 (native kernel)", p_native)] if p_native else []
+    rows += [(f"{args.nets} x 8-132-5 (torch kernel)", p_torch),
+             (f"{args.nets} x 8-[36..200]-5 (sorted, {kernel})", p_mixed)]
+    for label, r in rows:
         print(f"  {label:<36}{r['batched_ms']:>12.2f}{r['single_ms']:>15.2f}{r['ratio']:>7.1f}x{r['max_abs_diff']:>11.1e}")
+    print(f"  auto ({kernel}) vs the faster path here: {100 * auto_over_best:+.1f} % (target: within +10 %)")
     print(f"part 2: {args.configs} configurations of Table 1, epochs x {args.epoch_scale}, {len(chunks)} chunks")
     print(f"  search with successive halving : {t_halving:8.1f} s  ({net_epochs_h} network-epochs)")
     print(f"  search, full training          : {t_full:8.1f} s  ({net_epochs_f} network-epochs)")
@@ -192,6 +243,11 @@ def main(argv: list[str] | None = None) -> None:
         "per_network_epoch_ms": {"population": p_same["batched_ms"], "one_at_a_time": p_same["single_ms"],
                                  "ratio": p_same["ratio"], "max_abs_weight_diff": p_same["max_abs_diff"]},
         "kernel": kernel,
+        "cpu": cpu_model(), "isa_level": isa_level(), "march": march, "kernel_isa": isa,
+        "auto": {"choice": kernel, "reason": choice.reason, "probe_native_ms": choice.native_ms,
+                 "probe_torch_ms": choice.torch_ms, "over_best": auto_over_best},
+        "per_network_epoch_native_kernel_ms": None if p_native is None else {
+            "population": p_native["batched_ms"], "one_at_a_time": p_native["single_ms"], "ratio": p_native["ratio"]},
         "per_network_epoch_torch_kernel_ms": {"population": p_torch["batched_ms"],
                                               "one_at_a_time": p_torch["single_ms"], "ratio": p_torch["ratio"]},
         "per_network_epoch_mixed_widths_ms": {"population": p_mixed["batched_ms"],

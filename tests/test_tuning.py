@@ -174,6 +174,12 @@ def test_tiny_search_in_process(reference) -> None:
     assert set(df["epochs_trained"].to_list()) <= {1, 2}  # 2 epochs; halving may stop some after 1
     metrics = json.loads((root / "tuning.json").read_text())
     assert metrics["networks"] == 16 and metrics["seconds"] > 0
+    # the kernel that ran: its name, target ISA and (auto) the measured figures that chose it
+    choice = metrics["kernel_choice"]
+    assert choice["name"] == metrics["kernel"] and choice["requested"] == "auto"
+    if metrics["kernel"] == "native":
+        assert "floats per vector" in choice["isa"] and choice["native_ms"] > 0 and choice["torch_ms"] > 0
+    assert metrics["ms_per_network_epoch"] > 0
     best = metrics["best"]
     row = df.filter(pl.col("config_id") == best["config_id"]).row(0, named=True)
     assert not row["pruned"] and row["score"] == df.filter(~pl.col("pruned"))["score"].min()

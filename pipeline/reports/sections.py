@@ -186,6 +186,7 @@ def tuning_section(src: Sources) -> Section:
         sec.parts.append(tun)
     else:
         rows = [("networks", tun.networks), ("seconds", tun.seconds)]
+        rows += [("kernel", tun.kernel)] if tun.kernel else []
         rows += [(f"best {k}", v if not isinstance(v, (dict, list)) else fmt(v)) for k, v in tun.best.items()]
         sec.parts.append(_h3("Search") + table(["", "value"], [(k, v) for k, v in rows], caption=PATHS["tuning"]))
     res = src.tuning_results()

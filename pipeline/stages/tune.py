@@ -80,6 +80,17 @@ def _plots(df: Any, out: Path, best: dict[str, Any]) -> None:
     plt.close(fig)
 
 
+def _kernel_line(info: dict) -> str:
+    """``native (AVX2, 8 floats per vector, ...; auto: measured native 6.1 vs torch 16.9 ms per network-epoch)``."""
+    parts = [info["isa"]] if info["isa"] else []
+    if info["native_ms"] is not None:
+        parts.append(f"auto, {info['reason']}: native {info['native_ms']:.2f} vs torch {info['torch_ms']:.2f} ms per "
+                     f"network-epoch")
+    else:
+        parts.append(info["reason"])
+    return f"{info['name']} ({'; '.join(parts)})"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.stages.tune", description=__doc__.splitlines()[0])
     for name in ("params", "splits", "out_dir", "tuned_json", "metrics", "chunks_dir"):
@@ -102,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         from pipeline.datasets.dataset import Dataset
         from pipeline.models.io import weights_to_lists
         from pipeline.training.engine import resolve_device
+        from pipeline.training.kernel_choice import describe
         from pipeline.training.population import resolve_kernel_name
         from pipeline.tuning import ChunkStore, FingerprintMismatchError, SearchProgress, run_chunks, search_fingerprint
         from pipeline.tuning.search import (TuneParams, build_tuning_data, by_cost, choose, plan_chunks, retrain,
@@ -121,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
                                  seed=p.seed)
         device = resolve_device(p.device)
         kernel = resolve_kernel_name(p.kernel, device)  # one choice for every worker (and the fingerprint)
+        kernel_info = describe(kernel, p.kernel)  # the target ISA and, for auto, the measured ms per network-epoch
         payload = {"data": data, "scale": sizes.epoch_scale, "lr": p.lr, "batch_size": p.batch_size,
                    "halving": {"enabled": p.halving.enabled, "min_epochs": p.halving.min_epochs, "eta": p.halving.eta},
                    "error_weight": p.error_weight, "complexity_weight": p.complexity_weight, "device": str(device),
@@ -136,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
                       "n_step": p.n_step, "stride": p.stride, "window": p.window, "batch_size": p.batch_size, "lr": p.lr,
                       "chunk_size": p.chunk_size, "halving": payload["halving"], "data": data_hash, "code": code.hexdigest(),
                       "weights": [p.error_weight, p.complexity_weight], "device": str(device),
-                      "kernel": kernel}
+                      "kernel": kernel, "kernel_isa": kernel_info["isa"]}
         fingerprint = search_fingerprint(definition)
         try:
             store = ChunkStore(args.chunks_dir, fingerprint, reset=args.fresh)
@@ -145,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
             store = ChunkStore(args.chunks_dir, fingerprint, reset=True)
         done = len(store.done())
         print(f"tune: {sizes.networks} networks in {len(chunks)} chunks ({done} already done), epoch scale "
-              f"{sizes.epoch_scale:g}, executor {p.executor}, device {device}, kernel {kernel}", flush=True)
+              f"{sizes.epoch_scale:g}, executor {p.executor}, device {device}, kernel {_kernel_line(kernel_info)}",
+              flush=True)
         kw: dict[str, Any] = {}
         if p.executor == "dask":
             kw = {"scheduler": p.scheduler, "workers": p.workers}
@@ -188,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
             "pruned": int(scored["pruned"].sum()), "network_epochs": net_epochs,
             "network_epochs_without_halving": full_epochs, "epoch_scale": sizes.epoch_scale,
             "chunks": len(chunks), "chunks_resumed": done,
-            "executor": p.executor, "device": str(device), "kernel": kernel})
+            "executor": p.executor, "device": str(device), "kernel": kernel, "kernel_choice": kernel_info,
+            "ms_per_network_epoch": round(1e3 * seconds / max(1, net_epochs), 3)})
         print(f"tune: {scored.height} networks ({int(scored['pruned'].sum())} pruned, {net_epochs} of {full_epochs} "
               f"network-epochs) in {seconds:.1f} s; chosen {best['layers']} layer(s) {list(best['hidden'])} "
               f"{best['activation']}, {best['dataset']}: error {best['error']:.3e} rad^2, {best['weights']} weights, "

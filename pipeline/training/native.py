@@ -1,18 +1,25 @@
 """The compiled population kernel: ``population_kernel.c`` built with the C compiler, called via ctypes.
 
-Contract: :func:`population_kernel` returns the loaded :class:`PopulationKernel`, building the
-shared library on first use into the cache folder (``$RIGTWIN_CACHE_DIR``, else
+Contract: :func:`population_kernel` returns the loaded :class:`PopulationKernel` for a target
+(``march``: default ``$RIGTWIN_KERNEL_MARCH``, else ``native``, i.e. the machine it runs on; any
+``-march=`` value of the compiler, e.g. ``x86-64-v2``, ``x86-64-v3``, ``x86-64-v4``, ``armv8-a``),
+building the shared library on first use into the cache folder (``$RIGTWIN_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/rigtwin``, else ``~/.cache/rigtwin``) under a name that hashes the source, the
-flags, the compiler's version and the machine, so a changed source or another machine gets its own
-build (written to a temporary file and renamed: concurrent builds by several Dask workers are
-safe). ``-march=native``: the build is for the machine it runs on. When no compiler works it
-raises :class:`~pipeline.training.errors.TrainingError` with the compiler's message;
-:func:`native_available` says whether it can be had without raising. ``$CC`` names the compiler
-(default ``gcc``); ``RIGTWIN_POPULATION_KERNEL=torch`` turns the kernel off for ``kernel="auto"``.
+flags, the compiler's version and the target's feature macros, so a changed source or another
+machine gets its own build (written to a temporary file and renamed: concurrent builds by several
+Dask workers are safe). Beside it, ``<name>.build.json`` keeps the command and the compiler's
+warnings: a build is made with ``-Wall -Wextra``, its warnings are logged (every time the library
+is loaded from the cache too), and ``werror=True`` turns them into a build error (the tests).
+A target the CPU cannot run (its instruction-set macros are not a subset of ``-march=native``'s)
+is refused with :class:`~pipeline.training.errors.TrainingError` before anything is loaded; so is a
+compiler that does not work (with its message). :func:`native_available` says whether the default
+target can be had without raising. ``$CC`` names the compiler (default ``gcc``).
 
 :meth:`PopulationKernel.train_step` is one Adam step of every network of a population, with the
 layout and results of :meth:`~pipeline.training.population.Population.train_step` (the C file's
-header comment); float32 on the CPU only.
+header comment); float32 on the CPU only. :attr:`PopulationKernel.isa` says what the build targets
+(``"AVX2, 8 floats per vector, gradient block 4x2"``). Whether ``kernel="auto"`` uses it is decided
+by measurement (:mod:`pipeline.training.kernel_choice`).
 """
 
 from __future__ import annotations
@@ -20,9 +27,11 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import json
 import logging
 import os
 import platform
+import re
 import subprocess
 import tempfile
 from pathlib import Path
@@ -31,14 +40,19 @@ import torch
 
 from pipeline.training.errors import TrainingError
 
-__all__ = ["PopulationKernel", "population_kernel", "native_available", "cache_dir", "ACT_CODES"]
+__all__ = ["PopulationKernel", "population_kernel", "native_available", "cache_dir", "default_march",
+           "target_runs_here", "clear_cache", "ACT_CODES"]
 
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("population_kernel.c")
-FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fPIC", "-shared", "-std=gnu11")
+#: Flags of every build; ``-march=<target>`` (and ``-fopenmp`` where it links) are added.
+FLAGS = ("-O3", "-fno-math-errno", "-fPIC", "-shared", "-std=gnu11", "-Wall", "-Wextra")
 #: Activation name -> the kernel's code.
 ACT_CODES = {"sigmoid": 1, "tanh": 2}
+#: The instruction-set feature macros a target defines (compared with the CPU's own, -march=native).
+_ISA_MACRO = re.compile(r"^#define (__(?:SSE\w*|AVX\w*|FMA\w*|F16C|BMI2?|LZCNT|POPCNT|MOVBE|ABM|ADX|PCLMUL|AES"
+                        r"|ARM_NEON\w*|ARM_FEATURE_\w+)__)\b")
 
 
 def cache_dir() -> Path:
@@ -49,56 +63,118 @@ def cache_dir() -> Path:
     return Path(base) / "rigtwin"
 
 
-def _compiler_identity(cc: str) -> str:
-    """The compiler's version and the macros ``-march=native`` defines (the target's features)."""
+def default_march() -> str:
+    """The target of the default build: ``$RIGTWIN_KERNEL_MARCH``, else ``native``."""
+    return os.environ.get("RIGTWIN_KERNEL_MARCH") or "native"
+
+
+def _cc() -> str:
+    return os.environ.get("CC", "gcc")
+
+
+def _run(cmd: list[str]) -> str:
     try:
-        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30, check=True).stdout
-        target = subprocess.run([cc, "-march=native", "-dM", "-E", "-x", "c", os.devnull], capture_output=True,
-                                text=True, timeout=30, check=True).stdout
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=30, check=True).stdout
+    except subprocess.CalledProcessError as e:
+        raise TrainingError(f"population kernel: {' '.join(cmd)} failed (exit {e.returncode}): "
+                            f"{(e.stderr or '').strip()[-500:]}") from e
     except (OSError, subprocess.SubprocessError) as e:
-        raise TrainingError(f"population kernel: the C compiler {cc!r} is not usable ({e}); set $CC or use "
+        raise TrainingError(f"population kernel: the C compiler {cmd[0]!r} is not usable ({e}); set $CC or use "
                             f"kernel='torch'") from e
-    return version + "\n".join(sorted(target.splitlines()))
 
 
-def _build(cc: str, target: Path, flags: tuple[str, ...]) -> None:
+@functools.lru_cache(maxsize=None)
+def _target_macros(cc: str, march: str) -> str:
+    """The macros ``-march=<march>`` defines (the target's features), sorted."""
+    return "\n".join(sorted(_run([cc, f"-march={march}", "-dM", "-E", "-x", "c", os.devnull]).splitlines()))
+
+
+def _isa_features(macros: str) -> set[str]:
+    return {m.group(1) for line in macros.splitlines() if (m := _ISA_MACRO.match(line))}
+
+
+def target_runs_here(march: str) -> bool:
+    """Whether this CPU runs code built for ``-march=<march>``: the target's instruction-set macros
+    are a subset of ``-march=native``'s (raises TrainingError when the compiler is not usable)."""
+    if march == "native":
+        return True
+    cc = _cc()
+    return _isa_features(_target_macros(cc, march)) <= _isa_features(_target_macros(cc, "native"))
+
+
+def _build(cc: str, target: Path, flags: tuple[str, ...]) -> str:
+    """Compile to ``target`` (atomically); returns the compiler's warnings ('' when none)."""
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=target.stem + ".", suffix=".so.tmp", dir=target.parent)
     os.close(fd)
+    cmd = [cc, *flags, "-o", tmp, str(SOURCE), "-lm"]
     try:
-        res = subprocess.run([cc, *flags, "-o", tmp, str(SOURCE), "-lm"], capture_output=True, text=True, check=False,
-                             timeout=300)
+        res = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
         if res.returncode != 0:
             raise TrainingError(f"population kernel: {cc} failed building {SOURCE.name} (exit {res.returncode}):\n"
                                 f"{res.stderr.strip()[-2000:]}")
+        warnings = res.stderr.strip()
+        record = {"command": [cc, *flags, "-o", target.name, SOURCE.name, "-lm"], "warnings": warnings}
+        side = target.with_suffix(".build.json")
+        side_tmp = side.with_name(side.name + f".{os.getpid()}.tmp")
+        side_tmp.write_text(json.dumps(record, indent=1) + "\n")
+        os.replace(side_tmp, side)
         os.replace(tmp, target)
+        return warnings
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
 
 
-@functools.lru_cache(maxsize=1)
-def population_kernel() -> PopulationKernel:
-    """The kernel, built on first use (module docstring). Raises TrainingError when it cannot be built."""
-    cc = os.environ.get("CC", "gcc")
-    identity = _compiler_identity(cc)
+def _load(cc: str, march: str, werror: bool) -> PopulationKernel:
+    identity = _run([cc, "--version"]) + _target_macros(cc, march)
+    if not target_runs_here(march):
+        missing = sorted(_isa_features(_target_macros(cc, march)) - _isa_features(_target_macros(cc, "native")))
+        raise TrainingError(f"population kernel: this CPU cannot run code built for -march={march} (it lacks "
+                            f"{', '.join(m.strip('_') for m in missing[:6])}); use another RIGTWIN_KERNEL_MARCH "
+                            f"or the default, native")
     errors = []
     for extra in (("-fopenmp",), ()):  # without OpenMP the kernel runs one thread
-        flags = FLAGS + extra
+        flags = FLAGS + (f"-march={march}",) + (("-Werror",) if werror else ()) + extra
         key = hashlib.sha256("\0".join([SOURCE.read_text(), " ".join(flags), identity, platform.machine()]).encode())
         target = cache_dir() / f"population_kernel-{key.hexdigest()[:16]}.so"
         try:
-            if not target.exists():
+            if target.exists():
+                side = target.with_suffix(".build.json")
+                warnings = json.loads(side.read_text()).get("warnings", "") if side.exists() else ""
+            else:
                 log.info("building the population kernel: %s %s -> %s", cc, " ".join(flags), target)
-                _build(cc, target, flags)
-            return PopulationKernel(ctypes.CDLL(str(target)), threads="-fopenmp" in extra, path=target)
-        except (TrainingError, OSError) as e:
+                warnings = _build(cc, target, flags)
+            if warnings:
+                log.warning("population kernel: %s warned building %s for -march=%s:\n%s", cc, SOURCE.name, march,
+                            warnings[-2000:])
+            return PopulationKernel(ctypes.CDLL(str(target)), threads="-fopenmp" in extra, path=target, march=march,
+                                    warnings=warnings)
+        except (TrainingError, OSError, json.JSONDecodeError) as e:
             errors.append(str(e))
     raise TrainingError(errors[-1] if len(errors) == 1 else "\n".join(errors))
 
 
+@functools.lru_cache(maxsize=None)
+def _cached(cc: str, march: str, werror: bool) -> PopulationKernel:
+    return _load(cc, march, werror)
+
+
+def population_kernel(march: str | None = None, *, werror: bool = False) -> PopulationKernel:
+    """The kernel for ``march`` (default :func:`default_march`), built on first use (module
+    docstring); one object per compiler, target and ``werror`` in a process. Raises TrainingError
+    when it cannot be built or this CPU cannot run the target."""
+    return _cached(_cc(), march or default_march(), werror)
+
+
+def clear_cache() -> None:
+    """Forget the kernels (and compiler look-ups) loaded in this process (tests; a changed $CC)."""
+    _cached.cache_clear()
+    _target_macros.cache_clear()
+
+
 def native_available() -> bool:
-    """Whether :func:`population_kernel` can be had (builds it if needed); never raises."""
+    """Whether :func:`population_kernel` (the default target) can be had (builds it if needed); never raises."""
     try:
         population_kernel()
     except TrainingError:
@@ -110,10 +186,20 @@ _P = ctypes.c_void_p
 
 
 class PopulationKernel:
-    """ctypes bindings of ``population_kernel.c`` (``pop_train_step``, ``pop_workspace_floats``)."""
+    """ctypes bindings of ``population_kernel.c`` (``pop_train_step``, ``pop_workspace_floats``,
+    ``pop_kernel_info``); ``march`` the target it was built for, ``warnings`` the compiler's."""
 
-    def __init__(self, lib: ctypes.CDLL, *, threads: bool, path: Path) -> None:
-        self.lib, self.threads, self.path = lib, threads, path
+    def __init__(self, lib: ctypes.CDLL, *, threads: bool, path: Path, march: str = "native",
+                 warnings: str = "") -> None:
+        self.lib, self.threads, self.path, self.march, self.warnings = lib, threads, path, march, warnings
+        lib.pop_kernel_info.restype = ctypes.c_char_p
+        lib.pop_kernel_info.argtypes = []
+        lib.pop_kernel_vector_floats.restype = ctypes.c_int
+        lib.pop_kernel_vector_floats.argtypes = []
+        #: what the build targets, e.g. "AVX2, 8 floats per vector, gradient block 4x2"
+        self.isa: str = lib.pop_kernel_info().decode()
+        #: floats per vector (16 AVX-512, 8 AVX/AVX2, 4 SSE/NEON); samples are blocked by twice that
+        self.vector_floats: int = int(lib.pop_kernel_vector_floats())
         lib.pop_workspace_floats.restype = ctypes.c_size_t
         lib.pop_workspace_floats.argtypes = [ctypes.c_int, _P, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int]
         lib.pop_train_step.restype = ctypes.c_int
@@ -144,3 +230,6 @@ class PopulationKernel:
                                      threads if self.threads else 1)
         if rc != 0:
             raise TrainingError(f"population kernel: pop_train_step refused its sizes (rc {rc})")
+
+    def __repr__(self) -> str:
+        return f"PopulationKernel(march={self.march!r}, isa={self.isa!r}, threads={self.threads}, path={str(self.path)!r})"

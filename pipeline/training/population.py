@@ -26,8 +26,11 @@ operation at a time over all models' activations (memory-bound: each operation s
 :mod:`pipeline.training.native`), which runs the same forward, backward and Adam step **one model
 at a time with everything in the core's cache**, on the true widths only (padding costs nothing)
 and over threads by model (``torch.get_num_threads()``; results do not depend on the thread
-count). ``"auto"`` (default) takes ``native`` for float32 on the CPU when it builds, else torch;
-float64 and CUDA always run the torch path. Both agree to float32 rounding (tests).
+count). ``"auto"`` (default) takes ``native`` for float32 on the CPU when it builds and measured
+faster than the torch path on this machine (:mod:`pipeline.training.kernel_choice`), else torch;
+float64 and CUDA always run the torch path. ``kernel`` may also be a
+:class:`~pipeline.training.native.PopulationKernel` (a build for another ``-march`` target).
+Both agree to float32 rounding (tests).
 
 Loss: each model's mean squared error over the batch and outputs (``torch.nn.MSELoss``); the
 models' losses are independent (the gradient of model ``i`` is the one it would get alone).
@@ -43,12 +46,16 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
 from pipeline.errors import ConfigError
 from pipeline.training.errors import TrainingError
+
+if TYPE_CHECKING:
+    from pipeline.training.native import PopulationKernel
 
 __all__ = ["Population", "PopulationBenchmark", "fit_population", "fit_single", "with_ones", "benchmark_population",
            "ACTIVATIONS", "KERNELS", "batch_orders", "resolve_kernel_name"]
@@ -91,7 +98,7 @@ class Population:
                  seeds: Sequence[int] | None = None, lr: float | Sequence[float] = 1e-3,
                  betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
-                 kernel: str = "auto") -> None:
+                 kernel: str | PopulationKernel = "auto") -> None:
         if n_in < 1 or n_out < 1:
             raise ConfigError(f"population: expected n_in, n_out >= 1, got {n_in}, {n_out}")
         if activation not in ACTIVATIONS:
@@ -352,16 +359,21 @@ KERNELS = ("auto", "native", "torch")
 MAX_NATIVE_DEPTH = 8  # MAXDEPTH in population_kernel.c
 
 
-def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device, depth: int = 1):
-    """The compiled kernel for ``kernel='native'`` (raises when it cannot be had), ``'auto'`` (when
-    float32 on the CPU, at most MAX_NATIVE_DEPTH hidden layers and it builds, unless
-    ``RIGTWIN_POPULATION_KERNEL=torch``), else None."""
-    import os
-
+def _resolve_kernel(kernel, dtype: torch.dtype, device: torch.device, depth: int = 1):
+    """The compiled kernel for ``kernel='native'`` (raises when it cannot be had) or a
+    :class:`~pipeline.training.native.PopulationKernel` given as such (a build for another target);
+    for ``'auto'`` the kernel when float32 on the CPU, at most MAX_NATIVE_DEPTH hidden layers, it
+    builds, and it measured faster than the torch path on this machine
+    (:func:`pipeline.training.kernel_choice.auto_choice`), unless ``RIGTWIN_POPULATION_KERNEL=torch``;
+    else None (the torch path)."""
     from pipeline.training import native
 
-    if kernel not in KERNELS:
+    if isinstance(kernel, native.PopulationKernel):
+        lib, kernel = kernel, "native"
+    elif kernel not in KERNELS:
         raise ConfigError(f"population: kernel: expected one of {list(KERNELS)}, got {kernel!r}")
+    else:
+        lib = None
     if kernel == "torch":
         return None
     fits = dtype == torch.float32 and device.type == "cpu" and depth <= MAX_NATIVE_DEPTH
@@ -370,14 +382,17 @@ def _resolve_kernel(kernel: str, dtype: torch.dtype, device: torch.device, depth
             raise ConfigError(f"population: kernel 'native' takes up to {MAX_NATIVE_DEPTH} hidden layers, got {depth}")
         if not fits:
             raise ConfigError(f"population: kernel 'native' runs float32 on the CPU, got {dtype} on {device}")
-        return native.population_kernel()
-    if not fits or os.environ.get("RIGTWIN_POPULATION_KERNEL", "auto") == "torch" or not native.native_available():
+        return lib or native.population_kernel()
+    if not fits:
         return None
-    return native.population_kernel()
+    from pipeline.training.kernel_choice import auto_choice
+
+    return native.population_kernel() if auto_choice().name == "native" else None
 
 
 def resolve_kernel_name(kernel: str, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32) -> str:
-    """``'native'`` or ``'torch'``: what ``Population(kernel=kernel)`` would run (``'auto'`` decided here)."""
+    """``'native'`` or ``'torch'``: what ``Population(kernel=kernel)`` would run (``'auto'`` decided
+    here, by :func:`pipeline.training.kernel_choice.auto_choice`)."""
     return "torch" if _resolve_kernel(kernel, dtype, torch.device(device)) is None else "native"
 
 

@@ -14,61 +14,109 @@
  * then for l = 1..depth: W_l (N, S_{l+1}, S_l) and b_l (N, S_{l+1}) with S = [n_in, P..., n_out]
  * the padded widths. Network n's true widths are widths[n * depth + l]; only the true entries are
  * read or written (padding stays exactly zero). Activations are feature-major (units x samples),
- * samples padded to a multiple of 32 with zero weight in the loss.
+ * samples padded to a multiple of the sample block BT (two vectors) with zero weight in the loss.
  *
- * Written with GCC vector extensions (16 floats per vector): -march=native maps them onto
- * AVX-512, AVX2 (two halves) or NEON. float32 only.
+ * Targets. Written with GCC vector extensions whose width follows the target's registers, decided
+ * in one place (the block below; nothing else assumes a width): 16 floats with AVX-512F
+ * (x86-64-v4), 8 with AVX/AVX2 (x86-64-v3), 4 otherwise (SSE2 on any x86-64 incl. v2, NEON on
+ * aarch64; on other targets GCC lowers the 4-float vectors as it can). The weight-gradient
+ * register block is 4 x 4 where the target has 32 vector registers (AVX-512, aarch64) and 4 x 2
+ * where it has 16 (AVX2, SSE), so its accumulators never spill. pop_kernel_info() names what a
+ * build targets. float32 only.
  */
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
 
-typedef float v16 __attribute__((vector_size(64)));
-typedef float v16u __attribute__((vector_size(64), aligned(4)));
-typedef int i16 __attribute__((vector_size(64)));
-
+#if defined(__AVX512F__)
 #define VL 16          /* floats per vector */
-#define BT 32          /* samples per block (two vectors) */
+#define ISA "AVX-512F"
+#elif defined(__AVX__)
+#define VL 8
+#if defined(__AVX2__)
+#define ISA "AVX2"
+#else
+#define ISA "AVX"
+#endif
+#elif defined(__ARM_NEON) || defined(__ARM_NEON__)
+#define VL 4
+#define ISA "NEON"
+#elif defined(__SSE2__)
+#define VL 4
+#define ISA "SSE2"
+#else
+#define VL 4
+#define ISA "generic"
+#endif
+#if defined(WGC)
+/* set on the command line (experiments) */
+#elif defined(__AVX512F__) || defined(__aarch64__)
+#define WGC 4          /* columns of the weight-gradient register block (4 rows): 32 vector registers */
+#else
+#define WGC 2          /* 16 vector registers: a 4 x 4 block would spill its accumulators */
+#endif
+#define BT (2 * VL)    /* samples per block (two vectors) */
 #define MAXDEPTH 8
 #define INLINE static inline __attribute__((always_inline))
+#define STR_(x) #x
+#define STR(x) STR_(x)
+
+typedef float vf __attribute__((vector_size(4 * VL)));
+typedef float vfu __attribute__((vector_size(4 * VL), aligned(4)));
+typedef int vi __attribute__((vector_size(4 * VL)));
+
+/* what this build targets: "<ISA>, <VL> floats per vector, gradient block 4x<WGC>" */
+const char *pop_kernel_info(void) { return ISA ", " STR(VL) " floats per vector, gradient block 4x" STR(WGC); }
+
+/* floats per vector of this build (the sample block is twice that) */
+int pop_kernel_vector_floats(void) { return VL; }
 
 enum { ACT_NONE = 0, ACT_SIGMOID = 1, ACT_TANH = 2 };
 
-INLINE v16 ld(const float *p) { return *(const v16u *)p; }
-INLINE void st(float *p, v16 v) { *(v16u *)p = v; }
-INLINE v16 splat(float s) { return (v16){0} + s; }
-INLINE v16 vsel(i16 m, v16 a, v16 b) { return (v16)(((i16)a & m) | ((i16)b & ~m)); }
+INLINE vf ld(const float *p) { return *(const vfu *)p; }
+INLINE void st(float *p, vf v) { *(vfu *)p = v; }
+INLINE vf splat(float s) { return (vf){0} + s; }
+INLINE vf vsel(vi m, vf a, vf b) { return (vf)(((vi)a & m) | ((vi)b & ~m)); }
 
-INLINE float hsum(v16 v)
+INLINE float hsum(vf v)
 {
-    v16 t = v + __builtin_shuffle(v, (i16){8, 9, 10, 11, 12, 13, 14, 15, 0, 1, 2, 3, 4, 5, 6, 7});
-    t = t + __builtin_shuffle(t, (i16){4, 5, 6, 7, 0, 1, 2, 3, 12, 13, 14, 15, 8, 9, 10, 11});
-    t = t + __builtin_shuffle(t, (i16){2, 3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13});
-    t = t + __builtin_shuffle(t, (i16){1, 0, 3, 2, 5, 4, 7, 6, 9, 8, 11, 10, 13, 12, 15, 14});
+#if VL == 16
+    vf t = v + __builtin_shuffle(v, (vi){8, 9, 10, 11, 12, 13, 14, 15, 0, 1, 2, 3, 4, 5, 6, 7});
+    t = t + __builtin_shuffle(t, (vi){4, 5, 6, 7, 0, 1, 2, 3, 12, 13, 14, 15, 8, 9, 10, 11});
+    t = t + __builtin_shuffle(t, (vi){2, 3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13});
+    t = t + __builtin_shuffle(t, (vi){1, 0, 3, 2, 5, 4, 7, 6, 9, 8, 11, 10, 13, 12, 15, 14});
+#elif VL == 8
+    vf t = v + __builtin_shuffle(v, (vi){4, 5, 6, 7, 0, 1, 2, 3});
+    t = t + __builtin_shuffle(t, (vi){2, 3, 0, 1, 6, 7, 4, 5});
+    t = t + __builtin_shuffle(t, (vi){1, 0, 3, 2, 5, 4, 7, 6});
+#else
+    vf t = v + __builtin_shuffle(v, (vi){2, 3, 0, 1});
+    t = t + __builtin_shuffle(t, (vi){1, 0, 3, 2});
+#endif
     return t[0];
 }
 
 /* exp(x), Cephes expf: round-to-nearest range reduction, degree-5 polynomial (~1 ulp on [-87, 88]). */
-INLINE v16 vexp(v16 x)
+INLINE vf vexp(vf x)
 {
     x = vsel(x < -87.0f, splat(-87.0f), x);
     x = vsel(x > 88.0f, splat(88.0f), x);
-    v16 t = x * 1.44269504088896341f + 12582912.0f; /* 1.5 * 2^23: t's low bits hold round(x / ln 2) */
-    v16 n = t - 12582912.0f;
-    v16 r = x - n * 0.693359375f;
+    vf t = x * 1.44269504088896341f + 12582912.0f; /* 1.5 * 2^23: t's low bits hold round(x / ln 2) */
+    vf n = t - 12582912.0f;
+    vf r = x - n * 0.693359375f;
     r = r - n * -2.12194440e-4f;
-    v16 p = splat(1.9875691500e-4f);
+    vf p = splat(1.9875691500e-4f);
     p = p * r + 1.3981999507e-3f;
     p = p * r + 8.3334519073e-3f;
     p = p * r + 4.1665795894e-2f;
     p = p * r + 1.6666665459e-1f;
     p = p * r + 5.0000001201e-1f;
-    v16 y = p * (r * r) + r + 1.0f;
-    i16 e = ((i16)t - 0x4B400000 + 127) << 23;
-    return y * (v16)e;
+    vf y = p * (r * r) + r + 1.0f;
+    vi e = ((vi)t - 0x4B400000 + 127) << 23;
+    return y * (vf)e;
 }
 
-INLINE v16 activate(v16 z, int act)
+INLINE vf activate(vf z, int act)
 {
     if (act == ACT_SIGMOID) return 1.0f / (1.0f + vexp(-z));
     if (act == ACT_TANH) return 2.0f / (1.0f + vexp(-2.0f * z)) - 1.0f;
@@ -76,7 +124,7 @@ INLINE v16 activate(v16 z, int act)
 }
 
 /* the activation's derivative from its output a */
-INLINE v16 derivative(v16 a, int act)
+INLINE vf derivative(vf a, int act)
 {
     if (act == ACT_SIGMOID) return a * (1.0f - a);
     return 1.0f - a * a;
@@ -86,10 +134,10 @@ INLINE v16 derivative(v16 a, int act)
 INLINE void fwd_block(int R, const float *W, int ldw, const float *bias, const float *in, int I, float *out,
                       int Bp, int b0, int act)
 {
-    v16 acc[4][2];
+    vf acc[4][2];
     for (int r = 0; r < R; r++) acc[r][0] = acc[r][1] = splat(bias ? bias[r] : 0.0f);
     for (int i = 0; i < I; i++) {
-        v16 x0 = ld(in + (size_t)i * Bp + b0), x1 = ld(in + (size_t)i * Bp + b0 + VL);
+        vf x0 = ld(in + (size_t)i * Bp + b0), x1 = ld(in + (size_t)i * Bp + b0 + VL);
         for (int r = 0; r < R; r++) {
             float w = W[(size_t)r * ldw + i];
             acc[r][0] += w * x0;
@@ -117,11 +165,11 @@ static void forward_layer(const float *W, int ldw, const float *bias, const floa
 /* dW[r][c] = sum_b d[r][b] * a[c][b] for an R x C block */
 INLINE void wgrad_block(int R, int C, const float *d, const float *a, int Bp, float *dW, int ldw)
 {
-    v16 acc[4][4];
+    vf acc[4][4];
     for (int r = 0; r < R; r++)
         for (int c = 0; c < C; c++) acc[r][c] = splat(0.0f);
     for (int b = 0; b < Bp; b += VL) {
-        v16 dv[4], av[4];
+        vf dv[4], av[4];
         for (int r = 0; r < R; r++) dv[r] = ld(d + (size_t)r * Bp + b);
         for (int c = 0; c < C; c++) av[c] = ld(a + (size_t)c * Bp + b);
         for (int r = 0; r < R; r++)
@@ -137,7 +185,8 @@ static void weight_grad(const float *d, int O, const float *a, int I, int Bp, fl
     int o = 0;
     for (; o + 4 <= O; o += 4) {
         int i = 0;
-        for (; i + 4 <= I; i += 4) wgrad_block(4, 4, d + (size_t)o * Bp, a + (size_t)i * Bp, Bp, dW + (size_t)o * ldw + i, ldw);
+        for (; i + WGC <= I; i += WGC)
+            wgrad_block(4, WGC, d + (size_t)o * Bp, a + (size_t)i * Bp, Bp, dW + (size_t)o * ldw + i, ldw);
         for (; i < I; i++) wgrad_block(4, 1, d + (size_t)o * Bp, a + (size_t)i * Bp, Bp, dW + (size_t)o * ldw + i, ldw);
     }
     for (; o < O; o++) {
@@ -147,7 +196,7 @@ static void weight_grad(const float *d, int O, const float *a, int I, int Bp, fl
     }
     if (db)
         for (o = 0; o < O; o++) {
-            v16 s = splat(0.0f);
+            vf s = splat(0.0f);
             for (int b = 0; b < Bp; b += VL) s += ld(d + (size_t)o * Bp + b);
             db[o] = hsum(s);
         }
@@ -156,10 +205,10 @@ static void weight_grad(const float *d, int O, const float *a, int I, int Bp, fl
 /* a[c][b] <- (sum_{o<O} W[o*ldw + c] * d[o][b]) * f'(a[c][b]) for C columns c, samples b0..b0+BT */
 INLINE void igrad_block(int C, const float *W, int ldw, const float *d, int O, float *a, int Bp, int b0, int act)
 {
-    v16 acc[4][2];
+    vf acc[4][2];
     for (int c = 0; c < C; c++) acc[c][0] = acc[c][1] = splat(0.0f);
     for (int o = 0; o < O; o++) {
-        v16 d0 = ld(d + (size_t)o * Bp + b0), d1 = ld(d + (size_t)o * Bp + b0 + VL);
+        vf d0 = ld(d + (size_t)o * Bp + b0), d1 = ld(d + (size_t)o * Bp + b0 + VL);
         for (int c = 0; c < C; c++) {
             float w = W[(size_t)o * ldw + c];
             acc[c][0] += w * d0;
@@ -240,7 +289,7 @@ static int make_plan(Plan *P, int n_models, int depth, const int *pad, int n_in1
     }
     P->grad_off = w;
     for (int l = 0; l <= depth; l++) w += P->per_w[l] + P->per_b[l];
-    P->work_floats = (w + 15) / 16 * 16;
+    P->work_floats = (w + 15) / 16 * 16; /* whole 64-byte cache lines per thread (not the vector width) */
     return 0;
 }
 
@@ -280,11 +329,11 @@ static void network_step(const Plan *P, int n, const int *width, float *flat, fl
     /* error, loss, dLoss/dOut = 2 err / (B n_out) */
     float *d = acts[depth];
     const float scale = 2.0f / ((float)P->B * (float)n_out);
-    v16 s = splat(0.0f);
+    vf s = splat(0.0f);
     for (int o = 0; o < n_out; o++)
         for (int b = 0; b < Bp; b += VL) {
             size_t k = (size_t)o * Bp + b;
-            v16 e = (ld(d + k) - ld(yb + k)) * ld(mb + k);
+            vf e = (ld(d + k) - ld(yb + k)) * ld(mb + k);
             s += e * e;
             st(d + k, e * scale);
         }
@@ -357,7 +406,9 @@ int pop_train_step(int n_models, int depth, const int *pad, const int *widths, i
             network_step(&P, n, widths + (size_t)n * depth, flat, m, v, lr[n], &A, xb, yb, mb, threads_work, loss + n);
         return 0;
     }
+#ifdef _OPENMP
 #pragma omp parallel for schedule(dynamic, 1) num_threads(n_threads)
+#endif
     for (int n = 0; n < n_models; n++) {
         int t;
 #ifdef _OPENMP
