@@ -142,9 +142,13 @@ stages:
       - datasets/generated/val.parquet
       - pipeline/stages/tune.py
       - pipeline/stages/common.py
+      # the code a chunk runs (pipeline/stages/tune.py: CHUNK_CODE, hashed into the search fingerprint),
+      # the compiled population kernel's source included
       - pipeline/tuning
-      - pipeline/training/population.py
+      - pipeline/training
       - pipeline/models
+      - pipeline/validation
+      - pipeline/plants
       - pipeline/datasets
       - pipeline/config.py
     outs:

@@ -301,3 +301,13 @@ def test_train_starts_from_the_tuned_network(reference, splits, tmp_path) -> Non
     metrics = json.loads((tmp_path / "t.json").read_text())
     assert metrics["init"] == "tuned" and metrics["structure"]["hidden"] == tuned["structure"]["hidden"]
     assert list(load_model(tmp_path / "m").hidden) == tuned["structure"]["hidden"]
+
+
+def test_the_stage_deps_cover_the_code_a_chunk_runs() -> None:
+    """dvc.yaml's tune deps list every package whose code the search fingerprint hashes
+    (CHUNK_CODE, the compiled kernel's C source included), so `dvc status` sees what the search sees."""
+    root = Path(__file__).resolve().parents[1]
+    deps = set(yaml.safe_load((root / "dvc.yaml").read_text())["stages"]["tune"]["deps"])
+    for pkg in tune_stage.CHUNK_CODE:
+        assert f"pipeline/{pkg}" in deps, f"dvc.yaml: stages.tune.deps: expected pipeline/{pkg}"
+    assert (root / "pipeline" / "training" / "population_kernel.c").is_file()
