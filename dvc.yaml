@@ -1,6 +1,7 @@
 # The rigtwin pipeline. Every stage is a thin `python -m pipeline.stages.<name>` call with path
-# arguments; `params:` lists the keys it reads, `deps:` the package modules it imports. Later
-# issues add tune, validate, design, evaluate, deploy, report.
+# arguments; `params:` lists the keys it reads, `deps:` its data and every package file its code
+# can load: `python -m pipeline.codedeps pipeline.stages.<name>` prints those lines, and
+# tests/test_dvc_deps.py fails when they no longer cover the code (pipeline/codedeps.py).
 stages:
   generate:
     cmd: python -m pipeline.stages.generate params.yaml datasets/generated/logs
@@ -15,13 +16,27 @@ stages:
       - logs.chunk_size
       - logs.flush_interval_s
     deps:
-      - pipeline/stages/generate.py
-      - pipeline/plants
-      - pipeline/experiments
-      - pipeline/rig/streams.py
-      - pipeline/logs/writer.py
-      - pipeline/logs/conventions.py
+      - pipeline/__init__.py
+      - pipeline/atomic.py
       - pipeline/config.py
+      - pipeline/errors.py
+      - pipeline/experiments
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/streams.py
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/generate.py
     outs:
       - datasets/generated/logs
 
@@ -38,14 +53,34 @@ stages:
       - logs.flush_interval_s
       - logs.fsync_interval_s
     deps:
-      - pipeline/stages/record.py
-      - pipeline/rig
-      - pipeline/plants
-      - pipeline/experiments
-      - pipeline/logs/writer.py
-      - pipeline/logs/conventions.py
+      - pipeline/__init__.py
+      - pipeline/atomic.py
       - pipeline/config.py
-      - pipeline/cli.py
+      - pipeline/errors.py
+      - pipeline/experiments/__init__.py
+      - pipeline/experiments/designs
+      - pipeline/experiments/designs.py
+      - pipeline/experiments/excitation.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/link.py
+      - pipeline/rig/logger.py
+      - pipeline/rig/process.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/record.py
     outs:
       - datasets/raw/virtual
 
@@ -53,10 +88,22 @@ stages:
     cmd: python -m pipeline.stages.inventory datasets/raw reports/metrics/logs.json
     deps:
       - datasets/raw
-      - pipeline/stages/inventory.py
-      - pipeline/stages/common.py
-      - pipeline/logs/info.py
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/errors.py
+      - pipeline/logs/__init__.py
       - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/inventory.py
     metrics:
       - reports/metrics/logs.json:
           cache: false
@@ -71,13 +118,28 @@ stages:
     deps:
       - datasets/generated/logs
       - datasets/raw
-      - pipeline/stages/ingest.py
-      - pipeline/stages/common.py
-      - pipeline/datasets
-      - pipeline/signals
-      - pipeline/logs
-      - pipeline/rig/streams.py
+      - pipeline/__init__.py
+      - pipeline/atomic.py
       - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/ingest.py
     outs:
       - datasets/interim
     metrics:
@@ -94,12 +156,32 @@ stages:
       - reconstruct.r_std_rig
     deps:
       - datasets/interim
-      - pipeline/stages/reconstruct.py
-      - pipeline/stages/common.py
-      - pipeline/estimation
-      - pipeline/plants
-      - pipeline/datasets
+      - pipeline/__init__.py
+      - pipeline/atomic.py
       - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/estimation/__init__.py
+      - pipeline/estimation/ekf.py
+      - pipeline/estimation/runs.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/reconstruct.py
     outs:
       - datasets/states
     metrics:
@@ -117,10 +199,28 @@ stages:
       - split.explicit
     deps:
       - datasets/states
-      - pipeline/stages/split.py
-      - pipeline/stages/common.py
-      - pipeline/datasets
+      - pipeline/__init__.py
+      - pipeline/atomic.py
       - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/split.py
     outs:
       - datasets/generated/train.parquet
       - datasets/generated/val.parquet
@@ -140,17 +240,48 @@ stages:
     deps:
       - datasets/generated/train.parquet
       - datasets/generated/val.parquet
-      - pipeline/stages/tune.py
-      - pipeline/stages/common.py
-      # the code a chunk runs (pipeline/stages/tune.py: CHUNK_CODE, hashed into the search fingerprint),
-      # the compiled population kernel's source included
-      - pipeline/tuning
-      - pipeline/training
-      - pipeline/models
-      - pipeline/validation
-      - pipeline/plants
-      - pipeline/datasets
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/codedeps.py
       - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/tune.py
+      - pipeline/training/__init__.py
+      - pipeline/training/data.py
+      - pipeline/training/engine.py
+      - pipeline/training/errors.py
+      - pipeline/training/kernel_choice.py
+      - pipeline/training/losses.py
+      - pipeline/training/native.py
+      - pipeline/training/population.py
+      - pipeline/training/population_kernel.c
+      - pipeline/tuning/__init__.py
+      - pipeline/tuning/executors.py
+      - pipeline/tuning/progress.py
+      - pipeline/tuning/search.py
+      - pipeline/tuning/space.py
+      - pipeline/tuning/store.py
+      - pipeline/validation/__init__.py
+      - pipeline/validation/nstep.py
     outs:
       - reports/tuning
       - models/tuned.json
@@ -169,12 +300,31 @@ stages:
       - datasets/rig/train.parquet
       - datasets/rig/val.parquet
       - models/tuned.json
-      - pipeline/stages/train.py
-      - pipeline/stages/common.py
-      - pipeline/models
-      - pipeline/training
-      - pipeline/datasets
+      - pipeline/__init__.py
+      - pipeline/atomic.py
       - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/train.py
+      - pipeline/training
     outs:
       - models/${train.family}
       - reports/train
@@ -191,13 +341,31 @@ stages:
       - datasets/rig/test.parquet
       - datasets/generated/test.parquet
       - models/${train.family}
-      - pipeline/stages/validate.py
-      - pipeline/stages/common.py
-      - pipeline/validation
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
       - pipeline/models
       - pipeline/plants
-      - pipeline/datasets
-      - pipeline/config.py
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/validate.py
+      - pipeline/validation
     outs:
       - reports/validation
     metrics:
@@ -220,9 +388,13 @@ stages:
       - reports/train
       - datasets/manifest.json
       - datasets/states
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/errors.py
       - pipeline/reports
-      - pipeline/stages/report.py
+      - pipeline/stages/__init__.py
       - pipeline/stages/common.py
+      - pipeline/stages/report.py
     outs:
       - reports/index.html
 

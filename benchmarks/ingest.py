@@ -1,4 +1,4 @@
-"""Benchmark: MCAP ingest of a fixed-layout channel (DESIGN.md section 6).
+"""Benchmark: MCAP ingest of a fixed-layout channel (the fast path of docs/formats.md).
 
 Writes N fixed-layout messages (7 float64 fields, zstd, 1 MiB chunks) with rigtwin's writer,
 then times, in the same run and on the same file:

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from pipeline.logs.reader import read_log
-from pipeline.stages.record import start_sim_rig, stop_sim_rig
+from pipeline.rig.process import start_sim_rig, stop_sim_rig
 
 SPEED = 50.0  # x real time at Ts = 0.05 s (20 samples/s) -> 1,000 samples/s
 

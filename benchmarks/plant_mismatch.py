@@ -4,12 +4,12 @@ Runs the stand-in data-collection controller (pipeline.experiments.controller, m
 axes) in closed loop on :class:`~pipeline.plants.ce150.TruthRig` (default truth parameters,
 encoder feedback) with random references — trapezoids in the ranges of the ``interactions``
 experiment design (psi in [-35, 30] deg, phi in [-100, 100] deg), or steps every 8 s as in
-shared/plants/CE150.md section 10 (``--reference step``). Then, from every sample's *true*
+docs/ce150_reference.md section 10 (``--reference step``). Then, from every sample's *true*
 state mapped onto the nominal 6-state vector (no EKF), it predicts 10 steps (0.5 s) ahead with
 the nominal model and the logged (saturated, undelayed) inputs, and reports the MSE of the
 10th-step prediction against the true angles, in rad², beside the seed paper's Table 2 gray-box
 figures (0.097460 / 0.121542). The same is done for the plain Humusoft 9-state truth
-(CE150.md section 10, first row) for contrast.
+(ce150_reference.md section 10, first row) for contrast.
 
 Prints a table and, as the last line, one JSON object ``{"bench": "plant_mismatch", ...}``.
 ``--quick`` simulates 150 s per truth (< 1 minute); ``--ablate`` adds a row per group of truth

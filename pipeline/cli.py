@@ -4,7 +4,7 @@ Errors that rigtwin raises on purpose (:class:`~pipeline.errors.RigtwinError`) a
 line on stderr, ``rigtwin: error: <file>: <what is wrong>``, with exit status 2; ``--debug``
 shows the traceback instead. Usage errors exit 2 as well (click's convention).
 
-Commands (CONTRACTS.md): ``logs info``, ``logs export``, ``logs recover``, ``logs import``,
+Commands (docs/reference.md): ``logs info``, ``logs export``, ``logs recover``, ``logs import``,
 ``sim-rig`` (the virtual rig), ``log`` (record an experiment), ``model info``. Later issues add
 ``deploy``, ``simulate``, ``report``.
 """
@@ -70,7 +70,7 @@ def _fmt_ns(ns: int | None) -> str:
 @logs_app.command("info")
 def logs_info(
     file: Annotated[Path, typer.Argument(help="MCAP file.")],
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (CONTRACTS.md keys).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (docs/reference.md keys).")] = False,
     check: Annotated[bool, typer.Option("--check", help="Decompress and CRC-check every chunk.")] = False,
 ) -> None:
     """Summarise an MCAP file: channels, counts, time range, metadata, problems."""
@@ -173,7 +173,7 @@ def logs_import(
 @model_app.command("info")
 def model_info_cmd(
     folder: Annotated[Path, typer.Argument(help="A model folder (config.json + weights).")],
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (CONTRACTS.md keys).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (docs/reference.md keys).")] = False,
 ) -> None:
     """Family, trainable parameters, states, inputs, outputs and Ts of a saved model."""
     from pipeline.models.io import model_info

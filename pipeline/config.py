@@ -107,9 +107,9 @@ LAZY_SECTIONS: dict[str, str] = {
     "ingest": "pipeline.datasets.ingest:IngestParams",
     "reconstruct": "pipeline.estimation.ekf:ReconstructParams",
     "split": "pipeline.datasets.split:SplitParams",
-    "train": "pipeline.stages.train:TrainParams",
+    "train": "pipeline.training.params:TrainParams",
     "tune": "pipeline.tuning.search:TuneParams",
-    "validate": "pipeline.stages.validate:ValidateParams",
+    "validate": "pipeline.validation.params:ValidateParams",
 }
 
 

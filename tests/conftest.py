@@ -23,10 +23,13 @@ def fixtures() -> Path:
 
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    """The large reference data folder (default ../shared/data); tests skip when it is absent."""
-    path = Path(os.environ.get("RIGTWIN_DATA", REPO.parent / "shared" / "data"))
+    """The large reference data folder, ``$RIGTWIN_DATA`` (no default); tests skip when it is unset or absent."""
+    value = os.environ.get("RIGTWIN_DATA")
+    if not value:
+        pytest.skip("no reference data folder: set RIGTWIN_DATA (README, Reference data)")
+    path = Path(value)
     if not path.is_dir():
-        pytest.skip(f"reference data folder {path} is absent (set RIGTWIN_DATA)")
+        pytest.skip(f"reference data folder {path} (RIGTWIN_DATA) is absent")
     return path
 
 

@@ -63,3 +63,39 @@ def test_nested_paths():
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
         load_section(tmp_path / "nope.yaml", "logs")
+
+
+def test_code_defaults_equal_params_yaml():
+    """One source of defaults: where params.yaml holds a key, the section's dataclass default is the
+    same value (a section built in code behaves as the pipeline does)."""
+    from pathlib import Path
+
+    import yaml
+
+    from pipeline.config import LAZY_SECTIONS, SECTIONS, section_class
+
+    params = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
+
+    def plain(v):
+        if dataclasses.is_dataclass(v):
+            return plain(dataclasses.asdict(v))
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        return v
+
+    drift = []
+    for name in [*SECTIONS, *LAZY_SECTIONS]:
+        for f in dataclasses.fields(section_class(name)):
+            if name not in params or f.name not in params[name]:
+                continue
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                continue
+            if plain(default) != plain(params[name][f.name]):
+                drift.append(f"{name}.{f.name}: code {plain(default)!r}, params.yaml {params[name][f.name]!r}")
+    assert not drift, "code defaults differ from params.yaml:\n" + "\n".join(drift)

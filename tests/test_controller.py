@@ -1,6 +1,6 @@
-"""The stand-in data-collection controller (CE150.md section 8) on the nominal model and the truth.
+"""The stand-in data-collection controller (ce150_reference.md section 8) on the nominal model and the truth.
 
-The test protocol follows CE150.md section 8: random set-points held 10 s each, Psi_ref in
+The test protocol follows ce150_reference.md section 8: random set-points held 10 s each, Psi_ref in
 [-35, 30] deg and Phi_ref in [-100, 100] deg; the elevation must be within a few degrees after
 10 s. The three modes are the seed paper's three experiments (000, section 3.1 A2).
 """
@@ -126,7 +126,7 @@ def test_bad_arguments():
 
 
 def test_section_8_original_gains_accepted():
-    # CE150.md section 8's original stand-in stays expressible (feedforward at the reference,
+    # ce150_reference.md section 8's original stand-in stays expressible (feedforward at the reference,
     # no lead); it is not the default because it does not hold the truth (docs/plants.md).
     gains = ControllerGains(kp_psi=0.4, ki_psi=0.2, kd_psi=0.4, lead_psi=0.0, kp_phi=0.06, ki_phi=0.0, kd_phi=0.01, gravity_ff="reference")
     plant = CE150Nominal()

@@ -1,6 +1,6 @@
 """CE 150 plant models: reference values, stops, RK4, parameter files, locks, the simulated rig.
 
-Reference values are from shared/plants/CE150.md (sections 5.1-5.3, computed there from the
+Reference values are from docs/ce150_reference.md (sections 5.1-5.3, computed there from the
 Humusoft model of section 2 rewritten in the TU Košice convention of section 4).
 """
 
@@ -61,9 +61,9 @@ def test_signals_and_protocol():
     assert TS == 0.05
 
 
-# -- CE150.md 5.1: equilibria -----------------------------------------------------------------
+# -- ce150_reference.md 5.1: equilibria -----------------------------------------------------------------
 
-# (Psi_TUKE [deg], u_M*, u_T*) — CE150.md 5.1 table (JurCag dataset agrees at -45 and 0 deg).
+# (Psi_TUKE [deg], u_M*, u_T*) — ce150_reference.md 5.1 table (JurCag dataset agrees at -45 and 0 deg).
 EQUILIBRIA = [(0.0, 0.5610, 0.0299), (-45.0, 0.4652, 0.0249), (-30.0, 0.5192, 0.0277), (-15.0, 0.5507, 0.0294)]
 
 
@@ -85,11 +85,11 @@ def test_equilibrium_helpers_vectorised_and_checked(nominal):
         nominal.equilibrium(1.0)
 
 
-# -- CE150.md 5.2: open loop ------------------------------------------------------------------
+# -- ce150_reference.md 5.2: open loop ------------------------------------------------------------------
 
 
 def test_open_loop_settles_at_minus_29_7_deg(nominal):
-    # CE150.md 5.2: u_M = 0.52, u_T = u_T*, from rest on the lower stop -> Psi = -29.7 deg.
+    # ce150_reference.md 5.2: u_M = 0.52, u_T = u_T*, from rest on the lower stop -> Psi = -29.7 deg.
     x = nominal.initial_state()
     u = np.array([0.52, nominal.u_t_star(0.52)])
     for _ in range(int(60 / TS)):
@@ -98,11 +98,11 @@ def test_open_loop_settles_at_minus_29_7_deg(nominal):
     assert abs(x[2]) < 1e-3
 
 
-# -- CE150.md 5.3: stability ------------------------------------------------------------------
+# -- ce150_reference.md 5.3: stability ------------------------------------------------------------------
 
 
 def test_unstable_above_horizontal(nominal):
-    # CE150.md 5.3: at +5 deg, a 0.1 deg disturbance grows to ~7 deg after 5 s and reaches the
+    # ce150_reference.md 5.3: at +5 deg, a 0.1 deg disturbance grows to ~7 deg after 5 s and reaches the
     # upper stop (+45 deg) after 10 s.
     x, u = nominal.equilibrium(5 * DEG)
     x[1] += 0.1 * DEG
@@ -116,7 +116,7 @@ def test_unstable_above_horizontal(nominal):
 
 @pytest.mark.parametrize("psi_deg, wn, zeta", [(-40, 2.37, 0.09), (-30, 2.09, 0.10), (-20, 1.73, 0.12), (-10, 1.23, 0.17)])
 def test_linearised_elevation_mode(nominal, psi_deg, wn, zeta):
-    # CE150.md 5.3 table: omega_n = sqrt(tau_g |sin Psi| / I), zeta = B_psi / (2 I omega_n).
+    # ce150_reference.md 5.3 table: omega_n = sqrt(tau_g |sin Psi| / I), zeta = B_psi / (2 I omega_n).
     x, u = nominal.equilibrium(psi_deg * DEG)
     A, _ = nominal.jacobians(x, u)
     ev = np.linalg.eigvals(A)
@@ -127,7 +127,7 @@ def test_linearised_elevation_mode(nominal, psi_deg, wn, zeta):
 
 
 def test_azimuth_time_constant(nominal):
-    # CE150.md 5.3: azimuth mechanical time constant I_phi / B_phi = 0.48 s.
+    # ce150_reference.md 5.3: azimuth mechanical time constant I_phi / B_phi = 0.48 s.
     A, _ = nominal.jacobians(*nominal.equilibrium(0.0))
     assert -1.0 / A[4, 4] == pytest.approx(0.48, abs=0.005)
 
@@ -307,8 +307,8 @@ def test_to_nominal_state():
 
 
 def test_humusoft_truth_equals_nominal_in_steady_state(nominal):
-    # The plain Humusoft form (CE150.md 3.5) and the nominal form (section 4) share the steady
-    # state: omega = u, tau_M(u_M*) = tau_g cos Psi (CE150.md 5.1, "in both variants").
+    # The plain Humusoft form (ce150_reference.md 3.5) and the nominal form (section 4) share the steady
+    # state: omega = u, tau_M(u_M*) = tau_g cos Psi (ce150_reference.md 5.1, "in both variants").
     truth = CE150Truth(CE150TruthParams.humusoft())
     x6, u = nominal.equilibrium(-30 * DEG)
     x9 = np.zeros(9)
@@ -335,7 +335,7 @@ def test_truth_locks():
 
 def test_truth_differs_from_nominal():
     # The default truth must not be the nominal model: from the same (mapped) state and input,
-    # the accelerations differ (section 10 of CE150.md; the size is measured by the benchmark).
+    # the accelerations differ (section 10 of ce150_reference.md; the size is measured by the benchmark).
     truth, nominal = CE150Truth(), CE150Nominal()
     x6, u = nominal.equilibrium(-20 * DEG)
     x9 = np.zeros(9)

@@ -17,7 +17,7 @@ import pytest
 
 from pipeline.logs.reader import read_log
 from pipeline.logs.recovery import recover
-from pipeline.stages.record import start_sim_rig, stop_sim_rig
+from pipeline.rig.process import start_sim_rig, stop_sim_rig
 
 pytestmark = pytest.mark.slow
 

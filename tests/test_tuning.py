@@ -17,12 +17,11 @@ import polars as pl
 import pytest
 import torch
 import yaml
-
 from helpers import write_splits
+
 from pipeline.errors import ConfigError
 from pipeline.stages import tune as tune_stage
-from pipeline.stages.tune import pareto_mask
-from pipeline.tuning.search import nstep_errors, plan_chunks, score_table
+from pipeline.tuning.search import nstep_errors, pareto_mask, plan_chunks, score_table
 from pipeline.tuning.space import SearchSpace, n_weights
 
 REPO = Path(__file__).resolve().parents[1]
@@ -275,10 +274,16 @@ def test_changed_chunk_code_starts_afresh(splits, tmp_path, monkeypatch, capsys)
     assert _tune(tmp_path, splits) == 0  # same code: every chunk resumed
     assert f"({n} already done)" in capsys.readouterr().out
     assert json.loads((tmp_path / "tuning.json").read_text())["chunks_resumed"] == n
-    fake = tmp_path / "pkg" / "tuning"
-    fake.mkdir(parents=True)
-    (fake / "search.py").write_text("# another trainer\n")
-    monkeypatch.setattr(tune_stage, "PACKAGE", tmp_path / "pkg")
+    # the same package with one edited line in the chunk function's module (a copy: the checkout stays as it is)
+    import shutil
+
+    from pipeline import codedeps
+
+    copy = tmp_path / "copy"
+    shutil.copytree(REPO / "pipeline", copy / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
+    search = copy / "pipeline" / "tuning" / "search.py"
+    search.write_text(search.read_text() + "# another trainer\n")
+    monkeypatch.setattr(codedeps, "ROOT", copy)
     assert _tune(tmp_path, splits) == 0
     captured = capsys.readouterr()
     assert "holds another search's chunks; starting afresh" in captured.err and "(0 already done)" in captured.out
@@ -303,11 +308,16 @@ def test_train_starts_from_the_tuned_network(reference, splits, tmp_path) -> Non
     assert list(load_model(tmp_path / "m").hidden) == tuned["structure"]["hidden"]
 
 
-def test_the_stage_deps_cover_the_code_a_chunk_runs() -> None:
-    """dvc.yaml's tune deps list every package whose code the search fingerprint hashes
-    (CHUNK_CODE, the compiled kernel's C source included), so `dvc status` sees what the search sees."""
+def test_the_search_fingerprint_hashes_the_code_a_chunk_runs() -> None:
+    """The chunk function's code (pipeline.codedeps) includes the population, the compiled kernel's
+    C source and the auto choice, and the tune stage's DVC deps cover it (tests/test_dvc_deps.py
+    checks every stage)."""
+    from pipeline.codedeps import code_files, uncovered
+
+    files = code_files(tune_stage.CHUNK_MODULE)
+    for f in ("pipeline/training/population.py", "pipeline/training/native.py", "pipeline/training/kernel_choice.py",
+              "pipeline/training/population_kernel.c", "pipeline/validation/nstep.py", "pipeline/tuning/search.py"):
+        assert f in files
     root = Path(__file__).resolve().parents[1]
-    deps = set(yaml.safe_load((root / "dvc.yaml").read_text())["stages"]["tune"]["deps"])
-    for pkg in tune_stage.CHUNK_CODE:
-        assert f"pipeline/{pkg}" in deps, f"dvc.yaml: stages.tune.deps: expected pipeline/{pkg}"
-    assert (root / "pipeline" / "training" / "population_kernel.c").is_file()
+    deps = yaml.safe_load((root / "dvc.yaml").read_text())["stages"]["tune"]["deps"]
+    assert uncovered(files, deps) == []

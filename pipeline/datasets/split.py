@@ -41,7 +41,14 @@ from typing import Any, Literal
 import numpy as np
 import polars as pl
 
-from pipeline.datasets.dataset import Dataset, Provenance, SourceLog, file_sha256, jsonable
+from pipeline.atomic import write_text
+from pipeline.datasets.dataset import (
+    Dataset,
+    Provenance,
+    SourceLog,
+    file_sha256,
+    jsonable,
+)
 from pipeline.datasets.errors import DatasetError
 from pipeline.datasets.ingest import RIG_UNITS
 from pipeline.errors import ConfigError
@@ -278,13 +285,5 @@ def write_splits(result: Mapping[str, Mapping[str, Dataset]], out_dir: str | os.
                 manifest["params"] = ds.provenance.params["split"]
         manifest["splits"][src] = entry
     text = json.dumps(jsonable(manifest), indent=2, sort_keys=True, allow_nan=False) + "\n"
-    target = out_dir / "manifest.json"
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_text(out_dir / "manifest.json", text)
     return manifest

@@ -133,10 +133,9 @@ class ReconstructParams:
     """
 
     q_std: tuple[float, float, float, float, float, float] = (0.02, 1e-3, 0.04, 0.02, 0.04, 1e-3)
-    r_std: tuple[float, float] = (
-        math.hypot(0.3 * _DEG, _Q_ENC / math.sqrt(12.0)),
-        math.hypot(0.6 * _DEG, _Q_ENC / math.sqrt(12.0)),
-    )
+    #: hypot(0.3 deg, q/sqrt(12)) and hypot(0.6 deg, q/sqrt(12)) = 5.2547e-3, 1.0481e-2 rad, rounded
+    #: as params.yaml holds them (one value in both places: tests/test_config.py)
+    r_std: tuple[float, float] = (5.27e-3, 1.048e-2)
     p0_std: tuple[float, float, float, float, float, float] = (0.3, 0.02, 0.1, 0.3, 0.1, 0.02)
     substeps: int = 5
     #: measurement noise std psi, phi [rad] of rig logs (the reconstruct stage uses it for runs

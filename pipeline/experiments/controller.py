@@ -2,13 +2,13 @@
 
 The seed paper (000, section 3.1) collects its data in closed loop with a "modified polynomial
 controller" from its reference [4]; that controller is **not published** in any source we could
-read (shared/plants/CE150.md section 8). This module is **not** that controller. It is the
-feedforward + PID stand-in of CE150.md section 8, built on the nominal model
+read (docs/ce150_reference.md section 8). This module is **not** that controller. It is the
+feedforward + PID stand-in of ce150_reference.md section 8, built on the nominal model
 (:class:`~pipeline.plants.ce150.CE150Nominal`), with two changes and retuned gains so that it
 also holds the virtual rig's truth:
 
 - elevation: ``u_m = u_m*(psi) + lead(Kp e + Ki ∫e dt - Kd dpsi/dt)``: the hover
-  feedforward of CE150.md 5.1 evaluated at the *measured* elevation (gravity compensation; the
+  feedforward of ce150_reference.md 5.1 evaluated at the *measured* elevation (gravity compensation; the
   section-8 original evaluates it at the reference, selectable with ``gravity_ff``), a PID with
   the derivative on the measurement (no kick on set-point steps) and a discrete lead
   ``w = v + lead (v_k - v_{k-1})`` that recovers the phase the motor lag takes;
@@ -64,9 +64,9 @@ class ControllerGains:
     (zero at z = lead/(1+lead), 0 = no lead). Azimuth: ``kp_phi`` [MU/rad], ``ki_phi``
     [MU/(rad·s)], ``kd_phi`` [MU·s/rad]. ``gravity_ff``: evaluate the hover feedforward
     u_m*(psi) at the measured elevation (``"measured"``, gravity compensation) or at the
-    reference (``"reference"``, CE150.md section 8).
+    reference (``"reference"``, ce150_reference.md section 8).
 
-    CE150.md section 8's gains (0.4, 0.2, 0.4 / 0.06, 0, 0.01, feedforward at the reference)
+    ce150_reference.md section 8's gains (0.4, 0.2, 0.4 / 0.06, 0, 0.01, feedforward at the reference)
     give a closed loop on the nominal model whose slowest elevation mode has |z| = 0.994 (8 s
     time constant) and are unstable on any truth with second-order motors and a one-sample
     delay; the defaults below were chosen by minimising the worst ITAE of linearised step
@@ -119,7 +119,7 @@ class DataCollectionController:
         self.plant = plant
         self.ts = float(ts)
         self.gains = gains
-        # Plain floats for the per-step closed forms (CE150.md 5.1).
+        # Plain floats for the per-step closed forms (ce150_reference.md 5.1).
         self._a1, self._b1, self._tau_g = p.a1, p.b1, p.tau_g
         self._a2, self._b2, self._k_r = p.a2, p.b2, p.K_r
         self._psi_low, self._psi_high = p.psi_low, p.psi_high
@@ -134,7 +134,7 @@ class DataCollectionController:
         self._prev_phi: float | None = None
         self._prev_v: float | None = None
 
-    # -- feedforward (closed forms of CE150.md 5.1, scalar) ---------------------------------
+    # -- feedforward (closed forms of ce150_reference.md 5.1, scalar) ---------------------------------
 
     def u_m_ff(self, psi: float) -> float:
         """Hover main input u_m*(psi) [MU] of the nominal model (psi clamped to the stops)."""

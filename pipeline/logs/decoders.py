@@ -2,7 +2,8 @@
 
 :func:`fresh_factories` returns a *new* set of factories for each file: the official ROS 2 and
 protobuf factories cache generated types by schema id only, so one set shared across files
-decodes the wrong type when ids collide (notes/MCAP.md). mcap ships no JSON factory; ours,
+decodes the wrong type when ids collide (measured: nav2's ``/amcl_pose``, schema id 3, read after a
+talker's ``String``, also id 3, raised ``UnicodeDecodeError``). mcap ships no JSON factory; ours,
 :class:`JsonDecoderFactory`, decodes ``json`` messages (with a ``jsonschema`` schema or none).
 
 :func:`flatten` turns a decoded message (ROS 2 object, protobuf message, JSON dict) into one flat

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import polars as pl
 
+from pipeline.atomic import atomic_file
 from pipeline.errors import LogWriteError, UnknownTopicError
 from pipeline.logs.conventions import topic_file_stem
 from pipeline.logs.reader import LogData, TopicData, read_log
@@ -26,20 +26,13 @@ __all__ = ["export_parquet", "write_parquet_atomic"]
 
 
 def write_parquet_atomic(frame: pl.DataFrame, path: Path, metadata: dict[str, str] | None = None) -> None:
-    """Write ``frame`` to ``path`` via a temporary file in the same folder (fsynced), then rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    """Write ``frame`` to ``path`` atomically (:func:`pipeline.atomic.atomic_file`); an OS error is a
+    :class:`LogWriteError` naming the file."""
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_file(path, "wb") as fh:
             frame.write_parquet(fh, metadata=metadata)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise LogWriteError(path, f"cannot write parquet: {exc.strerror or exc}") from None
-        raise
+    except OSError as exc:
+        raise LogWriteError(path, f"cannot write parquet: {exc.strerror or exc}") from None
 
 
 def _kv(data: LogData, td: TopicData) -> dict[str, str]:

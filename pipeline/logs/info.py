@@ -1,6 +1,6 @@
 """``rigtwin logs info``: what an MCAP file holds, and what is wrong with it.
 
-:func:`log_info` returns the CONTRACTS.md object::
+:func:`log_info` returns the object of docs/reference.md::
 
     {"path", "messages", "start_ns", "end_ns", "chunks", "indexed", "profile", "library",
      "channels": [{"topic", "schema_name", "schema_encoding", "message_encoding", "messages"}],

@@ -11,8 +11,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import shutil
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -20,6 +18,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
+from pipeline.atomic import atomic_dir, atomic_path
 from pipeline.models.base import DynamicalModel, ModelError
 
 __all__ = ["FORMAT", "save_model", "load_model", "read_config", "model_info", "export_onnx", "weights_to_lists",
@@ -41,23 +40,12 @@ def save_model(model: DynamicalModel, directory: str | os.PathLike, metrics: dic
     target = Path(directory)
     target.parent.mkdir(parents=True, exist_ok=True)
     cfg = {"format": FORMAT, **model.config()}
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
+    with atomic_dir(target) as tmp:  # a failed save leaves the previous model folder
         (tmp / CONFIG_FILE).write_text(json.dumps(cfg, indent=2) + "\n")
         state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
         save_file(state, str(tmp / WEIGHTS_FILE), metadata={"family": model.family, "format": FORMAT})
         if metrics is not None:
             (tmp / METRICS_FILE).write_text(json.dumps(metrics, indent=2) + "\n")
-        old = None
-        if target.exists():
-            old = target.parent / f".{target.name}.old.{os.getpid()}"
-            os.replace(target, old)
-        os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return target
 
 
@@ -139,7 +127,7 @@ def model_from_json(obj: dict, where: str = "model") -> DynamicalModel:
 
 
 def model_info(directory: str | os.PathLike) -> dict:
-    """Summary for ``rigtwin model info DIR --json`` (CONTRACTS.md): family, parameters
+    """Summary for ``rigtwin model info DIR --json`` (docs/reference.md): family, parameters
     (trainable count), states, inputs, outputs, ts, plus parameter_counts and structure."""
     model = load_model(directory)
     counts = model.parameter_counts()
@@ -181,18 +169,16 @@ def export_onnx(model: DynamicalModel, path: str | os.PathLike, opset: int = 17,
     g = torch.Generator().manual_seed(seed)
     x = torch.randn(batch, model.nx, generator=g) * 0.3
     u = torch.rand(batch, model.nu, generator=g) * 2 - 1
-    tmp = path.with_name(f".{path.name}.tmp")
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # the TorchScript exporter's notice
-        torch.onnx.export(m, (x, u), str(tmp), input_names=["x", "u"], output_names=["x_next"],
-                          dynamic_axes={"x": {0: "batch"}, "u": {0: "batch"}, "x_next": {0: "batch"}},
-                          opset_version=opset, dynamo=False)
-        ref = m(x, u).numpy()
-    sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
-    got = sess.run(["x_next"], {"x": x.numpy(), "u": u.numpy()})[0]
-    err = float(np.max(np.abs(got - ref)))
-    if not np.isfinite(err) or err > atol:
-        tmp.unlink(missing_ok=True)
-        raise ModelError(f"{path}: ONNX export differs from torch by {err:.3g} (> atol {atol:g})")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # nothing under the final name unless it passed the check
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # the TorchScript exporter's notice
+            torch.onnx.export(m, (x, u), str(tmp), input_names=["x", "u"], output_names=["x_next"],
+                              dynamic_axes={"x": {0: "batch"}, "u": {0: "batch"}, "x_next": {0: "batch"}},
+                              opset_version=opset, dynamo=False)
+            ref = m(x, u).numpy()
+        sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        got = sess.run(["x_next"], {"x": x.numpy(), "u": u.numpy()})[0]
+        err = float(np.max(np.abs(got - ref)))
+        if not np.isfinite(err) or err > atol:
+            raise ModelError(f"{path}: ONNX export differs from torch by {err:.3g} (> atol {atol:g})")
     return path

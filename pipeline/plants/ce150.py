@@ -1,24 +1,24 @@
 """The Humusoft CE 150 helicopter: nominal gray-box model, 9-state truth and simulated rig.
 
-Conventions (TU Košice, seed paper 000 section 3; shared/plants/CE150.md sections 1, 4, 6)
+Conventions (TU Košice, seed paper 000 section 3; docs/ce150_reference.md sections 1, 4, 6)
 -------------------------------------------------------------------------------------------
 - Elevation ``psi`` [rad]: 0 = horizontal, positive = main-rotor side up, mechanical stops at
   ±45 deg = ±pi/4 (Humusoft psi = psi_TUKE + pi/2). Azimuth ``phi`` [rad], stops at ±130 deg.
 - Inputs ``u_m`` (main motor), ``u_t`` (tail motor) in machine units MU, saturated to [-1, 1].
-- Rotor speeds in MU (the motors have unit static gain, so omega = u in steady state; CE150.md
+- Rotor speeds in MU (the motors have unit static gain, so omega = u in steady state; ce150_reference.md
   section 1 and quirk 7.7). Torques in N·m, inertias in kg·m², time in s.
 - Sampling period ``TS = 0.05`` s (seed paper, section 3.1 A3).
 
 Models
 ------
 :class:`CE150Nominal` (parameters :class:`CE150Params`) is the project's nominal gray-box model,
-CE150.md section 4: states ``(omega_m, psi, dpsi, omega_t, dphi, phi)``, first-order motors,
+ce150_reference.md section 4: states ``(omega_m, psi, dpsi, omega_t, dphi, phi)``, first-order motors,
 sign-symmetric rotor law ``a w|w| + b w`` (quirk 7.1), reaction torque ``K_r (w_m + T_d w_m')``.
-It has a closed-form equilibrium (CE150.md 5.1) and analytic Jacobians (for the EKF).
+It has a closed-form equilibrium (ce150_reference.md 5.1) and analytic Jacobians (for the EKF).
 
 :class:`CE150Truth` (parameters :class:`CE150TruthParams`) is the plant inside the virtual rig:
-the 9-state Humusoft form of CE150.md section 3.5 rewritten in psi_TUKE, with its own
-(perturbed) parameters plus the rig effects of CE150.md section 10 that the nominal model leaves
+the 9-state Humusoft form of ce150_reference.md section 3.5 rewritten in psi_TUKE, with its own
+(perturbed) parameters plus the rig effects of ce150_reference.md section 10 that the nominal model leaves
 out. States ``(omega_1, domega_1, omega_2, domega_2, z, psi, dpsi, phi, dphi)``;
 :meth:`CE150Truth.to_nominal_state` maps them onto the nominal 6-state vector.
 
@@ -26,7 +26,7 @@ out. States ``(omega_1, domega_1, omega_2, domega_2, z, psi, dpsi, phi, dphi)``;
 delay, integration over one Ts, mechanical locks, quantised noisy encoder counts. Deterministic
 for a given seed.
 
-Every parameter names its source (a CE150.md section) or is marked **GUESS**; docs/plants.md
+Every parameter names its source (a ce150_reference.md section) or is marked **GUESS**; docs/plants.md
 lists them all. Errors: :class:`~pipeline.errors.ConfigError` for bad parameters,
 :class:`~pipeline.plants.base.PlantError` for bad arguments (shapes, axes, angles).
 """
@@ -66,9 +66,9 @@ __all__ = [
 
 #: Sampling period of the seed paper's experiments [s] (000 section 3.1, A3).
 TS = 0.05
-#: Elevation stop [rad]: ±45 deg in the TU Košice convention (CE150.md sections 1, 6).
+#: Elevation stop [rad]: ±45 deg in the TU Košice convention (ce150_reference.md sections 1, 6).
 PSI_STOP = math.pi / 4
-#: Azimuth stop [rad]: ±130 deg (CE150.md sections 1, 6).
+#: Azimuth stop [rad]: ±130 deg (ce150_reference.md sections 1, 6).
 PHI_STOP = math.radians(130.0)
 
 INPUTS: tuple[Signal, ...] = (
@@ -173,7 +173,7 @@ class _ScalarMath:
 
 
 def _rotor_torque(w: np.ndarray, a: float, b: float, reverse_ratio: float = 1.0, xp=_NumpyMath) -> np.ndarray:
-    """Static rotor characteristic ``a w|w| + b w`` [N·m] (sign-symmetric, CE150.md quirk 7.1);
+    """Static rotor characteristic ``a w|w| + b w`` [N·m] (sign-symmetric, ce150_reference.md quirk 7.1);
     torques for ``w < 0`` are scaled by ``reverse_ratio`` (asymmetric propeller)."""
     tau = (a * xp.abs(w) + b) * w
     if reverse_ratio != 1.0:
@@ -307,47 +307,47 @@ def _integrate(
 
 @dataclass(frozen=True)
 class CE150Params:
-    """Parameters of the nominal 5(+1)-state gray-box model (CE150.md section 4).
+    """Parameters of the nominal 5(+1)-state gray-box model (ce150_reference.md section 4).
 
-    Sources: a1..tau_g are the Humusoft manual values via JurCag (CE150.md section 2, "from the
-    Humusoft model"); T_M, T_T, T_d, k_c are **GUESS** values of CE150.md section 4; the stops
-    are CE150.md sections 1 and 6.
+    Sources: a1..tau_g are the Humusoft manual values via JurCag (ce150_reference.md section 2, "from the
+    Humusoft model"); T_M, T_T, T_d, k_c are **GUESS** values of ce150_reference.md section 4; the stops
+    are ce150_reference.md sections 1 and 6.
     """
 
-    #: main rotor torque, quadratic term [N·m/MU²] (CE150.md §2)
+    #: main rotor torque, quadratic term [N·m/MU²] (ce150_reference.md §2)
     a1: float = 0.105
-    #: main rotor torque, linear term [N·m/MU] (CE150.md §2)
+    #: main rotor torque, linear term [N·m/MU] (ce150_reference.md §2)
     b1: float = 0.00936
-    #: tail rotor torque, quadratic term [N·m/MU²] (CE150.md §2)
+    #: tail rotor torque, quadratic term [N·m/MU²] (ce150_reference.md §2)
     a2: float = 0.033
-    #: tail rotor torque, linear term [N·m/MU] (CE150.md §2)
+    #: tail rotor torque, linear term [N·m/MU] (ce150_reference.md §2)
     b2: float = 0.0294
-    #: elevation moment of inertia [kg·m²] (CE150.md §2)
-    I: float = 0.00437  # noqa: E741 - the symbol of CE150.md
-    #: elevation viscous damping [N·m·s/rad] (CE150.md §2)
+    #: elevation moment of inertia [kg·m²] (ce150_reference.md §2)
+    I: float = 0.00437  # noqa: E741 - the symbol of ce150_reference.md
+    #: elevation viscous damping [N·m·s/rad] (ce150_reference.md §2)
     B_psi: float = 0.00184
-    #: azimuth moment of inertia [kg·m²] (CE150.md §2)
+    #: azimuth moment of inertia [kg·m²] (ce150_reference.md §2)
     I_phi: float = 0.00414
-    #: azimuth viscous damping [N·m·s/rad] (CE150.md §2)
+    #: azimuth viscous damping [N·m·s/rad] (ce150_reference.md §2)
     B_phi: float = 0.00869
-    #: reaction (main rotor -> azimuth) gain [N·m/MU] (CE150.md §2)
+    #: reaction (main rotor -> azimuth) gain [N·m/MU] (ce150_reference.md §2)
     K_r: float = 0.00162
-    #: gyroscopic coupling gain [N·m·s/(rad·MU)] (CE150.md §2; sign per §4, spin direction unchecked)
+    #: gyroscopic coupling gain [N·m·s/(rad·MU)] (ce150_reference.md §2; sign per §4, spin direction unchecked)
     K_gy: float = 0.015
-    #: gravity torque amplitude [N·m] (CE150.md §2)
+    #: gravity torque amplitude [N·m] (ce150_reference.md §2)
     tau_g: float = 0.0383
-    #: main motor first-order time constant [s] (CE150.md §4, GUESS: equivalent of 1/(0.3s+1)²)
+    #: main motor first-order time constant [s] (ce150_reference.md §4, GUESS: equivalent of 1/(0.3s+1)²)
     T_M: float = 0.45
-    #: tail motor first-order time constant [s] (CE150.md §4, GUESS: equivalent of 1/(0.25s+1)²)
+    #: tail motor first-order time constant [s] (ce150_reference.md §4, GUESS: equivalent of 1/(0.25s+1)²)
     T_T: float = 0.37
-    #: reaction-torque derivative time [s] (CE150.md §4, GUESS: 3.6 x 0.45 s)
+    #: reaction-torque derivative time [s] (ce150_reference.md §4, GUESS: 3.6 x 0.45 s)
     T_d: float = 1.6
-    #: azimuth cable stiffness [N·m/rad] (CE150.md §4, GUESS: 0, none in the Humusoft model)
+    #: azimuth cable stiffness [N·m/rad] (ce150_reference.md §4, GUESS: 0, none in the Humusoft model)
     k_c: float = 0.0
-    #: elevation stops [rad] (CE150.md §1, §6: ±45 deg)
+    #: elevation stops [rad] (ce150_reference.md §1, §6: ±45 deg)
     psi_low: float = -PSI_STOP
     psi_high: float = PSI_STOP
-    #: azimuth stops [rad] (CE150.md §1, §6: ±130 deg)
+    #: azimuth stops [rad] (ce150_reference.md §1, §6: ±130 deg)
     phi_low: float = -PHI_STOP
     phi_high: float = PHI_STOP
 
@@ -370,7 +370,7 @@ class CE150Params:
 
 
 class CE150Nominal:
-    """Nominal CE 150 gray-box model (CE150.md section 4), 6 states, implements ``Plant``.
+    """Nominal CE 150 gray-box model (ce150_reference.md section 4), 6 states, implements ``Plant``.
 
     Equations (psi_TUKE, rotor speeds in MU, inputs saturated to [-1, 1])::
 
@@ -382,7 +382,7 @@ class CE150Nominal:
     States ``(omega_m, psi, dpsi, omega_t, dphi, phi)`` [MU, rad, rad/s, MU, rad/s, rad],
     inputs ``(u_m, u_t)`` [MU], outputs ``(psi, phi)`` [rad]. Inelastic stops at
     ``psi_low/high`` and ``phi_low/high``. Rest state: on the lower elevation stop, all else 0
-    (CE150.md section 6).
+    (ce150_reference.md section 6).
     """
 
     name = "ce150_nominal"
@@ -455,13 +455,13 @@ class CE150Nominal:
         return _integrate(self.derivatives, x, u, float(ts), int(substeps), axes, self._rhs)
 
     def initial_state(self) -> np.ndarray:
-        """Resting on the lower elevation stop, rotors stopped (CE150.md section 6)."""
+        """Resting on the lower elevation stop, rotors stopped (ce150_reference.md section 6)."""
         return np.array([0.0, self.params.psi_low, 0.0, 0.0, 0.0, 0.0])
 
     # -- steady state ------------------------------------------------------------------------
 
     def u_m_star(self, psi: np.ndarray | float) -> np.ndarray | float:
-        """Hover main input [MU] at elevation ``psi`` [rad] (CE150.md 5.1, closed form).
+        """Hover main input [MU] at elevation ``psi`` [rad] (ce150_reference.md 5.1, closed form).
 
         ``tau_M(u) = tau_g cos psi`` solved for u: ``(-b1 + sqrt(b1² + 4 a1 tau_g cos psi)) / (2 a1)``.
         Vectorised; returns a float for a scalar argument.
@@ -471,7 +471,7 @@ class CE150Nominal:
         return float(out) if out.ndim == 0 else out
 
     def u_t_star(self, u_m: np.ndarray | float) -> np.ndarray | float:
-        """Tail input [MU] whose torque cancels the steady reaction ``K_r u_m`` (CE150.md 5.1).
+        """Tail input [MU] whose torque cancels the steady reaction ``K_r u_m`` (ce150_reference.md 5.1).
 
         Solves ``a2 u|u| + b2 u = K_r u_m``. Vectorised; a float for a scalar argument.
         """
@@ -482,7 +482,7 @@ class CE150Nominal:
     def equilibrium(self, psi: float) -> tuple[np.ndarray, np.ndarray]:
         """Steady state ``(x*, u*)`` hovering at elevation ``psi`` [rad], ``phi = 0``.
 
-        ``x* = (u_m*, psi, 0, u_t*, 0, 0)``, ``u* = (u_m*, u_t*)`` (CE150.md 5.1; with k_c > 0
+        ``x* = (u_m*, psi, 0, u_t*, 0, 0)``, ``u* = (u_m*, u_t*)`` (ce150_reference.md 5.1; with k_c > 0
         the steady azimuth is phi = 0 as well). Raises :class:`PlantError` when ``psi`` is
         outside the stops or the hover input would exceed 1 MU.
         """
@@ -542,75 +542,75 @@ class CE150Nominal:
 
 @dataclass(frozen=True)
 class CE150TruthParams:
-    """Parameters of the virtual rig's truth (CE150.md sections 3 and 10). All torques N·m.
+    """Parameters of the virtual rig's truth (ce150_reference.md sections 3 and 10). All torques N·m.
 
-    Base model: the Humusoft manual values of CE150.md section 2, with the perturbations a real
-    rig shows where CE150.md says it differs (balancing weight changes tau_g, quirk 7.6;
-    "modified" plant, 7.6; friction is more than viscous, 7.5). Rig effects: CE150.md section
+    Base model: the Humusoft manual values of ce150_reference.md section 2, with the perturbations a real
+    rig shows where ce150_reference.md says it differs (balancing weight changes tau_g, quirk 7.6;
+    "modified" plant, 7.6; friction is more than viscous, 7.5). Rig effects: ce150_reference.md section
     10's list. Values marked GUESS are engineering choices sized so that the nominal model's
     10-step prediction error on this truth is of the order of the seed paper's gray-box figures
     (docs/plants.md, benchmarks/plant_mismatch.py); they are not measured on a CE 150.
     """
 
-    # -- Humusoft 9-state form (CE150.md §2, §3.5) -------------------------------------------
-    #: main rotor quadratic term [N·m/MU²] (CE150.md §2: 0.105; GUESS +5 %: "modified" rig)
+    # -- Humusoft 9-state form (ce150_reference.md §2, §3.5) -------------------------------------------
+    #: main rotor quadratic term [N·m/MU²] (ce150_reference.md §2: 0.105; GUESS +5 %: "modified" rig)
     a1: float = 0.11025
-    #: main rotor linear term [N·m/MU] (CE150.md §2)
+    #: main rotor linear term [N·m/MU] (ce150_reference.md §2)
     b1: float = 0.00936
-    #: tail rotor quadratic term [N·m/MU²] (CE150.md §2: 0.033; GUESS -20 %: weaker tail)
+    #: tail rotor quadratic term [N·m/MU²] (ce150_reference.md §2: 0.033; GUESS -20 %: weaker tail)
     a2: float = 0.0264
-    #: tail rotor linear term [N·m/MU] (CE150.md §2)
+    #: tail rotor linear term [N·m/MU] (ce150_reference.md §2)
     b2: float = 0.0294
-    #: elevation inertia [kg·m²] (CE150.md §2)
-    I: float = 0.00437  # noqa: E741 - the symbol of CE150.md
-    #: elevation viscous damping [N·m·s/rad] (CE150.md §2)
+    #: elevation inertia [kg·m²] (ce150_reference.md §2)
+    I: float = 0.00437  # noqa: E741 - the symbol of ce150_reference.md
+    #: elevation viscous damping [N·m·s/rad] (ce150_reference.md §2)
     B_psi: float = 0.00184
-    #: azimuth inertia at psi = 0 (body horizontal) [kg·m²] (CE150.md §2: 0.00414; GUESS +10 %)
+    #: azimuth inertia at psi = 0 (body horizontal) [kg·m²] (ce150_reference.md §2: 0.00414; GUESS +10 %)
     I_phi: float = 0.004554
-    #: azimuth viscous damping [N·m·s/rad] (CE150.md §2: 0.00869; GUESS -30 %)
+    #: azimuth viscous damping [N·m·s/rad] (ce150_reference.md §2: 0.00869; GUESS -30 %)
     B_phi: float = 0.006083
-    #: main motor time constant, 1/(T1 s+1)² [s]. GUESS 0.15: CE150.md §2 gives 0.3, with which
+    #: main motor time constant, 1/(T1 s+1)² [s]. GUESS 0.15: ce150_reference.md §2 gives 0.3, with which
     #: (and a one-sample delay) the elevation above horizontal cannot be stabilised at Ts = 0.05 s
     #: by the stand-in controller; the real rig is controlled there at that Ts (seed §3.1)
     T1: float = 0.15
-    #: tail motor time constant, 1/(T2 s+1)² [s] (CE150.md §2)
+    #: tail motor time constant, 1/(T2 s+1)² [s] (ce150_reference.md §2)
     T2: float = 0.25
-    #: reaction gain [N·m/MU] (CE150.md §2)
+    #: reaction gain [N·m/MU] (ce150_reference.md §2)
     K_r: float = 0.00162
-    #: reaction lead-lag zero time constant [s] (CE150.md §2)
+    #: reaction lead-lag zero time constant [s] (ce150_reference.md §2)
     T0r: float = 2.7
-    #: reaction lead-lag pole time constant [s] (CE150.md §2)
+    #: reaction lead-lag pole time constant [s] (ce150_reference.md §2)
     Tpr: float = 0.75
-    #: gyroscopic gain [N·m·s/(rad·MU)] (CE150.md §2; negative flips the unchecked spin sign)
+    #: gyroscopic gain [N·m·s/(rad·MU)] (ce150_reference.md §2; negative flips the unchecked spin sign)
     K_gy: float = 0.015
-    #: gravity torque amplitude [N·m] (CE150.md §2: 0.0383; GUESS +20 %: balancing weight
+    #: gravity torque amplitude [N·m] (ce150_reference.md §2: 0.0383; GUESS +20 %: balancing weight
     #: position and the "modified" rig, quirk 7.6; the truth hovers at u_m ~ 0.61 instead of 0.561)
     tau_g: float = 0.04596
     #: what drives the gyroscopic term and the reaction filter: the (dead-zoned) motor input as
-    #: in the Humusoft model ("input", CE150.md §3.3-3.4, quirk 7.2) or the rotor speed ("speed")
+    #: in the Humusoft model ("input", ce150_reference.md §3.3-3.4, quirk 7.2) or the rotor speed ("speed")
     coupling_source: Literal["input", "speed"] = "input"
 
-    # -- rig effects (CE150.md §10) ----------------------------------------------------------
+    # -- rig effects (ce150_reference.md §10) ----------------------------------------------------------
     #: fraction of I_phi that is the body arm's, varying as cos² psi:
     #: I_phi(psi) = I_phi (1 - f sin² psi); also gives the centrifugal/Coriolis terms. GUESS
-    #: (CE150.md §10: "azimuth dynamics highly dependent on the elevation", seed 000 §3.1)
+    #: (ce150_reference.md §10: "azimuth dynamics highly dependent on the elevation", seed 000 §3.1)
     inertia_elev_fraction: float = 0.5
     #: weight of cos psi in the tail rotor's azimuth lever arm: (1 - w) + w cos psi. GUESS
     #: (geometry: the tail thrust is horizontal, its arm about the vertical axis is l cos psi)
     tail_arm_cos_weight: float = 1.0
     #: weight of cos psi in the reaction torque about the vertical axis. GUESS (geometry)
     reaction_cos_weight: float = 1.0
-    #: azimuth cable stiffness [N·m/rad]. GUESS (CE150.md §4: 1e-4..1e-3 scale; §10 tried
+    #: azimuth cable stiffness [N·m/rad]. GUESS (ce150_reference.md §4: 1e-4..1e-3 scale; §10 tried
     #: 0.002-0.004; the TRMS cable is 0.011-0.016, §9.2). The main source of azimuth mismatch
     k_cable: float = 0.008
     #: azimuth angle at which the cable is relaxed [rad]. GUESS
     cable_zero: float = 0.0
-    #: elevation Coulomb friction [N·m]. GUESS (CE150.md quirk 7.5: ~1e-4, "severe stiction" on a
+    #: elevation Coulomb friction [N·m]. GUESS (ce150_reference.md quirk 7.5: ~1e-4, "severe stiction" on a
     #: similar rig; §10 tried 2.8e-4..5.6e-4; here ~2 % of tau_g)
     coulomb_psi: float = 8.0e-4
-    #: elevation static (breakaway) friction [N·m]. GUESS (stiction, CE150.md quirk 7.5)
+    #: elevation static (breakaway) friction [N·m]. GUESS (stiction, ce150_reference.md quirk 7.5)
     stiction_psi: float = 1.2e-3
-    #: azimuth Coulomb friction [N·m]. GUESS (CE150.md §10 tried 4e-4..8e-4)
+    #: azimuth Coulomb friction [N·m]. GUESS (ce150_reference.md §10 tried 4e-4..8e-4)
     coulomb_phi: float = 1.2e-3
     #: azimuth static friction [N·m]. GUESS
     stiction_phi: float = 1.8e-3
@@ -620,17 +620,17 @@ class CE150TruthParams:
     #: stays stable for v_eps >~ 4e-4). GUESS
     friction_velocity: float = 1.0e-3
     #: main motor dead zone [MU]: drive = sign(u) max(|u| - d, 0) / (1 - d). GUESS (DC motor
-    #: breakaway; CE150.md §4 found no published static characteristic)
+    #: breakaway; ce150_reference.md §4 found no published static characteristic)
     dead_zone_m: float = 0.02
     #: tail motor dead zone [MU]. GUESS
     dead_zone_t: float = 0.01
     #: main rotor reverse-thrust ratio (torque for w < 0 is scaled by it). GUESS (asymmetric
-    #: propeller, CE150.md §10; cf. TRMS k_thp/k_thn, §9.2)
+    #: propeller, ce150_reference.md §10; cf. TRMS k_thp/k_thn, §9.2)
     reverse_thrust_m: float = 0.6
     #: tail rotor reverse-thrust ratio. GUESS
     reverse_thrust_t: float = 0.6
     #: balancing weight's centre-of-gravity offset angle: gravity torque tau_g cos(psi + delta)
-    #: [rad]. GUESS (CE150.md quirk 7.6: "possibly adds a cos-term")
+    #: [rad]. GUESS (ce150_reference.md quirk 7.6: "possibly adds a cos-term")
     cog_offset: float = 0.1
 
     # -- hardware: sensors, actuators, timing ------------------------------------------------
@@ -649,17 +649,17 @@ class CE150TruthParams:
     noise_counts_phi: float = 0.5
     #: transport delay from command to motor [samples of Ts]. GUESS (USB/STM32 loop)
     delay_samples: int = 1
-    #: input saturation [MU] (CE150.md §6: [-1, 1] for both motors)
+    #: input saturation [MU] (ce150_reference.md §6: [-1, 1] for both motors)
     u_m_low: float = -1.0
     u_m_high: float = 1.0
     u_t_low: float = -1.0
     u_t_high: float = 1.0
-    #: stops [rad] (CE150.md §1, §6)
+    #: stops [rad] (ce150_reference.md §1, §6)
     psi_low: float = -PSI_STOP
     psi_high: float = PSI_STOP
     phi_low: float = -PHI_STOP
     phi_high: float = PHI_STOP
-    #: largest RK4 substep [s]; step() raises its substep count to respect it (CE150.md §6:
+    #: largest RK4 substep [s]; step() raises its substep count to respect it (ce150_reference.md §6:
     #: dt <= 0.005-0.01 s; the friction smoothing needs <= ~0.005 s)
     max_substep_s: float = 0.005
 
@@ -716,7 +716,7 @@ class CE150TruthParams:
 
     @classmethod
     def humusoft(cls) -> CE150TruthParams:
-        """The plain 9-state Humusoft form (CE150.md §2-3): no perturbations, no rig effects,
+        """The plain 9-state Humusoft form (ce150_reference.md §2-3): no perturbations, no rig effects,
         ideal sensors, no delay. Useful as a reference and in tests."""
         return cls(
             a1=0.105, a2=0.033, I_phi=0.00414, B_phi=0.00869, tau_g=0.0383, T1=0.3,
@@ -744,7 +744,7 @@ def _dead_zone(u: np.ndarray, d: float, xp=_NumpyMath) -> np.ndarray:
 class CE150Truth:
     """The virtual rig's CE 150 truth: Humusoft 9-state form + rig effects, implements ``Plant``.
 
-    Equations (psi_TUKE; ``v_i`` = saturated, dead-zoned motor drive; CE150.md §3.5 and §10)::
+    Equations (psi_TUKE; ``v_i`` = saturated, dead-zoned motor drive; ce150_reference.md §3.5 and §10)::
 
         w1'' = (v1 - w1 - 2 T1 w1') / T1²            w2'' = (v2 - w2 - 2 T2 w2') / T2²
         z'   = (c - z) / Tpr                         c = v1 ("input") or w1 ("speed")
@@ -855,7 +855,7 @@ class CE150Truth:
         return _integrate(self.derivatives, x, u, float(ts), n, axes, self._rhs)
 
     def initial_state(self) -> np.ndarray:
-        """Resting on the lower elevation stop, rotors stopped (CE150.md §2, §6)."""
+        """Resting on the lower elevation stop, rotors stopped (ce150_reference.md §2, §6)."""
         x = np.zeros(9)
         x[_TRU_PSI] = self.params.psi_low
         return x

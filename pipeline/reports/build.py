@@ -12,7 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.reports.markup import render_page, write_text_atomic
+from pipeline.atomic import write_text
+from pipeline.reports.markup import render_page
 from pipeline.reports.sections import all_sections
 from pipeline.reports.sources import Provenance, ReportInputError, Sources
 
@@ -56,5 +57,5 @@ def build_report(root: Path, out: Path) -> ReportResult:
     src.load_all()  # a malformed input fails here, before any figure is drawn
     sections = all_sections(src)
     page = render_page(TITLE, provenance_rows(prov), sections)
-    write_text_atomic(Path(out), page)
+    write_text(Path(out), page)
     return ReportResult(Path(out), len(page.encode("utf-8")), {s.id: s.status for s in sections})

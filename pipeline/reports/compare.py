@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipeline.atomic import write_text
 from pipeline.reports import figures
 from pipeline.reports.markup import (
     Section,
@@ -26,7 +27,6 @@ from pipeline.reports.markup import (
     fmt_mse,
     render_page,
     table,
-    write_text_atomic,
 )
 from pipeline.reports.sections import model_label, ordered_models
 from pipeline.reports.sources import (
@@ -255,5 +255,5 @@ def build_comparison(root: Path, rev_a: str, rev_b: str, out: Path) -> Compariso
     now = _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
     header = [("generated", now), ("root", str(root.resolve())), ("A", ra.label), ("B", rb.label)]
     page = render_page(f"{TITLE}: {ra.label} vs {rb.label}", header, sections)
-    write_text_atomic(Path(out), page)
+    write_text(Path(out), page)
     return ComparisonResult(Path(out), len(page.encode("utf-8")), {s.id: s.status for s in sections})

@@ -10,12 +10,9 @@ from __future__ import annotations
 
 import html
 import math
-import os
 import re
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from pipeline.reports.figures import data_uri
 from pipeline.reports.sources import Missing
@@ -29,7 +26,6 @@ __all__ = [
     "paragraph",
     "render_page",
     "table",
-    "write_text_atomic",
 ]
 
 
@@ -183,18 +179,3 @@ def render_page(title: str, header_rows: Sequence[tuple[str, str]], sections: Se
         f'<header id="provenance"><h1>{esc(title)}</h1><table>{head_rows}</table></header>'
         f"<nav>{nav}</nav><main>{body}</main></body></html>\n"
     )
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` (UTF-8) via a temporary file in the same folder, then rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -1,6 +1,6 @@
 """The report's inputs: read from a project folder, each one allowed to be absent.
 
-Every input lives at a fixed path relative to the project ROOT (the table below; CONTRACTS.md
+Every input lives at a fixed path relative to the project ROOT (the table below; docs/reference.md
 gives the metrics' shapes). A loader returns a typed result, or :class:`Missing` naming the path
 when the file is absent — the report then marks what depends on it "not run". A file that exists
 but is malformed (bad JSON, a field of the wrong type, a missing column) raises

@@ -6,7 +6,7 @@ Each ``*.mcap`` under the log folders becomes ``OUT_DIR/<key>.parquet`` (key: th
 and the path inside it, e.g. ``raw.virtual.interactions``) via
 :func:`pipeline.datasets.ingest.ingest_log` (docs/datasets.md: columns, gap policy, ``ingest.map``
 for logs of other tools). ``METRICS_JSON`` gets ``{key: {samples, gaps, interpolated, dropped,
-...}}`` (CONTRACTS.md ``reports/metrics/ingest.json``). A log that cannot be ingested stops the
+...}}`` (docs/reference.md, ``reports/metrics/ingest.json``). A log that cannot be ingested stops the
 stage with one line naming the file and the field; nothing is left half-written.
 """
 
@@ -17,10 +17,11 @@ import sys
 import time
 from pathlib import Path
 
+from pipeline.atomic import atomic_dir, write_json
 from pipeline.config import load_section
 from pipeline.datasets.ingest import IngestParams, ingest_log
 from pipeline.errors import RigtwinError
-from pipeline.stages.common import atomic_dir, find_logs, log_key, run_stage, write_json_atomic
+from pipeline.stages.common import find_logs, log_key, run_stage
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
                 m = res.metrics
                 print(f"ingest: {path} -> {key}.parquet: {m['samples']} samples, {m['gaps']} gaps, "
                       f"{m['interpolated']} interpolated, {m['dropped']} dropped", flush=True)
-        write_json_atomic(args.metrics, metrics)
+        write_json(args.metrics, metrics)
         print(f"ingest: {len(logs)} logs in {time.perf_counter() - t0:.1f} s -> {args.out_dir}")
 
     return run_stage("ingest", body)

@@ -14,9 +14,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from pipeline.atomic import write_json
 from pipeline.errors import RigtwinError
 from pipeline.logs.info import log_info
-from pipeline.stages.common import run_stage, write_json_atomic
+from pipeline.stages.common import run_stage
 
 
 def inventory(logs_dir: Path, check: bool = True) -> dict:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.logs_dir.is_dir():
             raise RigtwinError(f"{args.logs_dir}: not a folder")
         result = inventory(args.logs_dir, args.check)
-        write_json_atomic(args.out, result)
+        write_json(args.out, result)
         print(f"inventory: {len(result['logs'])} logs, {result['messages']} messages, "
               f"{len(result['problems'])} with problems -> {args.out}")
 

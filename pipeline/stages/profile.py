@@ -8,12 +8,11 @@ profile that produced the outputs is the one recorded in params.yaml and dvc.loc
 
 from __future__ import annotations
 
-import os
 import re
 import sys
-import tempfile
 from pathlib import Path
 
+from pipeline.atomic import write_text
 from pipeline.config import PROFILES
 
 _LINE = re.compile(r"^profile:[ \t]*([A-Za-z_]+)?[ \t]*(#.*)?$", re.MULTILINE)
@@ -32,10 +31,7 @@ def set_profile(path: Path, name: str) -> bool:
     else:
         comment = f"  {m.group(2)}" if m.group(2) else ""
         new = text[: m.start()] + f"profile: {name}{comment}" + text[m.end():]
-    fd, tmp = tempfile.mkstemp(prefix=".params.", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(new)
-    os.replace(tmp, path)
+    write_text(path, new)
     return True
 
 

@@ -8,7 +8,7 @@ contiguous run is reconstructed with the nominal gray-box model
 pass). The table gains the smoothed state ``x_<state>``, its standard deviations ``std_<state>``
 and the full smoothed covariance ``cov`` (row-major 6x6), and is written to
 ``OUT_DIR/<same name>.parquet``. Tables of other plants (``ingest.map`` logs) are copied as they
-are. ``METRICS_JSON`` (CONTRACTS.md): RMSE per state of filter and smoother on generated data
+are. ``METRICS_JSON`` (docs/reference.md): RMSE per state of filter and smoother on generated data
 (where ``/sim/state`` gives the truth), the NIS mean and its expectation on generated data,
 the same NIS figures on rig data (``nis_rig_mean``: model mismatch shows here), and the
 throughput ``samples_per_s`` of filter + smoother.
@@ -24,12 +24,19 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from pipeline.atomic import atomic_dir, write_json
 from pipeline.config import load_section
 from pipeline.datasets.dataset import Dataset
 from pipeline.errors import RigtwinError
-from pipeline.estimation.ekf import STATE_NAMES, ReconstructParams, consistency, reconstruct_batch, rmse
+from pipeline.estimation.ekf import (
+    STATE_NAMES,
+    ReconstructParams,
+    consistency,
+    reconstruct_batch,
+    rmse,
+)
 from pipeline.estimation.runs import contiguous_runs
-from pipeline.stages.common import atomic_dir, run_stage, write_json_atomic
+from pipeline.stages.common import run_stage
 
 NEEDED = ("psi", "phi", "u_m", "u_t", "run")
 STATE_UNITS = {"omega_m": "MU", "psi": "rad", "dpsi": "rad/s", "omega_t": "MU", "dphi": "rad/s", "phi": "rad"}
@@ -130,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         if rig_recs:
             c = consistency(rig_recs)
             metrics["nis_rig_mean"], metrics["nis_rig_ratio"] = c["nis_mean"], c["ratio"]
-        write_json_atomic(args.metrics, metrics)
+        write_json(args.metrics, metrics)
         print(f"reconstruct: {len(jobs)} runs, {n_samples} samples in {seconds:.2f} s "
               f"({metrics['samples_per_s']} samples/s) -> {args.out_dir}")
 

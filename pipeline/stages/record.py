@@ -14,49 +14,25 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-from pipeline.config import LogsParams, RecordParams, RigParams, load_profile, load_section, sizes_for
-from pipeline.errors import ConfigError, RigtwinError
+from pipeline.config import (
+    LogsParams,
+    RecordParams,
+    RigParams,
+    load_profile,
+    load_section,
+    sizes_for,
+)
+from pipeline.errors import ConfigError
 from pipeline.experiments.designs import load_design
 from pipeline.rig.logger import record
+from pipeline.rig.process import start_sim_rig, stop_sim_rig
 from pipeline.stages.common import run_stage
 
-__all__ = ["start_sim_rig", "main"]
-
-
-def start_sim_rig(seed: int, truth: str | None, speed: float = 0.0, extra: list[str] | None = None,
-                  link_dir: Path | None = None) -> tuple[subprocess.Popen, str]:
-    """Start ``rigtwin sim-rig`` in a subprocess; returns (process, port path).
-
-    Without ``link_dir`` the sim-rig puts its port in a temporary folder of its own and removes
-    it when it ends.
-    """
-    cmd = [sys.executable, "-m", "pipeline.cli", "sim-rig", "--speed", str(speed), "--seed", str(seed),
-           *(["--link", str(link_dir / "rig")] if link_dir is not None else []), *(extra or [])]
-    if truth:
-        cmd += ["--truth", truth]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline().strip()
-    if not line:
-        err = proc.stderr.read() if proc.poll() is not None else ""
-        proc.kill()
-        raise RigtwinError(f"sim-rig did not start: {err.strip() or 'no port printed'}")
-    return proc, line
-
-
-def stop_sim_rig(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+__all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:

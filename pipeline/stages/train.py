@@ -17,7 +17,7 @@ states ``x_*`` and the applied inputs), then fine-tunes the best pretrained weig
 family meets the data through its training view (:mod:`pipeline.training.views`: delay lines
 for ``narx``, measured states only for ``mnn``/``rnn``, which train with the multi-step loss).
 Writes the model folder (config.json, weights.safetensors, metrics.json;
-:mod:`pipeline.models.io`), ``METRICS_JSON`` (CONTRACTS.md: family, epochs_pretrain,
+:mod:`pipeline.models.io`), ``METRICS_JSON`` (docs/reference.md: family, epochs_pretrain,
 epochs_finetune, stopped_early, val_loss, and per phase the best epoch and losses) and the
 dvclive curves under ``LIVE_DIR``. Epochs come from ``train.sizes[profile]``.
 """
@@ -29,59 +29,17 @@ import dataclasses
 import json
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pipeline.atomic import write_json
 from pipeline.config import load_profile, load_section, sizes_for
 from pipeline.errors import ConfigError, RigtwinError
-from pipeline.stages.common import run_stage, write_json_atomic
-
 from pipeline.plants.ce150 import INPUT_NAMES as INPUTS
 from pipeline.plants.ce150 import OUTPUT_NAMES as OUTPUTS
 from pipeline.plants.ce150 import STATE_NAMES as STATES
-
-#: Structures of the families other than ``nnss`` (whose structure is ``hidden``/``activation``/
-#: ``increments``): the constructor's keyword arguments. Seed 001's N1/N2 and 3-10-2 MNN, seed
-#: 002's two 32-unit tanh layers, a 32-unit GRU.
-DEFAULT_STRUCTURES: dict[str, dict[str, Any]] = {
-    "narx": {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid"},
-    "mnn": {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid"},
-    "rnn_ff": {"hidden": [32, 32], "activation": "tanh", "substeps": 1},
-    "rnn": {"cell": "gru", "hidden": 32},
-}
-
-
-@dataclass(frozen=True)
-class TrainSizes:
-    epochs_pretrain: int
-    epochs_finetune: int
-
-
-@dataclass(frozen=True)
-class TrainParams:
-    """The ``train`` section of params.yaml."""
-
-    family: str = "nnss"
-    hidden: tuple[int, ...] = (132,)  # seed 000: one hidden layer of 132 neurons ...
-    activation: str = "sigmoid"  # ... with sigmoid activations
-    increments: bool = False
-    loss: str = "one_step"
-    loss_finetune: str | None = None  # the fine-tuning's loss; None: as ``loss``
-    horizon: int = 10
-    lr_pretrain: float = 1e-3
-    lr_finetune: float = 3e-4
-    batch_size: int = 256
-    patience: int = 5  # seed 000: early stopping after 5 epochs without improvement
-    window: int = 50  # samples per training sequence (windows never cross runs or splits)
-    seed: int = 0
-    device: str = "auto"
-    init: str = "params"  # params: build from hidden/activation; tuned: start from models/tuned.json (nnss)
-    threads: int = 1  # tiny networks: more threads are slower (notes/ANCHORS.md)
-    prior_std: float | None = None  # seed 002 eq. 9 prior on rnn_ff's physics gains (None: off)
-    structure: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DEFAULT_STRUCTURES))
-    sizes: dict[str, TrainSizes] = field(default_factory=lambda: {
-        "quick": TrainSizes(20, 20), "standard": TrainSizes(200, 200), "paper": TrainSizes(800, 800)})
+from pipeline.stages.common import run_stage
+from pipeline.training.params import DEFAULT_STRUCTURES, TrainParams
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,11 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     def body() -> None:
+        import polars as pl
         from dvclive import Live
 
         from pipeline.datasets.dataset import Dataset
-        import polars as pl
-
         from pipeline.models import FAMILIES, save_model
         from pipeline.models.io import model_from_json
         from pipeline.training.data import LOCKED_AXES, TrainData
@@ -172,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                    "structure": model.structure(),
                    "train_params": dataclasses.asdict(p) | {"sizes": dataclasses.asdict(sizes)}}
         save_model(model.to("cpu"), args.model_dir, metrics=metrics)
-        write_json_atomic(args.metrics, metrics)
+        write_json(args.metrics, metrics)
         print(f"train: {p.family} pretrain {res.pretrain.epochs_run} epochs (val {res.pretrain.best_val_loss:.3e}), "
               f"fine-tune {res.finetune.epochs_run} epochs (val {res.finetune.best_val_loss:.3e}) in {seconds:.1f} s "
               f"-> {args.model_dir}")

@@ -11,7 +11,7 @@ in ``CHUNKS_DIR`` as they finish: a killed stage resumes there (a changed search
 Writes ``OUT_DIR/results.parquet`` (one row per network), ``OUT_DIR/points.csv`` (the DVC plot
 data), ``OUT_DIR/pareto.png`` and ``OUT_DIR/error_vs_width.png``; ``TUNED_JSON`` (the chosen
 structure, its training set and its pretrained weights: the ``train`` stage starts from them, the
-seed's C2 step) and ``METRICS_JSON`` (CONTRACTS.md: networks, seconds, best).
+seed's C2 step) and ``METRICS_JSON`` (docs/reference.md: networks, seconds, best).
 """
 
 from __future__ import annotations
@@ -24,25 +24,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pipeline.atomic import atomic_dir, write_json
+from pipeline.codedeps import code_files, hash_files
 from pipeline.config import load_profile, load_section, sizes_for
 from pipeline.errors import RigtwinError
-from pipeline.stages.common import atomic_dir, run_stage, write_json_atomic
+from pipeline.stages.common import run_stage
+from pipeline.tuning.search import pareto_mask
 
-PACKAGE = Path(__file__).resolve().parents[1]
-#: The packages whose code decides a chunk's table (hashed into the search's fingerprint).
-CHUNK_CODE = ("tuning", "training", "models", "validation", "plants")
-
-
-def pareto_mask(weights: list[int], error: list[float]) -> list[bool]:
-    """True where no other network has fewer-or-equal weights and a lower error."""
-    order = sorted(range(len(weights)), key=lambda i: (weights[i], error[i]))
-    best = float("inf")
-    mask = [False] * len(weights)
-    for i in order:
-        if error[i] < best:
-            mask[i] = True
-            best = error[i]
-    return mask
+#: The module of the chunk function: the code it can load (pipeline.codedeps, the compiled kernel's
+#: source included) is hashed into the search's fingerprint, and covered by the stage's DVC deps.
+CHUNK_MODULE = "pipeline.tuning.search"
 
 
 def _plots(df: Any, out: Path, best: dict[str, Any]) -> None:
@@ -115,9 +106,23 @@ def main(argv: list[str] | None = None) -> int:
         from pipeline.training.engine import resolve_device
         from pipeline.training.kernel_choice import describe
         from pipeline.training.population import resolve_kernel_name
-        from pipeline.tuning import ChunkStore, FingerprintMismatchError, SearchProgress, run_chunks, search_fingerprint
-        from pipeline.tuning.search import (TuneParams, build_tuning_data, by_cost, choose, plan_chunks, retrain,
-                                            score_table, train_chunk)
+        from pipeline.tuning import (
+            ChunkStore,
+            FingerprintMismatchError,
+            SearchProgress,
+            run_chunks,
+            search_fingerprint,
+        )
+        from pipeline.tuning.search import (
+            TuneParams,
+            build_tuning_data,
+            by_cost,
+            choose,
+            plan_chunks,
+            retrain,
+            score_table,
+            train_chunk,
+        )
 
         p: TuneParams = load_section(args.params, "tune")
         profile = load_profile(args.params)
@@ -141,13 +146,11 @@ def main(argv: list[str] | None = None) -> int:
         configs = space.sample(sizes.networks, p.seed)
         chunks = plan_chunks(configs, p.chunk_size, p.seed)
         data_hash = hashlib.sha256(b"".join(path.read_bytes() for path in paths.values())).hexdigest()
-        code = hashlib.sha256()  # the code a chunk runs: a change starts the search afresh
-        for path in sorted(f for pkg in CHUNK_CODE for f in (PACKAGE / pkg).rglob("*") if f.suffix in (".py", ".c")):
-            code.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0" + path.read_bytes())
+        code = hash_files(code_files(CHUNK_MODULE))  # the code a chunk runs: a change starts the search afresh
         definition = {"space": p.space, "seed": p.seed, "networks": sizes.networks, "epoch_scale": sizes.epoch_scale,
                       "max_pairs": sizes.max_pairs,
                       "n_step": p.n_step, "stride": p.stride, "window": p.window, "batch_size": p.batch_size, "lr": p.lr,
-                      "chunk_size": p.chunk_size, "halving": payload["halving"], "data": data_hash, "code": code.hexdigest(),
+                      "chunk_size": p.chunk_size, "halving": payload["halving"], "data": data_hash, "code": code,
                       "weights": [p.error_weight, p.complexity_weight], "device": str(device),
                       "kernel": kernel, "kernel_isa": kernel_info["isa"]}
         fingerprint = search_fingerprint(definition)
@@ -192,12 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         hyper = {k: best[k] for k in ("config_id", "layers", "hidden", "activation", "epochs", "dataset")}
         best_out = hyper | {"weights": best["weights"], "score": best["score"], "error": best["error"],
                             "mse_psi": best["mse_psi"], "mse_phi": best["mse_phi"]}
-        write_json_atomic(args.tuned_json, {
+        write_json(args.tuned_json, {
             "family": "nnss", "structure": {"hidden": list(best["hidden"]), "activation": best["activation"]},
             "dataset": best["dataset"], "experiments": list(space.datasets[best["dataset"]]),
             "epochs": best["epochs"], "epochs_trained": best["epochs_trained"], "score": best["score"],
             "config": model.config(), "state_dict": weights_to_lists(model)})
-        write_json_atomic(args.metrics, {
+        write_json(args.metrics, {
             "networks": scored.height, "seconds": round(seconds, 2), "best": best_out,
             "pruned": int(scored["pruned"].sum()), "network_epochs": net_epochs,
             "network_epochs_without_halving": full_epochs, "epoch_scale": sizes.epoch_scale,

@@ -7,7 +7,7 @@ On ``SPLITS_DIR/<validate.source>/<validate.split>.parquet`` (default: the rig's
 from every start ``k0`` (every ``validate.stride`` samples) the trained model of ``MODEL_DIR``
 (the black box), the nominal gray-box model and — on the virtual rig — its truth (``rig.truth``)
 predict ``validate.n_step`` steps from the reconstructed state on the measured inputs
-(:mod:`pipeline.validation.nstep`). Writes ``METRICS_JSON`` (CONTRACTS.md: ``n_step``, ``units``,
+(:mod:`pipeline.validation.nstep`). Writes ``METRICS_JSON`` (docs/reference.md: ``n_step``, ``units``,
 ``mse`` per model and angle at ``n_step``, ``mse_by_horizon``, ``samples``; also the gray/black
 ratios beside the seed's and whether ours reach them), ``OUT_DIR/traces.parquet`` (the longest
 piece: measured angles and each model's ``n_step``-ahead prediction of them, Figure 15) and
@@ -19,34 +19,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline.atomic import atomic_dir, write_json
 from pipeline.config import load_section
-from pipeline.errors import ConfigError, RigtwinError
-from pipeline.stages.common import atomic_dir, run_stage, write_json_atomic
-
-#: Seed 000, Table 2: 10-step-ahead MSE on the real CE 150 [rad^2].
-SEED_TABLE_2 = {"black_box": {"psi": 0.011128, "phi": 0.083265}, "gray_box": {"psi": 0.097460, "phi": 0.121542}}
-
-
-@dataclass(frozen=True)
-class ValidateParams:
-    """The ``validate`` section of params.yaml."""
-
-    n_step: int = 10            # seed 000: 10-step-ahead prediction
-    stride: int = 1             # a predictor start at every sample
-    source: str = "rig"         # rig | generated
-    split: str = "test"
-    truth: bool = True          # also the virtual rig's truth (the best achievable), rig source only
-
-    def __post_init__(self) -> None:
-        if self.n_step < 1 or self.stride < 1:
-            raise ConfigError(f"validate: n_step and stride: expected ints >= 1, got {self.n_step}, {self.stride}")
-        if self.source not in ("rig", "generated"):
-            raise ConfigError(f"validate.source: expected 'rig' or 'generated', got {self.source!r}")
-        if self.split not in ("train", "val", "test"):
-            raise ConfigError(f"validate.split: expected 'train', 'val' or 'test', got {self.split!r}")
+from pipeline.errors import RigtwinError
+from pipeline.stages.common import run_stage
+from pipeline.validation.params import SEED_TABLE_2, ValidateParams
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,8 +41,14 @@ def main(argv: list[str] | None = None) -> int:
         from pipeline.config import RigParams
         from pipeline.datasets.dataset import Dataset
         from pipeline.models import load_model
-        from pipeline.validation import (NStepWindows, history_needed, mse_by_horizon, predict_gray_box, predict_model,
-                                         predict_truth)
+        from pipeline.validation import (
+            NStepWindows,
+            history_needed,
+            mse_by_horizon,
+            predict_gray_box,
+            predict_model,
+            predict_truth,
+        )
 
         p: ValidateParams = load_section(args.params, "validate")
         rig: RigParams = load_section(args.params, "rig")
@@ -110,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         with atomic_dir(args.out_dir) as tmp:
             pl.DataFrame(cols).write_parquet(tmp / "traces.parquet")
             pl.DataFrame(horizon).write_csv(tmp / "horizon.csv")
-        write_json_atomic(args.metrics, metrics)
+        write_json(args.metrics, metrics)
         line = ", ".join(f"{k} psi {v['psi']:.3e} phi {v['phi']:.3e}" for k, v in mse.items())
         print(f"validate: {p.n_step}-step MSE on {path} ({len(w)} starts) [rad^2]: {line}; gray/black "
               f"psi {ratio['psi']:.1f}x (seed {seed_ratio['psi']:.2f}x), phi {ratio['phi']:.1f}x "

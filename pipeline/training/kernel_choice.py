@@ -29,6 +29,7 @@ from typing import Any
 
 import torch
 
+from pipeline.atomic import write_json
 from pipeline.training import native
 from pipeline.training.errors import TrainingError
 
@@ -102,13 +103,10 @@ def _read(path) -> dict | None:
 
 
 def _write(path, rec: dict) -> None:
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
     try:
-        tmp.write_text(json.dumps(rec, indent=1) + "\n")
-        os.replace(tmp, path)
+        write_json(path, rec)
     except OSError as e:  # a read-only cache still decides, it only cannot remember
         log.warning("population kernel: could not keep the measured choice in %s (%s)", path, e)
-        tmp.unlink(missing_ok=True)
 
 
 @functools.lru_cache(maxsize=None)

@@ -33,11 +33,11 @@ import os
 import platform
 import re
 import subprocess
-import tempfile
 from pathlib import Path
 
 import torch
 
+from pipeline.atomic import atomic_path, default_mode, write_json
 from pipeline.training.errors import TrainingError
 
 __all__ = ["PopulationKernel", "population_kernel", "native_available", "cache_dir", "default_march",
@@ -103,27 +103,18 @@ def target_runs_here(march: str) -> bool:
 
 
 def _build(cc: str, target: Path, flags: tuple[str, ...]) -> str:
-    """Compile to ``target`` (atomically); returns the compiler's warnings ('' when none)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=target.stem + ".", suffix=".so.tmp", dir=target.parent)
-    os.close(fd)
-    cmd = [cc, *flags, "-o", tmp, str(SOURCE), "-lm"]
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True, check=False, timeout=300)
+    """Compile to ``target`` (atomically, :func:`pipeline.atomic.atomic_path`; the library keeps the
+    compiler's executable mode); returns the compiler's warnings ('' when none)."""
+    with atomic_path(target, mode=default_mode(directory=True)) as tmp:
+        res = subprocess.run([cc, *flags, "-o", str(tmp), str(SOURCE), "-lm"], capture_output=True, text=True,
+                             check=False, timeout=300)
         if res.returncode != 0:
             raise TrainingError(f"population kernel: {cc} failed building {SOURCE.name} (exit {res.returncode}):\n"
                                 f"{res.stderr.strip()[-2000:]}")
         warnings = res.stderr.strip()
-        record = {"command": [cc, *flags, "-o", target.name, SOURCE.name, "-lm"], "warnings": warnings}
-        side = target.with_suffix(".build.json")
-        side_tmp = side.with_name(side.name + f".{os.getpid()}.tmp")
-        side_tmp.write_text(json.dumps(record, indent=1) + "\n")
-        os.replace(side_tmp, side)
-        os.replace(tmp, target)
-        return warnings
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        write_json(target.with_suffix(".build.json"),
+                   {"command": [cc, *flags, "-o", target.name, SOURCE.name, "-lm"], "warnings": warnings})
+    return warnings
 
 
 def _load(cc: str, march: str, werror: bool) -> PopulationKernel:

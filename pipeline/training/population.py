@@ -2,7 +2,7 @@
 
 :class:`Population` holds ``N`` MLPs ``n_in -> hidden... -> n_out`` of the same depth and
 activation; their widths may differ (every layer is padded to the widest model). All models see
-the **same minibatch order** (one data order per population, as in the tuning issue), which is
+the **same minibatch order** (one data order per population, by design), which is
 what makes the layout below fast:
 
 * activations live as ``(N, H, B)`` — per model, units by samples, contiguous;

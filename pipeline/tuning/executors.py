@@ -1,7 +1,8 @@
 """Run the chunks of a search in this process or on a Dask cluster; every finished chunk persists.
 
 The unit of work is a :class:`Chunk`: a few configurations trained together in one process (one
-network per task wastes the machine: /work/shared/notes/DVC.md §2.1). A *chunk function* is a
+network per task wastes the machine: a search framework's overhead per trial, ~1.2-1.4 s per
+trivial Ray Tune trial on 2 CPUs or seconds per DVC experiment, dwarfs a small network's epochs). A *chunk function* is a
 top-level, importable callable ``fn(chunk, payload) -> polars.DataFrame`` that is pure: it
 returns one row per item of the chunk, and the same rows for the same chunk (its randomness comes
 from ``chunk.seed`` only). ``payload`` is read-only data shared by all chunks (the training

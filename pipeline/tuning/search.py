@@ -1,6 +1,6 @@
 """The seed's random search over ``nnss`` structures: chunks of networks trained as populations.
 
-Recipe (seed 000, section 3.2; the tuning issue):
+Recipe (seed 000, section 3.2, docs/references.md; docs/tuning.md):
 
 1. :meth:`SearchSpace.sample` draws ``networks`` configurations (``tune.seed``).
 2. :func:`plan_chunks` groups them by what a population must share — depth, activation and
@@ -46,7 +46,7 @@ from pipeline.plants.ce150 import STATE_NAMES as STATES
 from pipeline.tuning.executors import Chunk, chunk_seed
 from pipeline.tuning.space import SearchSpace, n_weights
 
-__all__ = ["TuneParams", "TuneSizes", "HalvingParams", "TuningData", "DatasetArrays", "build_tuning_data",
+__all__ = ["pareto_mask", "TuneParams", "TuneSizes", "HalvingParams", "TuningData", "DatasetArrays", "build_tuning_data",
            "plan_chunks", "by_cost",
            "train_chunk", "score_table",
            "choose", "retrain", "nstep_errors", "RESULT_COLUMNS"]
@@ -416,3 +416,15 @@ def retrain(row: Mapping[str, Any], chunk_seed_value: int, payload: dict[str, An
             layer.weight.copy_(w.cpu())
             layer.bias.copy_(b.cpu())
     return model
+
+
+def pareto_mask(weights: list[int], error: list[float]) -> list[bool]:
+    """True where no other network has fewer-or-equal weights and a lower error."""
+    order = sorted(range(len(weights)), key=lambda i: (weights[i], error[i]))
+    best = float("inf")
+    mask = [False] * len(weights)
+    for i in order:
+        if error[i] < best:
+            mask[i] = True
+            best = error[i]
+    return mask

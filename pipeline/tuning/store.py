@@ -19,17 +19,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
+from pipeline.atomic import atomic_file, write_json
 from pipeline.errors import ConfigError, RigtwinError
-from pipeline.stages.common import write_json_atomic
 
 __all__ = ["ChunkStore", "StoreError", "FingerprintMismatchError", "search_fingerprint"]
 
@@ -110,7 +108,7 @@ class ChunkStore:
 
     def _create(self) -> None:
         self.clear()
-        write_json_atomic(self.directory / _META, {"format": _FORMAT, "fingerprint": self.fingerprint})
+        write_json(self.directory / _META, {"format": _FORMAT, "fingerprint": self.fingerprint})
 
     def clear(self) -> None:
         """Delete every chunk file (the metadata stays)."""
@@ -134,17 +132,8 @@ class ChunkStore:
             raise ConfigError(f"ChunkStore.save: chunk {index}: expected a polars DataFrame, "
                               f"got {type(frame).__name__}")
         final = self.path(index)
-        fd, tmp = tempfile.mkstemp(prefix=f"{_TMP_PREFIX}{index:05d}.", suffix=".tmp", dir=self.directory)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                frame.write_parquet(f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, final)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        _fsync_dir(self.directory)
+        with atomic_file(final, "wb") as f:  # temp ".chunk_NNNNN.parquet.*.tmp", fsync, rename, fsync the folder
+            frame.write_parquet(f)
         return final
 
     def load(self, index: int) -> pl.DataFrame:
@@ -170,17 +159,3 @@ class ChunkStore:
                 raise StoreError(f"{self.path(i)}: chunk {i} has columns {dict(f.schema)}, "
                                  f"chunk {indices[0]} has {dict(first)}")
         return pl.concat(frames, how="vertical")
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Make a rename in ``directory`` durable (no-op where folders cannot be opened)."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
