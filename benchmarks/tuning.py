@@ -214,9 +214,7 @@ def main(argv: list[str] | None = None) -> None:
     machine = f"{cpu_model()}, {isa_level()}, {os.cpu_count()} cores, torch {torch.__version__}"
     march = native.default_march()
     print(f"tuning benchmark ({machine}; population/search: {args.threads} torch thread(s), one-at-a-time loop: 1)")
-    print(f"kernel: -march={march}: {isa}; auto chose {kernel} ({choice.reason}"
-          + (f": native {choice.native_ms:.2f}, torch {choice.torch_ms:.2f} ms per network-epoch on its probe)"
-             if choice.native_ms is not None else ")"))
+    print(f"kernel: -march={march}; auto chose {kernel_choice.describe(kernel, 'auto')['summary']}")
     print(f"part 1: {args.samples} pairs, batch 256, Adam, {args.epochs} epochs; ms per network-epoch")
     print(f"  {'':<36}{'population':>12}{'one at a time':>15}{'ratio':>8}{'max |dw|':>11}")
     rows = [(f"{args.nets} x 8-132-5 (native kernel)", p_native)] if p_native else []

@@ -229,6 +229,13 @@ def fresh_build(tmp_path, monkeypatch):
     kernel_choice.clear_cache()
 
 
+def _fake_cc(folder: Path, body: str) -> Path:
+    cc = folder / "cc"
+    cc.write_text("#!/bin/sh\n" + body)
+    cc.chmod(cc.stat().st_mode | stat.S_IEXEC)
+    return cc
+
+
 def test_a_missing_compiler_is_named_and_auto_falls_back(fresh_build, monkeypatch):
     monkeypatch.setenv("CC", str(fresh_build / "no-such-cc"))
     with pytest.raises(TrainingError, match="the C compiler '.*no-such-cc' is not usable"):
@@ -240,10 +247,8 @@ def test_a_missing_compiler_is_named_and_auto_falls_back(fresh_build, monkeypatc
 
 
 def test_a_failed_build_shows_the_compiler_output(fresh_build, monkeypatch):
-    cc = fresh_build / "cc"
-    cc.write_text("#!/bin/sh\ncase \"$1\" in --version) echo fakecc 1.0;; -march=*) echo '#define X 1';;\n"
-                  "*) echo 'population_kernel.c:1: error: boom' >&2; exit 3;; esac\n")
-    cc.chmod(cc.stat().st_mode | stat.S_IEXEC)
+    cc = _fake_cc(fresh_build, "case \"$1\" in --version) echo fakecc 1.0;; -march=*) echo '#define X 1';;\n"
+                               "*) echo 'population_kernel.c:1: error: boom' >&2; exit 3;; esac\n")
     monkeypatch.setenv("CC", str(cc))
     with pytest.raises(TrainingError, match=r"(?s)failed building population_kernel.c \(exit 3\).*error: boom"):
         native.population_kernel()
@@ -272,13 +277,6 @@ def test_each_build_says_what_it_targets(kernel):
         assert kernel.isa == TARGET_ISA[kernel.march]
     assert kernel.vector_floats == int(kernel.isa.split(", ")[1].split()[0])
     assert kernel.vector_floats in (4, 8, 16)
-
-
-def _fake_cc(folder: Path, body: str) -> Path:
-    cc = folder / "cc"
-    cc.write_text("#!/bin/sh\n" + body)
-    cc.chmod(cc.stat().st_mode | stat.S_IEXEC)
-    return cc
 
 
 def test_a_target_this_cpu_cannot_run_is_refused(fresh_build, monkeypatch):
@@ -376,7 +374,10 @@ def test_auto_measures_once_and_keeps_the_choice(default_kernel, fresh_build, ca
     again = kernel_choice.auto_choice()  # another process: read back, not measured
     assert again.reason == "cached measurement" and (again.native_ms, again.torch_ms) == (first.native_ms,
                                                                                           first.torch_ms)
-    assert kernel_choice.describe(again.name, "auto") == {"requested": "auto"} | again.as_json()
+    described = kernel_choice.describe(again.name, "auto")
+    assert described == {"requested": "auto"} | again.as_json() | {"summary": described["summary"]}
+    assert described["summary"] == (f"{again.name} ({again.isa}; auto, cached measurement: native "
+                                    f"{again.native_ms:.2f} vs torch {again.torch_ms:.2f} ms per network-epoch)")
 
 
 def _store(path: Path, **over) -> None:

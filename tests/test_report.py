@@ -105,7 +105,10 @@ def make_root(root: Path, seed: int = 0) -> Path:
                                                                        "weights": 234, "score": 0.05},
                               "kernel": "native", "kernel_choice": {"name": "native", "requested": "auto",
                                                                     "isa": "AVX2, 8 floats per vector",
-                                                                    "native_ms": 6.12, "torch_ms": 16.9}})
+                                                                    "native_ms": 6.12, "torch_ms": 16.9,
+                                                                    "summary": "native (AVX2, 8 floats per vector; "
+                                                                               "auto, measured: native 6.12 vs torch "
+                                                                               "16.90 ms per network-epoch)"}})
     _json(m / "validation.json", validation_metrics())
     _json(m / "control.json", {c: {e: {"mse_psi": 0.001, "mse_phi": 0.002, "ve_um": 0.3, "ve_ut": 0.2, "step_ms": 0.4}
                                    for e in ("simulation", "rig")} for c in ("polynomial", "lqi", "mpc")})
@@ -265,7 +268,8 @@ def test_sections_show_their_inputs(full):
     rec = section_html(html, "reconstruction")
     assert "RMSE smoother" in rec and ">0.5<" in rec  # smoother / filter
     assert "234" in section_html(html, "tuning")
-    assert "native (AVX2, 8 floats per vector; auto measured native 6.12 vs torch 16.90 ms" in section_html(html, "tuning")
+    assert ("native (AVX2, 8 floats per vector; auto, measured: native 6.12 vs torch 16.90 ms per network-epoch)"
+            in section_html(html, "tuning"))
     assert "1\u2009853" in section_html(html, "training")
     ctrl = section_html(html, "control")
     assert all(c in ctrl for c in ("polynomial", "lqi", "mpc", "simulation", "ve_um"))

@@ -148,8 +148,9 @@ class TrainMetrics:
 
 @dataclass(frozen=True)
 class TuningMetrics:
-    """``tuning.json``: the size of the search and its best network; the kernel that ran it (name,
-    target ISA and the measured figures of ``auto``) when the file records it."""
+    """``tuning.json``: the size of the search and its best network; the kernel that ran it (the
+    one-line ``kernel_choice.summary``: name, target ISA, the measured figures of ``auto``, else the
+    kernel's name) when the file records it."""
 
     networks: int
     seconds: float
@@ -271,14 +272,10 @@ def parse_tuning(obj: Any, where: str) -> TuningMetrics:
     best = _field(obj, "best", where, "dict")
     _field(obj, "best.weights", where, "int")
     _field(obj, "best.score", where, "number")
-    kernel = obj.get("kernel") if isinstance(obj.get("kernel"), str) else None
     choice = obj.get("kernel_choice")
-    if kernel and isinstance(choice, dict):
-        extra = [str(choice["isa"])] if choice.get("isa") else []
-        if isinstance(choice.get("native_ms"), (int, float)) and isinstance(choice.get("torch_ms"), (int, float)):
-            extra.append(f"auto measured native {choice['native_ms']:.2f} vs torch {choice['torch_ms']:.2f} ms "
-                         f"per network-epoch")
-        kernel += f" ({'; '.join(extra)})" if extra else ""
+    kernel = choice.get("summary") if isinstance(choice, dict) else None
+    if not isinstance(kernel, str):
+        kernel = obj.get("kernel") if isinstance(obj.get("kernel"), str) else None
     return TuningMetrics(networks=_field(obj, "networks", where, "int"),
                          seconds=_field(obj, "seconds", where, "number"), best=dict(best), kernel=kernel)
 

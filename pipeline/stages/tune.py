@@ -71,17 +71,6 @@ def _plots(df: Any, out: Path, best: dict[str, Any]) -> None:
     plt.close(fig)
 
 
-def _kernel_line(info: dict) -> str:
-    """``native (AVX2, 8 floats per vector, ...; auto: measured native 6.1 vs torch 16.9 ms per network-epoch)``."""
-    parts = [info["isa"]] if info["isa"] else []
-    if info["native_ms"] is not None:
-        parts.append(f"auto, {info['reason']}: native {info['native_ms']:.2f} vs torch {info['torch_ms']:.2f} ms per "
-                     f"network-epoch")
-    else:
-        parts.append(info["reason"])
-    return f"{info['name']} ({'; '.join(parts)})"
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.stages.tune", description=__doc__.splitlines()[0])
     for name in ("params", "splits", "out_dir", "tuned_json", "metrics", "chunks_dir"):
@@ -161,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             store = ChunkStore(args.chunks_dir, fingerprint, reset=True)
         done = len(store.done())
         print(f"tune: {sizes.networks} networks in {len(chunks)} chunks ({done} already done), epoch scale "
-              f"{sizes.epoch_scale:g}, executor {p.executor}, device {device}, kernel {_kernel_line(kernel_info)}",
+              f"{sizes.epoch_scale:g}, executor {p.executor}, device {device}, kernel {kernel_info['summary']}",
               flush=True)
         kw: dict[str, Any] = {}
         if p.executor == "dask":

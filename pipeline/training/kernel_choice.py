@@ -14,7 +14,8 @@ logged with both figures when measured. Without a working compiler, or with
 (they always run torch; :func:`pipeline.training.population._resolve_kernel`).
 
 :func:`describe` is the record of a choice that ``tuning.json`` and the tune stage's log carry:
-the kernel, its target ISA and the measured ms per network-epoch.
+the kernel, its target ISA and the measured ms per network-epoch, with its one-line ``summary``
+(what the stage's log, the report and ``benchmarks/tuning.py`` show).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from pipeline.atomic import write_json
 from pipeline.training import native
 from pipeline.training.errors import TrainingError
 
-__all__ = ["KernelChoice", "PROBE", "auto_choice", "measure", "decide", "describe", "clear_cache"]
+__all__ = ["KernelChoice", "PROBE", "auto_choice", "measure", "decide", "describe", "summary", "clear_cache"]
 
 log = logging.getLogger(__name__)
 
@@ -143,18 +144,32 @@ def auto_choice() -> KernelChoice:
                    str(native.cache_dir()))
 
 
+def summary(info: dict[str, Any]) -> str:
+    """One line of a :func:`describe` record: ``native (AVX2, 8 floats per vector, gradient block
+    4x2; auto, measured: native 6.10 vs torch 16.90 ms per network-epoch)``."""
+    parts = [info["isa"]] if info["isa"] else []
+    if info["native_ms"] is not None:
+        parts.append(f"auto, {info['reason']}: native {info['native_ms']:.2f} vs torch {info['torch_ms']:.2f} ms per "
+                     f"network-epoch")
+    else:
+        parts.append(info["reason"])
+    return f"{info['name']} ({'; '.join(parts)})"
+
+
 def describe(name: str, requested: str) -> dict[str, Any]:
     """The record of a resolved kernel ``name`` (``requested``: the ``tune.kernel`` setting):
-    ``{"name", "requested", "reason", "isa", "march", "native_ms", "torch_ms"}``."""
-    if requested == "auto" and auto_choice().name == name:
-        return {"requested": requested} | auto_choice().as_json()
-    why = f"tune.kernel: {requested}" if requested != "auto" else "float64 or not the CPU: the torch path"
-    out = {"name": name, "requested": requested, "reason": why, "isa": None, "march": None, "native_ms": None,
-           "torch_ms": None}
-    if name == "native":
-        k = native.population_kernel()
-        out |= {"isa": k.isa, "march": k.march}
-    return out
+    ``{"name", "requested", "reason", "isa", "march", "native_ms", "torch_ms", "summary"}``."""
+    choice = auto_choice() if requested == "auto" else None
+    if choice is not None and choice.name == name:
+        out = {"requested": requested} | choice.as_json()
+    else:
+        why = f"tune.kernel: {requested}" if requested != "auto" else "float64 or not the CPU: the torch path"
+        out = {"name": name, "requested": requested, "reason": why, "isa": None, "march": None, "native_ms": None,
+               "torch_ms": None}
+        if name == "native":
+            k = native.population_kernel()
+            out |= {"isa": k.isa, "march": k.march}
+    return out | {"summary": summary(out)}
 
 
 def clear_cache() -> None:

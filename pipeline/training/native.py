@@ -93,13 +93,17 @@ def _isa_features(macros: str) -> set[str]:
     return {m.group(1) for line in macros.splitlines() if (m := _ISA_MACRO.match(line))}
 
 
+def _missing_features(cc: str, march: str) -> list[str]:
+    """The instruction-set macros ``-march=<march>`` defines and ``-march=native`` does not, sorted."""
+    if march == "native":
+        return []
+    return sorted(_isa_features(_target_macros(cc, march)) - _isa_features(_target_macros(cc, "native")))
+
+
 def target_runs_here(march: str) -> bool:
     """Whether this CPU runs code built for ``-march=<march>``: the target's instruction-set macros
     are a subset of ``-march=native``'s (raises TrainingError when the compiler is not usable)."""
-    if march == "native":
-        return True
-    cc = _cc()
-    return _isa_features(_target_macros(cc, march)) <= _isa_features(_target_macros(cc, "native"))
+    return not _missing_features(_cc(), march)
 
 
 def _build(cc: str, target: Path, flags: tuple[str, ...]) -> str:
@@ -117,10 +121,11 @@ def _build(cc: str, target: Path, flags: tuple[str, ...]) -> str:
     return warnings
 
 
+@functools.lru_cache(maxsize=None)
 def _load(cc: str, march: str, werror: bool) -> PopulationKernel:
+    """The kernel built by ``cc`` for ``march`` (one object per arguments in a process)."""
     identity = _run([cc, "--version"]) + _target_macros(cc, march)
-    if not target_runs_here(march):
-        missing = sorted(_isa_features(_target_macros(cc, march)) - _isa_features(_target_macros(cc, "native")))
+    if missing := _missing_features(cc, march):
         raise TrainingError(f"population kernel: this CPU cannot run code built for -march={march} (it lacks "
                             f"{', '.join(m.strip('_') for m in missing[:6])}); use another RIGTWIN_KERNEL_MARCH "
                             f"or the default, native")
@@ -146,21 +151,16 @@ def _load(cc: str, march: str, werror: bool) -> PopulationKernel:
     raise TrainingError(errors[-1] if len(errors) == 1 else "\n".join(errors))
 
 
-@functools.lru_cache(maxsize=None)
-def _cached(cc: str, march: str, werror: bool) -> PopulationKernel:
-    return _load(cc, march, werror)
-
-
 def population_kernel(march: str | None = None, *, werror: bool = False) -> PopulationKernel:
     """The kernel for ``march`` (default :func:`default_march`), built on first use (module
     docstring); one object per compiler, target and ``werror`` in a process. Raises TrainingError
     when it cannot be built or this CPU cannot run the target."""
-    return _cached(_cc(), march or default_march(), werror)
+    return _load(_cc(), march or default_march(), werror)
 
 
 def clear_cache() -> None:
     """Forget the kernels (and compiler look-ups) loaded in this process (tests; a changed $CC)."""
-    _cached.cache_clear()
+    _load.cache_clear()
     _target_macros.cache_clear()
 
 
