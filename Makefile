@@ -25,7 +25,7 @@ CASES    := ce150
 repro: $(STAMP)
 	@case " $(PROFILES)  " in *" $(PROFILE) "*) ;; *) echo "make repro: PROFILE=$(PROFILE): expected one of $(PROFILES)"; exit 2;; esac
 	@case " $(CASES) " in *" $(CASE) "*) ;; *) echo "make repro: CASE=$(CASE): expected one of $(CASES) (the other cases arrive with later issues)"; exit 2;; esac
-	$(if $(PROFILE),$(BIN)/python -m pipeline.stages.profile params.yaml $(PROFILE))
+	$(if $(PROFILE),$(BIN)/python -m pipeline.profile params.yaml $(PROFILE))
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro
 
 test: $(STAMP)

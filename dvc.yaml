@@ -1,6 +1,7 @@
 # The rigtwin pipeline. Every stage is a thin `python -m pipeline.stages.<name>` call with path
 # arguments; `params:` lists the keys it reads, `deps:` its data and every package file its code
-# can load: `python -m pipeline.codedeps pipeline.stages.<name>` prints those lines, and
+# can load: `python -m pipeline.codedeps pipeline.stages.<name>` prints those lines,
+# `python -m pipeline.codedeps --update dvc.yaml` rewrites them in place, and
 # tests/test_dvc_deps.py fails when they no longer cover the code (pipeline/codedeps.py).
 stages:
   generate:
@@ -14,7 +15,6 @@ stages:
       - generate.sizes
       - logs.compression
       - logs.chunk_size
-      - logs.flush_interval_s
     deps:
       - pipeline/__init__.py
       - pipeline/atomic.py
@@ -28,11 +28,13 @@ stages:
       - pipeline/logs/export.py
       - pipeline/logs/fastpath.py
       - pipeline/logs/info.py
+      - pipeline/logs/params.py
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/plants
       - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
@@ -68,6 +70,7 @@ stages:
       - pipeline/logs/export.py
       - pipeline/logs/fastpath.py
       - pipeline/logs/info.py
+      - pipeline/logs/params.py
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
@@ -75,6 +78,7 @@ stages:
       - pipeline/rig/__init__.py
       - pipeline/rig/link.py
       - pipeline/rig/logger.py
+      - pipeline/rig/params.py
       - pipeline/rig/process.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -127,6 +131,7 @@ stages:
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
       - pipeline/logs/decoders.py
+      - pipeline/logs/discovery.py
       - pipeline/logs/export.py
       - pipeline/logs/fastpath.py
       - pipeline/logs/info.py
@@ -164,6 +169,7 @@ stages:
       - pipeline/estimation/__init__.py
       - pipeline/estimation/ekf.py
       - pipeline/estimation/runs.py
+      - pipeline/estimation/tables.py
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -276,7 +282,9 @@ stages:
       - pipeline/training/population_kernel.c
       - pipeline/tuning/__init__.py
       - pipeline/tuning/executors.py
+      - pipeline/tuning/plots.py
       - pipeline/tuning/progress.py
+      - pipeline/tuning/runner.py
       - pipeline/tuning/search.py
       - pipeline/tuning/space.py
       - pipeline/tuning/store.py
@@ -359,6 +367,7 @@ stages:
       - pipeline/models
       - pipeline/plants
       - pipeline/rig/__init__.py
+      - pipeline/rig/params.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
       - pipeline/signals
@@ -390,7 +399,9 @@ stages:
       - datasets/states
       - pipeline/__init__.py
       - pipeline/atomic.py
+      - pipeline/config.py
       - pipeline/errors.py
+      - pipeline/plants
       - pipeline/reports
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py

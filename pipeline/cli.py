@@ -265,14 +265,15 @@ def log_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No status line.")] = False,
 ) -> None:
     """Run an experiment on the rig and record it to MCAP (Ctrl-C stops cleanly)."""
-    from pipeline.config import LogsParams, load_section
+    from pipeline.config import load_section
+    from pipeline.logs.params import LogsParams
     from pipeline.experiments.designs import load_design
     from pipeline.rig.logger import record
 
     if duration is not None and not duration > 0:
         raise typer.BadParameter(f"expected > 0 s, got {duration}", param_hint="--duration")
     design, text = load_design(experiment)
-    logs = load_section(params, "logs") if params else LogsParams()
+    logs = load_section(params, LogsParams) if params else LogsParams()
     status = None if quiet else _Status()
     try:
         stats = record(port, design, text, out, baud=baud, duration_s=duration, logs=logs, status=status)

@@ -19,7 +19,7 @@ import hashlib
 from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["ROOT", "code_files", "covered", "uncovered", "compact", "hash_files"]
+__all__ = ["ROOT", "code_files", "covered", "uncovered", "compact", "hash_files", "update_dvc_yaml"]
 
 #: The repository root (the folder that holds the ``pipeline`` package).
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,14 +115,55 @@ def compact(paths: Iterable[str]) -> list[str]:
     return sorted(d for d in out if not any(d != o and d.startswith(o + "/") for o in out))
 
 
+def update_dvc_yaml(path: Path) -> list[str]:
+    """Rewrite, in the DVC file at ``path``, each stage's ``pipeline/`` deps lines to
+    :func:`compact` of its command's module's :func:`code_files` (other lines, comments and
+    order stay); returns the stages that changed. The file is replaced atomically."""
+    import re
+
+    from pipeline.atomic import write_text
+
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    out: list[str] = []
+    old: dict[str, list[str]] = {}
+    new: dict[str, list[str]] = {}
+    stage, module, in_deps, written = "", "", False, False
+    for line in lines:
+        m = re.match(r"^  (\w[\w-]*):\s*$", line)
+        if m:
+            stage, module, in_deps = m.group(1), "", False
+        cmd = re.search(r"python -m (pipeline\.stages\.\w+)", line) if line.startswith("    cmd:") else None
+        if cmd:
+            module = cmd.group(1)
+        if re.match(r"^    \w+:", line):
+            in_deps, written = line.strip() == "deps:", False
+        if in_deps and module and line.startswith("      - pipeline/"):
+            old.setdefault(stage, []).append(line)
+            if not written:
+                new[stage] = [f"      - {d}\n" for d in compact(code_files(module))]
+                out.extend(new[stage])
+                written = True
+            continue
+        out.append(line)
+    changed = sorted(name for name in new if new[name] != old[name])
+    if changed:
+        write_text(path, "".join(out))
+    return changed
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m pipeline.codedeps MODULE...``: the deps lines that cover the modules' code."""
     import sys
 
     args = sys.argv[1:] if argv is None else argv
     if not args:
-        print("usage: python -m pipeline.codedeps MODULE [MODULE...]", file=sys.stderr)
+        print("usage: python -m pipeline.codedeps MODULE [MODULE...] | --update dvc.yaml", file=sys.stderr)
         return 2
+    if args[0] == "--update":
+        for name in args[1:] or ["dvc.yaml"]:
+            done = update_dvc_yaml(Path(name))
+            print(f"{name}: deps of {', '.join(done)} rewritten" if done else f"{name}: deps already cover the code")
+        return 0
     for dep in compact(code_files(*args)):
         print(f"      - {dep}")
     return 0

@@ -22,107 +22,20 @@ import yaml
 
 from pipeline.errors import ConfigError
 
-__all__ = ["LogsParams", "GenerateParams", "GenerateSizes", "RecordParams", "RecordSizes", "RigParams",
-           "PROFILES", "SECTIONS", "from_mapping", "load_params", "load_profile", "load_section", "sizes_for"]
+__all__ = ["PROFILES", "SECTIONS", "check_choices", "from_mapping", "load_params", "load_profile", "load_section", "load_sized",
+           "sizes_for"]
 
 T = TypeVar("T")
 
 
-@dataclasses.dataclass(frozen=True)
-class LogsParams:
-    """How rigtwin writes MCAP logs (``params.yaml`` section ``logs``)."""
-
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
-    chunk_size: int = 1024 * 1024
-    flush_interval_s: float = 1.0
-    fsync_interval_s: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.chunk_size < 1024:
-            raise ConfigError(f"logs.chunk_size: expected >= 1024 bytes, got {self.chunk_size}")
-        if not self.flush_interval_s > 0:
-            raise ConfigError(f"logs.flush_interval_s: expected > 0, got {self.flush_interval_s}")
-        if self.fsync_interval_s is not None and not self.fsync_interval_s > 0:
-            raise ConfigError(
-                f"logs.fsync_interval_s: expected > 0 or null, got {self.fsync_interval_s}"
-            )
-
-
 PROFILES = ("quick", "standard", "paper")
 
-
-@dataclasses.dataclass(frozen=True)
-class GenerateSizes:
-    logs: int
-    duration_s: float
-
-
-@dataclasses.dataclass(frozen=True)
-class GenerateParams:
-    """The gray-box data generator (``generate`` stage; seed paper 000, submodule A1)."""
-
-    #: built-in design names or design YAML paths; seed 000's experiments 1-3 by default
-    designs: tuple[str, ...] = ("interactions", "elevation", "azimuth")
-    seed: int = 100
-    noise_std_deg: tuple[float, float] = (0.3, 0.6)  # white noise on the measured (psi, phi)
-    counts_per_rev: int = 4096  # the encoder resolution written with generated samples
-    sizes: dict[str, GenerateSizes] = dataclasses.field(default_factory=lambda: {
-        "quick": GenerateSizes(1, 120.0), "standard": GenerateSizes(3, 600.0), "paper": GenerateSizes(10, 1200.0)})
-
-
-@dataclasses.dataclass(frozen=True)
-class RecordSizes:
-    duration_s: dict[str, float]  # experiment name -> seconds of rig time per segment
-
-
-@dataclasses.dataclass(frozen=True)
-class RecordParams:
-    """The three experiments on the virtual rig (``record`` stage; seed paper 000, A2/A3)."""
-
-    experiments: tuple[str, ...] = ("interactions", "elevation", "azimuth")
-    seed: int = 0
-    sizes: dict[str, RecordSizes] = dataclasses.field(default_factory=lambda: {
-        "quick": RecordSizes({"interactions": 120.0, "elevation": 60.0, "azimuth": 30.0}),
-        "standard": RecordSizes({"interactions": 600.0, "elevation": 300.0, "azimuth": 120.0}),
-        "paper": RecordSizes({"interactions": 1200.0, "elevation": 600.0, "azimuth": 240.0})})
-
-
-@dataclasses.dataclass(frozen=True)
-class RigParams:
-    """The virtual rig (``rig`` section): ``truth`` is a truth-parameter YAML, null = the default."""
-
-    truth: str | None = None
-
-
-#: The sections of params.yaml and the dataclass each is read into. Later stages add theirs.
-SECTIONS: dict[str, type] = {
-    "logs": LogsParams,
-    "generate": GenerateParams,
-    "record": RecordParams,
-    "rig": RigParams,
-}
-#: Sections whose dataclass lives with the code that uses it (imported on first use, so that
-#: config.py stays importable from those modules).
-LAZY_SECTIONS: dict[str, str] = {
-    "ingest": "pipeline.datasets.ingest:IngestParams",
-    "reconstruct": "pipeline.estimation.ekf:ReconstructParams",
-    "split": "pipeline.datasets.split:SplitParams",
-    "train": "pipeline.training.params:TrainParams",
-    "tune": "pipeline.tuning.search:TuneParams",
-    "validate": "pipeline.validation.params:ValidateParams",
-}
-
-
-def section_class(name: str) -> type:
-    """The dataclass of params section ``name``."""
-    if name in SECTIONS:
-        return SECTIONS[name]
-    if name in LAZY_SECTIONS:
-        import importlib
-
-        module, attr = LAZY_SECTIONS[name].split(":")
-        return getattr(importlib.import_module(module), attr)
-    raise KeyError(name)
+#: The sections of params.yaml. Each one's frozen dataclass lives beside the package that uses it
+#: and names its section in a ``SECTION`` class attribute (``LogsParams.SECTION == "logs"``);
+#: :func:`load_section` takes the class, so this module imports none of them (tests/test_config.py
+#: checks that every name here has exactly one such class, and that its defaults are params.yaml's).
+SECTIONS: tuple[str, ...] = ("logs", "generate", "record", "rig", "ingest", "reconstruct", "split", "tune",
+                             "train", "validate")
 
 
 #: Top-level scalar keys (not sections).
@@ -245,7 +158,7 @@ def load_params(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
-    known = [*SECTIONS, *LAZY_SECTIONS, *SCALARS]
+    known = [*SECTIONS, *SCALARS]
     unknown = [k for k in data if k not in known]
     if unknown:
         raise ConfigError(f"{path}: {unknown[0]}: unknown section; expected one of {sorted(known)}")
@@ -255,10 +168,42 @@ def load_params(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_section(path: str | Path, name: str) -> Any:
-    """Read section ``name`` of the params file at ``path`` into its dataclass."""
+def _section_name(cls: type) -> str:
+    name = getattr(cls, "SECTION", None)
+    if name not in SECTIONS:
+        raise TypeError(f"{cls!r}: expected a params dataclass with SECTION in {SECTIONS}, got {name!r}")  # a bug
+    return name
+
+
+def load_section(path: str | Path, cls: type[T]) -> T:
+    """Read the section ``cls.SECTION`` of the params file at ``path`` into the dataclass ``cls``."""
+    name = _section_name(cls)
     data = load_params(path)
     section = data.get(name) or {}
     if not isinstance(section, dict):
         raise ConfigError(f"{path}: {name}: expected a mapping, got {section!r}")
-    return from_mapping(section_class(name), section, f"{path}: {name}")
+    return from_mapping(cls, section, f"{path}: {name}")
+
+
+def load_sized(path: str | Path, cls: type[T]) -> tuple[T, Any]:
+    """The section of ``cls`` and, from its ``sizes`` mapping, the sizes of the file's profile."""
+    params = load_section(path, cls)
+    return params, sizes_for(params.sizes, load_profile(path), f"{path}: {_section_name(cls)}")  # type: ignore[attr-defined]
+
+
+def check_choices(obj: Any, section: str) -> None:
+    """Raise :class:`ConfigError` for a ``Literal`` field of the dataclass ``obj`` holding another
+    value (a section built in code gets the check :func:`from_mapping` does); call it from
+    ``__post_init__``. Message: ``<section>.<field>: expected one of [...], got <value>``."""
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        tp, value = hints[f.name], getattr(obj, f.name)
+        options = typing.get_args(tp)
+        if typing.get_origin(tp) in (typing.Union, types.UnionType):
+            if value is None and type(None) in options:
+                continue
+            options = tuple(a for o in options if typing.get_origin(o) is Literal for a in typing.get_args(o))
+        elif typing.get_origin(tp) is not Literal:
+            continue
+        if options and value not in options:
+            raise ConfigError(f"{section}.{f.name}: expected one of {list(options)}, got {value!r}")

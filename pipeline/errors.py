@@ -5,6 +5,14 @@ derive from the built-in exception that describes them best (``ValueError``,
 ``FileNotFoundError``, ``KeyError``), so callers can catch either. Messages say *what* is wrong,
 *where* (file, field, byte offset) and, where it applies, the expected and the actual value —
 the CLI prints them as one line.
+
+The errors of the packages derive from it too and live beside their code: ``SignalError``
+(signals), ``PlantError`` (plants), ``ProtocolError``, ``LinkError``, ``LoggerError`` (rig),
+``ControllerError`` (experiments), ``DatasetError`` (datasets), ``EstimationError`` (estimation),
+``ModelError`` (models), ``TrainingError`` (training), ``ValidationError`` (validation),
+``ExecutorError``, ``StoreError`` (tuning), ``ReportInputError`` (reports). :class:`ConfigError`
+is for configuration only: a params file or section, a truth or design file, a key or value in
+them; data, a failed computation or a bad file of results raise the package's own error.
 """
 
 from __future__ import annotations

@@ -66,3 +66,18 @@ def write_splits(root: Path, n: int = 400, runs: int = 2, seed: int = 0,
             (root / source).mkdir(parents=True, exist_ok=True)
             ds.to_parquet(root / source / f"{part}.parquet")
     return root
+
+
+def tiny_params(generate_s: float) -> dict:
+    """The repository's params.yaml with the smallest data sizes (profile quick): the pipeline's
+    method on seconds of data — ``generate_s`` seconds per generated segment, a few seconds of
+    rig time per experiment, split blocks small enough that every split gets some."""
+    import yaml
+
+    params = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
+    params["profile"] = "quick"
+    params["generate"]["sizes"]["quick"] = {"logs": 1, "duration_s": generate_s}
+    params["record"]["sizes"]["quick"] = {"duration_s": {"interactions": 6, "elevation": 4, "azimuth": 2}}
+    params["split"]["block_s"] = 1.5  # seconds of data: small blocks so that every split gets some
+    params["split"]["guard_s"] = 0.2
+    return params

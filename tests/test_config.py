@@ -6,14 +6,15 @@ import dataclasses
 
 import pytest
 
-from pipeline.config import LogsParams, from_mapping, load_section
+from pipeline.config import SECTIONS, from_mapping, load_section, load_sized
+from pipeline.logs.params import LogsParams
 from pipeline.errors import ConfigError, RigtwinError
 
 
 def test_defaults_and_frozen(tmp_path):
     p = tmp_path / "params.yaml"
     p.write_text("logs:\n  compression: lz4\n  flush_interval_s: 2\n")
-    logs = load_section(p, "logs")
+    logs = load_section(p, LogsParams)
     assert logs == LogsParams(compression="lz4", flush_interval_s=2.0)
     assert isinstance(logs.flush_interval_s, float)
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -37,7 +38,7 @@ def test_bad_params_name_the_key(tmp_path, text, pattern):
     p = tmp_path / "params.yaml"
     p.write_text(text)
     with pytest.raises(ConfigError, match=pattern) as exc:
-        load_section(p, "logs")
+        load_section(p, LogsParams)
     assert isinstance(exc.value, RigtwinError) and isinstance(exc.value, ValueError)
 
 
@@ -62,7 +63,53 @@ def test_nested_paths():
 
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="file not found"):
-        load_section(tmp_path / "nope.yaml", "logs")
+        load_section(tmp_path / "nope.yaml", LogsParams)
+
+
+def _section_classes() -> dict[str, type]:
+    """Every params dataclass of the package (a class with a ``SECTION``), by section name."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    found: dict[str, list[type]] = {}
+    root = Path(__file__).resolve().parents[1]
+    for path in sorted((root / "pipeline").rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        if "SECTION: ClassVar" not in text:
+            continue
+        module = importlib.import_module(".".join(path.relative_to(root).with_suffix("").parts))
+        for node in ast.parse(text).body:
+            if isinstance(node, ast.ClassDef) and hasattr(getattr(module, node.name), "SECTION"):
+                cls = getattr(module, node.name)
+                found.setdefault(cls.SECTION, []).append(cls)
+    assert all(len(v) == 1 for v in found.values()), f"sections with two classes: {found}"
+    return {k: v[0] for k, v in found.items()}
+
+
+def test_every_section_has_one_dataclass():
+    assert sorted(_section_classes()) == sorted(SECTIONS)
+
+
+def test_load_sized_resolves_the_profile(tmp_path):
+    from pipeline.experiments.params import GenerateParams, GenerateSizes
+
+    p = tmp_path / "params.yaml"
+    p.write_text("profile: quick\ngenerate:\n  sizes:\n    quick: {logs: 2, duration_s: 5}\n")
+    params, sizes = load_sized(p, GenerateParams)
+    assert sizes == GenerateSizes(2, 5.0) and params.seed == GenerateParams().seed
+    p.write_text("profile: paper\ngenerate:\n  sizes:\n    quick: {logs: 2, duration_s: 5}\n")
+    with pytest.raises(ConfigError, match=r"generate\.sizes: no entry for profile 'paper'"):
+        load_sized(p, GenerateParams)
+
+
+def test_the_family_choices_are_the_model_registry():
+    import typing
+
+    from pipeline.models import FAMILIES
+    from pipeline.training.params import TrainParams
+
+    assert sorted(typing.get_args(typing.get_type_hints(TrainParams)["family"])) == sorted(FAMILIES)
 
 
 def test_code_defaults_equal_params_yaml():
@@ -71,8 +118,6 @@ def test_code_defaults_equal_params_yaml():
     from pathlib import Path
 
     import yaml
-
-    from pipeline.config import LAZY_SECTIONS, SECTIONS, section_class
 
     params = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
 
@@ -86,8 +131,8 @@ def test_code_defaults_equal_params_yaml():
         return v
 
     drift = []
-    for name in [*SECTIONS, *LAZY_SECTIONS]:
-        for f in dataclasses.fields(section_class(name)):
+    for name, cls in _section_classes().items():
+        for f in dataclasses.fields(cls):
             if name not in params or f.name not in params[name]:
                 continue
             if f.default is not dataclasses.MISSING:

@@ -58,7 +58,7 @@ LAYERS = [
     {"models", "training"},
     {"validation", "tuning"},
     {"reports"},
-    {"stages", "cli", "__main__"},
+    {"stages", "cli", "profile", "__main__"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 
@@ -81,6 +81,18 @@ def _pipeline_imports(path: Path):
             parts = name.split(".")
             if parts[0] == "pipeline" and len(parts) > 1:
                 yield node.lineno, parts[1]
+
+
+def test_update_rewrites_only_the_package_deps(tmp_path):
+    from pipeline.codedeps import update_dvc_yaml
+
+    text = (ROOT / "dvc.yaml").read_text()
+    assert "      - pipeline/stages/tune.py\n" in text
+    stale = tmp_path / "dvc.yaml"
+    stale.write_text(text.replace("      - pipeline/stages/tune.py\n", "", 1))
+    assert update_dvc_yaml(stale) == ["tune"]
+    assert stale.read_text() == text  # comments, params, data deps and outs as they were
+    assert update_dvc_yaml(stale) == []
 
 
 def test_every_package_has_a_layer():

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
+from helpers import tiny_params
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -42,12 +42,7 @@ def dvc_repo(tmp_path) -> Path:
     # the real params, with the smallest sizes: the pipeline's method, seconds of data
     import yaml
 
-    params = yaml.safe_load((REPO / "params.yaml").read_text())
-    params["profile"] = "quick"
-    params["generate"]["sizes"]["quick"] = {"logs": 1, "duration_s": 40}
-    params["record"]["sizes"]["quick"] = {"duration_s": {"interactions": 6, "elevation": 4, "azimuth": 2}}
-    params["split"]["block_s"] = 1.5  # seconds of data: small blocks so that every split gets some
-    params["split"]["guard_s"] = 0.2
+    params = tiny_params(40)
     params["train"]["sizes"]["quick"] = {"epochs_pretrain": 30, "epochs_finetune": 3}
     params["train"]["lr_pretrain"] = 0.01
     params["train"]["hidden"] = [16]

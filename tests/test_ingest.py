@@ -15,7 +15,8 @@ import numpy as np
 import polars as pl
 import pytest
 
-from pipeline.config import LogsParams, from_mapping
+from pipeline.config import from_mapping
+from pipeline.logs.params import LogsParams
 from pipeline.datasets import DatasetError, IngestMap, IngestParams, ingest_log
 from pipeline.errors import ConfigError
 from pipeline.logs.conventions import fixed_stream
@@ -253,12 +254,12 @@ def test_duplicates_and_fault_samples(tmp_path):
 def test_generator_log_has_truth_columns(tmp_path):
     from pipeline.experiments.designs import load_design
     from pipeline.logs.reader import read_log
-    from pipeline.stages.generate import generate_log
+    from pipeline.experiments.generated import write_generated_log
 
     design, text = load_design("interactions")
     design = dataclasses.replace(design, duration_s=10.0)
     path = tmp_path / "gen_000.mcap"
-    n = generate_log(path, design, text, (0.3, 0.6), 4096, LogsParams())
+    n = write_generated_log(path, design, text, (0.3, 0.6), 4096, LogsParams())
     r = ingest_log(path)
     assert r.source == "generated" and r.table.height == n == 200 and r.metrics["dropped"] == 0
     truth = read_log(path).frame(s.TOPIC_SIM_STATE)

@@ -25,7 +25,7 @@ from pipeline.plants import (
     load_params,
     rk4_step,
 )
-from pipeline.plants.ce150 import PHI_STOP, PSI_STOP, TS
+from pipeline.plants.ce150 import PHI_STOP, PSI_STOP, STATE_NAMES, STATE_UNITS, TS
 
 DEG = math.pi / 180.0
 
@@ -48,6 +48,8 @@ def test_signals_and_protocol():
     assert isinstance(nominal, Plant) and isinstance(truth, Plant)
     assert [s.name for s in nominal.states] == ["omega_m", "psi", "dpsi", "omega_t", "dphi", "phi"]
     assert [s.unit for s in nominal.states] == ["MU", "rad", "rad/s", "MU", "rad/s", "rad"]
+    assert STATE_UNITS == {"omega_m": "MU", "psi": "rad", "dpsi": "rad/s", "omega_t": "MU", "dphi": "rad/s", "phi": "rad"}
+    assert tuple(STATE_UNITS) == STATE_NAMES == tuple(s.name for s in nominal.states)
     assert [s.name for s in truth.states] == [
         "omega_1", "domega_1", "omega_2", "domega_2", "z", "psi", "dpsi", "phi", "dphi",
     ]
@@ -247,6 +249,8 @@ def test_rk4_step_exact_on_polynomial():
 )
 def test_yaml_round_trip_exact(tmp_path, params):
     text = dump_params(params)
+    # the header names the public package (it is in every generated log; the package split kept it)
+    assert text.startswith(f"# {type(params).__name__} (pipeline.plants.ce150)\n")
     assert load_params(type(params), __import__("yaml").safe_load(text)) == params
     path = tmp_path / "p.yaml"
     path.write_text(text)

@@ -215,7 +215,7 @@ def test_kernel_choice(default_kernel, monkeypatch):
     assert kernel_choice.auto_choice().reason == "RIGTWIN_POPULATION_KERNEL=torch"
     monkeypatch.setenv("RIGTWIN_POPULATION_KERNEL", "native")
     assert resolve_kernel_name("auto") == "native" and kernel_choice.auto_choice().native_ms is None
-    with pytest.raises(ConfigError, match="tune.kernel: expected 'auto', 'native' or 'torch', got 'gpu'"):
+    with pytest.raises(ConfigError, match=r"tune.kernel: expected one of \['auto', 'native', 'torch'\], got 'gpu'"):
         TuneParams(space=SPACE, kernel="gpu")
 
 

@@ -16,7 +16,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def stage(name: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", f"pipeline.stages.{name}", *map(str, args)], cwd=cwd,
+    module = "pipeline.profile" if name == "profile" else f"pipeline.stages.{name}"  # a Make helper, not a stage
+    return subprocess.run([sys.executable, "-m", module, *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=120)
 
 

@@ -120,6 +120,24 @@ def test_every_family_trains_through_the_stage(tmp_path, splits, family, loss, e
     del test
 
 
+def test_same_inputs_give_the_same_model_bytes(tmp_path, splits) -> None:
+    """Two runs on the same splits and params write byte-identical model folders (no timing in the
+    folder: the run's seconds are in the stage's metrics file only), so DVC's hash of models/
+    stays the same for the same inputs."""
+    import hashlib
+
+    digests = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        rc, out = _run(tmp_path / name, splits, family="nnss", loss="one_step")
+        assert rc == 0
+        files = sorted(p for p in (out / "model").rglob("*") if p.is_file())
+        digests.append({p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in files})
+        assert "seconds" in json.loads((out / "train.json").read_text())
+        assert "seconds" not in json.loads((out / "model" / "metrics.json").read_text())
+    assert digests[0] == digests[1] and set(digests[0]) >= {"config.json", "weights.safetensors", "metrics.json"}
+
+
 def test_memory_families_refuse_the_one_step_loss(tmp_path, splits, capsys) -> None:
     rc, out = _run(tmp_path, splits, family="mnn", loss="one_step")
     assert rc == 1

@@ -16,9 +16,9 @@ import torch
 from torch import nn
 
 from pipeline.errors import ConfigError, RigtwinError
-from pipeline.training import (Population, StepModel, TrainConfig, TrainData, TrainingError, benchmark_population,
-                               fit, fit_population, fit_single, inverse_variance_weights, multi_step_loss,
-                               one_step_loss, pretrain_then_finetune, resolve_device, weighted_mse)
+from pipeline.training import (Population, StepModel, TrainConfig, TrainData, TrainingError, fit, fit_population,
+                               fit_single, inverse_variance_weights, multi_step_loss, one_step_loss,
+                               pretrain_then_finetune, resolve_device, weighted_mse)
 
 A = np.array([[0.9, 0.1], [-0.1, 0.8]])
 B = np.array([[0.0], [0.5]])
@@ -373,12 +373,6 @@ def test_population_rejects_bad_lr_and_nan() -> None:
     big = Population(3, [[4], [4]], 2, lr=[1e30, 1e-3])  # float32: model 0's squared error overflows
     with pytest.raises(TrainingError, match=r"population: epoch 1: non-finite training loss for model\(s\) \[0\]"):
         fit_population(big, x, y, epochs=5, batch_size=4)
-
-
-def test_benchmark_population_runs() -> None:
-    b = benchmark_population(4, 3, 8, 2, samples=256, batch_size=64, epochs=1, n_single=1)
-    assert b.batched_s_per_net_epoch > 0 and b.single_s_per_net_epoch > 0 and b.n_models == 4
-    assert b.max_abs_diff < 1e-5  # float32, same data order
 
 
 def test_docs_example_runs() -> None:

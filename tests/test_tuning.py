@@ -21,6 +21,7 @@ from helpers import write_splits
 
 from pipeline.errors import ConfigError
 from pipeline.stages import tune as tune_stage
+from pipeline.tuning.runner import CHUNK_MODULE
 from pipeline.tuning.search import nstep_errors, pareto_mask, plan_chunks, score_table
 from pipeline.tuning.space import SearchSpace, n_weights
 
@@ -314,7 +315,7 @@ def test_the_search_fingerprint_hashes_the_code_a_chunk_runs() -> None:
     checks every stage)."""
     from pipeline.codedeps import code_files, uncovered
 
-    files = code_files(tune_stage.CHUNK_MODULE)
+    files = code_files(CHUNK_MODULE)
     for f in ("pipeline/training/population.py", "pipeline/training/native.py", "pipeline/training/kernel_choice.py",
               "pipeline/training/population_kernel.c", "pipeline/validation/nstep.py", "pipeline/tuning/search.py"):
         assert f in files

@@ -16,6 +16,13 @@ arrays plus the same metadata). :meth:`to_parquet` writes atomically (temporary 
 with the metadata as JSON under the parquet key-value key ``rigtwin.dataset``;
 :meth:`read_parquet` reads it back.
 
+*Same inputs, same bytes*: the metadata holds nothing of the run itself (no wall-clock time, host
+or user), and a source log's path is recorded relative to the working directory when the log lies
+below it (:func:`source_path`), so the same logs, parameters and code give byte-identical parquet
+files wherever the checkout lies. A source is identified by its file's sha256: two recordings
+whose bytes differ (a rig log carries host-clock log times) are different sources, even if their
+samples agree.
+
 *Pieces*: consecutive rows with the same ``log``, ``segment``, ``run`` (and ``block``, after a
 split) and consecutive ``k`` are one contiguous piece of signal; windows never leave a piece, so
 they never cross a run boundary, a dropped gap, a guard band or a split.
@@ -41,7 +48,7 @@ from pipeline.datasets.errors import DatasetError
 from pipeline.signals import Normalisation, SignalError
 
 __all__ = ["SourceLog", "Provenance", "Dataset", "Windows", "PIECE_KEYS", "METADATA_KEY", "file_sha256", "infer_ts",
-           "jsonable"]
+           "jsonable", "source_path"]
 
 #: The parquet key-value metadata key that holds a dataset's metadata (JSON).
 METADATA_KEY = "rigtwin.dataset"
@@ -67,7 +74,8 @@ def jsonable(value: Any) -> Any:
 
 @dataclass(frozen=True)
 class SourceLog:
-    """One log a dataset was made from: its name (the ``log`` column), path and sha256."""
+    """One log a dataset was made from: its name (the ``log`` column), path (:func:`source_path`)
+    and the sha256 of the file's bytes."""
 
     name: str
     path: str = ""
@@ -406,6 +414,21 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def source_path(path: str | os.PathLike[str]) -> str:
+    """``path`` as a provenance records it (POSIX separators): relative to the working directory
+    when the file lies below it — so that the record does not depend on where the checkout is —
+    else as given (absolute paths stay absolute)."""
+    p = Path(path)
+    if p.is_absolute():
+        for cwd in dict.fromkeys((Path.cwd(), Path.cwd().resolve())):
+            for candidate in dict.fromkeys((p, p.resolve())):
+                try:
+                    return candidate.relative_to(cwd).as_posix()
+                except ValueError:
+                    continue
+    return p.as_posix()
 
 
 def infer_ts(frame: pl.DataFrame) -> float:

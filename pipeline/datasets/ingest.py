@@ -37,11 +37,12 @@ import fnmatch
 import math
 import re
 from dataclasses import dataclass, field
+from typing import ClassVar
 from pathlib import Path
 import numpy as np
 import polars as pl
 
-from pipeline.datasets.dataset import Dataset, Provenance, SourceLog, file_sha256
+from pipeline.datasets.dataset import Dataset, Provenance, SourceLog, file_sha256, source_path
 from pipeline.datasets.errors import DatasetError
 from pipeline.errors import ConfigError, UnknownTopicError
 from pipeline.logs.reader import LogData, read_log
@@ -103,6 +104,8 @@ class IngestMap:
 class IngestParams:
     """The ``ingest`` section of params.yaml."""
 
+    SECTION: ClassVar[str] = "ingest"
+
     max_interp_samples: int = 2  # gaps of at most this many samples are interpolated
     ts_rtol: float = 0.01  # allowed relative difference of the samples' period from the metadata Ts
     encoder_tol_counts: float = 1.0  # allowed |logged angle - angle from the counts|, in counts
@@ -146,8 +149,11 @@ class IngestResult:
     params: IngestParams
 
     def dataset(self) -> Dataset:
-        """The table as a :class:`Dataset` (ts, units, roles, provenance: this log + the params)."""
-        prov = Provenance(sources=(SourceLog(self.log, str(self.path), self.sha256),)).with_step("ingest", self.params)
+        """The table as a :class:`Dataset` (ts, units, roles, provenance: this log — its name, its
+        path relative to the working directory where it lies below it, its file's sha256 — and the
+        params; nothing of the ingest run itself, so the same log gives the same metadata)."""
+        source = SourceLog(self.log, source_path(self.path), self.sha256)
+        prov = Provenance(sources=(source,)).with_step("ingest", self.params)
         return Dataset(self.table, self.ts, self.units, self.inputs, self.outputs, prov)
 
 

@@ -36,7 +36,7 @@ import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import polars as pl
@@ -53,15 +53,19 @@ from pipeline.datasets.errors import DatasetError
 from pipeline.datasets.ingest import RIG_UNITS
 from pipeline.errors import ConfigError
 
-__all__ = ["SPLITS", "SplitParams", "split_tables", "write_splits"]
+__all__ = ["SOURCES", "SPLITS", "SplitParams", "split_sources", "split_tables", "write_splits"]
 
 SPLITS = ("train", "val", "test")
+#: The sources the pipeline splits (tables of other sources, ``external`` from ``ingest.map``, are not split).
+SOURCES = ("generated", "rig")
 _NEEDED = ("log", "source", "experiment", "k")
 
 
 @dataclass(frozen=True)
 class SplitParams:
     """The ``split`` section of params.yaml."""
+
+    SECTION: ClassVar[str] = "split"
 
     ratios: tuple[float, float, float] = (0.7, 0.15, 0.15)  # train, val, test share of the samples
     seed: int = 0
@@ -248,6 +252,19 @@ def _split_source(src: str, parts: list[Dataset], params: SplitParams, pinned: d
                                    sources=tuple(sl for sl in split_ds.provenance.sources if sl.name in present))
         out[name] = dataclasses.replace(split_ds, provenance=prov)
     return out
+
+
+def split_sources(datasets: Sequence[Dataset], params: SplitParams, where: str = "split"
+                  ) -> tuple[dict[str, dict[str, Dataset]], dict[str, str]]:
+    """Split the tables of each of :data:`SOURCES` (others are left out); returns the splits and the
+    sha256 of every source log (for the manifest). Both sources must be present."""
+    datasets = [d for d in datasets if d.frame["source"][0] in SOURCES]
+    missing = [s for s in SOURCES if not any(d.frame["source"][0] == s for d in datasets)]
+    if missing:
+        raise DatasetError(f"split: no {missing[0]!r} tables in {where}; expected both of {list(SOURCES)}")
+    result = split_tables(datasets, params)
+    hashes = {src.name: src.sha256 for d in datasets for src in d.provenance.sources}
+    return {k: v for k, v in result.items() if k in SOURCES}, hashes
 
 
 def write_splits(result: Mapping[str, Mapping[str, Dataset]], out_dir: str | os.PathLike[str],

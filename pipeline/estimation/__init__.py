@@ -3,8 +3,9 @@
 - :mod:`pipeline.estimation.ekf` — :func:`reconstruct` / :func:`reconstruct_batch` (the batched
   production path), :class:`ReconstructParams` (``params.yaml`` section ``reconstruct``),
   :class:`Reconstruction`, the diagnostics :func:`consistency` and :func:`rmse`,
-  :func:`discrete_step` (the nominal discrete step with its exact Jacobian) and
-  :func:`ekf_rts_batch` (the model-agnostic batched core, any :data:`Transition`);
+  :func:`ekf_rts_batch` (the model-agnostic batched core, any :data:`Transition`) and, re-exported
+  from :mod:`pipeline.plants.ce150.transition`, :func:`discrete_step` (the nominal discrete step
+  with its exact Jacobian);
 - :mod:`pipeline.estimation.reference` — the same filter with filterpy's
   ``ExtendedKalmanFilter``, one step at a time (reference and benchmark baseline);
 - :mod:`pipeline.estimation.runs` — :func:`contiguous_runs`, a table split into the runs the

@@ -20,11 +20,11 @@ from pipeline.estimation.ekf import (
     EstimationError,
     ReconstructParams,
     Reconstruction,
-    _check_common,
-    _check_locks,
-    _check_pair,
-    _check_ts,
-    _check_x0,
+    validate_setup,
+    validate_locks,
+    validate_pair,
+    validate_ts,
+    validate_x0,
 )
 from pipeline.plants.ce150 import CE150Nominal
 
@@ -128,11 +128,11 @@ def reconstruct_filterpy(
     locks: object = None,
 ) -> Reconstruction:
     """:func:`~pipeline.estimation.ekf.reconstruct` computed with filterpy, one step at a time."""
-    plant = _check_common(params, plant)
-    ts = _check_ts(ts)
-    y, u = _check_pair(y, u, "")
-    lk = _check_locks(locks, len(y), plant, "")
-    x0 = _check_x0(x0, y, lk, plant, "")
+    plant = validate_setup(params, plant)
+    ts = validate_ts(ts)
+    y, u = validate_pair(y, u, "")
+    lk = validate_locks(locks, len(y), plant, "")
+    x0 = validate_x0(x0, y, lk, plant, "")
     u = np.concatenate([u, lk], axis=1)
     n = len(y)
     ekf = _NominalEKF(plant, ts, params.substeps)

@@ -1,7 +1,8 @@
 """Closed-loop runs with a known true state, for testing and benchmarking the reconstruction.
 
 :func:`nominal_run`: the nominal gray-box model (:class:`CE150Nominal`) in closed loop with the
-data-collection controller, as the ``generate`` stage does (controller on the noise-free angles,
+data-collection controller (:func:`pipeline.experiments.closed_loop.nominal_closed_loop`, the loop of
+the ``generate`` stage: controller on the noise-free angles,
 white noise of ``noise_std_deg`` added to the recorded angles, then quantised to the encoder
 resolution). :func:`truth_run`: the virtual rig's hardware (:class:`TruthRig`: 9-state truth,
 one-sample delay, quantised noisy encoders, controller on the encoder readings), its true state
@@ -22,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pipeline.estimation.ekf import EstimationError
+from pipeline.experiments.closed_loop import nominal_closed_loop
 from pipeline.experiments.controller import DataCollectionController
 from pipeline.experiments.excitation import random_trapezoids
 from pipeline.plants.ce150 import TS, CE150Nominal, CE150Truth, CE150TruthParams, TruthRig
@@ -102,20 +104,10 @@ def nominal_run(
     _check_n(n)
     plant = plant or CE150Nominal()
     mode, u_fixed = _mode(plant, lock_psi, lock_phi)
-    ctrl = DataCollectionController(plant, ts)
     ref = _references(n, ts, seed)
     noise = np.random.default_rng([seed, 5]).standard_normal((n, 2)) * np.radians(noise_std_deg)
-    x = plant.initial_state()
-    if lock_psi is not None:
-        x[1] = lock_psi
-    if lock_phi is not None:
-        x[5] = lock_phi
-    X, U = np.zeros((n, 6)), np.zeros((n, 2))
-    for k in range(n):
-        X[k] = x
-        u = ctrl.step(float(x[1]), float(x[5]), float(ref[k, 0]), float(ref[k, 1]), mode, u_fixed)
-        U[k] = u
-        x = plant.step(x, U[k], ts, lock_psi=lock_psi, lock_phi=lock_phi)
+    X, U = nominal_closed_loop(plant, DataCollectionController(plant, ts), ref[:, 0], ref[:, 1], ts, mode=mode,
+                               u_fixed=u_fixed, lock_psi=lock_psi, lock_phi=lock_phi)
     y = X[:, [1, 5]] + noise
     if counts_per_rev is not None:
         scale = counts_per_rev / (2.0 * math.pi)

@@ -20,9 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.errors import RigtwinError
 from pipeline.logs.container import LogFile, open_log
 
-__all__ = ["log_info"]
+__all__ = ["inventory", "log_info"]
 
 
 def _log_times(buf: Any, offsets: np.ndarray) -> np.ndarray:
@@ -105,3 +106,20 @@ def log_info(path: str | os.PathLike[str], *, check: bool = False) -> dict[str, 
             "attachments": [a.name for a in log.attachments],
             "problems": list(dict.fromkeys(problems)),
         }
+
+
+def inventory(logs_dir: Path, check: bool = True) -> dict[str, Any]:
+    """:func:`log_info` of every ``*.mcap`` under ``logs_dir``: ``{"logs": {RELPATH: info},
+    "messages": total, "problems": {RELPATH: [...]}}`` (RELPATH relative to ``logs_dir``)."""
+    if not logs_dir.is_dir():
+        raise RigtwinError(f"{logs_dir}: not a folder")
+    logs: dict[str, dict[str, Any]] = {}
+    for path in sorted(logs_dir.rglob("*.mcap")):
+        info = log_info(path, check=check)
+        info["path"] = str(path.relative_to(logs_dir))
+        logs[info["path"]] = info
+    return {
+        "logs": logs,
+        "messages": sum(i["messages"] for i in logs.values()),
+        "problems": {k: v["problems"] for k, v in logs.items() if v["problems"]},
+    }

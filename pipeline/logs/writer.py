@@ -13,6 +13,15 @@ with rigtwin's and mcap's versions, and a ``rigtwin`` metadata record (format ve
 user, git revision, creation time); callers add their own metadata records (experiment, plant,
 device) and attachments (the experiment file).
 
+``reproducible=True`` is for simulated logs (the generator): the file's bytes then depend only on
+what the caller writes, so the same inputs give the same file. The ``rigtwin`` record keeps only
+``format_version`` and ``rigtwin_version`` (no host, platform, python, user, git revision or
+creation time), an attachment's create time is its log time (which the caller must give), and
+chunks are cut by ``chunk_size`` alone: there is no time-driven flush and no timer thread (a
+flush at a host-clock instant would move the chunk boundaries), so a killed writer loses the
+open chunk, up to ``chunk_size`` bytes of messages, rather than ``flush_interval_s``; explicit
+:meth:`~LogWriter.flush` calls still flush. Recordings of a real rig keep the default.
+
 Thread safety: all public methods take one lock, so a logger thread may write while the timer
 flushes. Times are integer nanoseconds.
 """
@@ -61,10 +70,13 @@ def _git_revision(cwd: Path) -> str:
     return out.stdout.strip() or "unknown"
 
 
-def provenance_metadata(cwd: Path | None = None) -> dict[str, str]:
-    """The ``rigtwin`` metadata record: format version, versions, host, user, git, time."""
+def provenance_metadata(cwd: Path | None = None, *, reproducible: bool = False) -> dict[str, str]:
+    """The ``rigtwin`` metadata record: format version, versions, host, user, git, time; with
+    ``reproducible``, only what the code determines (format version, rigtwin version)."""
     from pipeline import __version__
 
+    if reproducible:
+        return {"format_version": FORMAT_VERSION, "rigtwin_version": __version__}
     try:
         user = getpass.getuser()
     except (KeyError, OSError):
@@ -101,6 +113,7 @@ class LogWriter:
         fsync_interval_s: float | None = None,
         profile: str = PROFILE,
         provenance: bool = True,
+        reproducible: bool = False,
     ) -> None:
         if compression not in _COMPRESSION:
             raise SchemaError(f"compression: expected one of {sorted(_COMPRESSION)}, got {compression!r}")
@@ -110,6 +123,7 @@ class LogWriter:
         self.part_path = self.path.with_name(self.path.name + ".part")
         self.flush_interval_s = float(flush_interval_s)
         self.fsync_interval_s = fsync_interval_s
+        self.reproducible = bool(reproducible)
         self._lock = threading.RLock()
         self._closed = False
         self._dirty = False
@@ -123,12 +137,15 @@ class LogWriter:
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])
         self._writer.start(profile=profile, library=library_string())
         if provenance:
-            self._writer.add_metadata("rigtwin", provenance_metadata(self.path.parent.resolve()))
+            self._writer.add_metadata("rigtwin", provenance_metadata(self.path.parent.resolve(),
+                                                                     reproducible=self.reproducible))
         self._last_flush = self._last_fsync = time.monotonic()
         self._flush_locked(force=True)  # the header reaches the disk at once
         self._stop = threading.Event()
-        self._timer = threading.Thread(target=self._flush_loop, name=f"mcap-flush:{self.path.name}", daemon=True)
-        self._timer.start()
+        self._timer: threading.Thread | None = None
+        if not self.reproducible:  # a timer flush would cut the chunks at host-clock instants
+            self._timer = threading.Thread(target=self._flush_loop, name=f"mcap-flush:{self.path.name}", daemon=True)
+            self._timer.start()
 
     # --- declarations -------------------------------------------------------------------
     def add_fixed_stream(self, topic: str, layout: FixedLayout, metadata: Mapping[str, str] | None = None) -> int:
@@ -214,15 +231,23 @@ class LogWriter:
 
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream",
                        log_time_ns: int | None = None) -> None:
-        """Attach a file (e.g. the experiment design)."""
-        now = time.time_ns()
+        """Attach a file (e.g. the experiment design). Create time: now, or ``log_time_ns`` in a
+        reproducible log (which needs ``log_time_ns``); log time: ``log_time_ns``, default now."""
+        if self.reproducible:
+            if log_time_ns is None:
+                raise SchemaError(f"{self.path}: attachment {name!r}: a reproducible log needs its log_time_ns "
+                                  "(the host clock would make the file differ run to run)")
+            create = log = int(log_time_ns)
+        else:
+            create = time.time_ns()
+            log = create if log_time_ns is None else int(log_time_ns)
         with self._lock:
-            self._writer.add_attachment(now, now if log_time_ns is None else log_time_ns, name, media_type, data)
+            self._writer.add_attachment(create, log, name, media_type, data)
             self._dirty = True
 
     # --- durability ---------------------------------------------------------------------
     def _maybe_flush(self) -> None:
-        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+        if not self.reproducible and time.monotonic() - self._last_flush >= self.flush_interval_s:
             self._flush_locked()
 
     def _flush_locked(self, force: bool = False) -> None:
@@ -274,7 +299,7 @@ class LogWriter:
                     os.replace(self.part_path, self.path)
             except OSError as exc:
                 raise LogWriteError(self.path, f"cannot finish the log: {exc.strerror or exc}") from None
-        if self._timer is not threading.current_thread():
+        if self._timer is not None and self._timer is not threading.current_thread():
             self._timer.join(timeout=1.0)
         return self.path if rename else self.part_path
 

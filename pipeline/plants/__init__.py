@@ -5,7 +5,9 @@
 - :mod:`pipeline.plants.ce150` — the Humusoft CE 150 helicopter in the TU Košice convention:
   the nominal 5(+1)-state gray-box model (:class:`CE150Nominal`), the 9-state truth with the
   real rig's unmodelled effects (:class:`CE150Truth`) and the simulated hardware of the virtual
-  rig (:class:`TruthRig`). See docs/plants.md.
+  rig (:class:`TruthRig`), a package of small modules (constants, backends, laws, integration,
+  nominal, truth, rig, and transition: the EKF's nominal discrete step with its exact Jacobian).
+  See docs/plants.md.
 
 Importing this package has no side effects.
 """

@@ -28,6 +28,7 @@ import polars as pl
 import yaml
 
 from pipeline.errors import RigtwinError
+from pipeline.plants.ce150 import STATE_NAMES
 
 __all__ = [
     "AXES",
@@ -55,7 +56,7 @@ __all__ = [
 ]
 
 #: The six CE 150 states of the reconstruction, in the order of the model.
-STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
+STATES = STATE_NAMES  # the CE 150 state names, defined once in pipeline.plants.ce150
 #: The two measured angles (psi: elevation, phi: azimuth), rad.
 AXES = ("psi", "phi")
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline import __version__
-from pipeline.config import LogsParams
+from pipeline.logs.params import LogsParams
 from pipeline.errors import RigtwinError
 from pipeline.experiments.designs import Design, Segment, design_yaml, plan
 from pipeline.logs.writer import LogWriter

@@ -12,46 +12,48 @@ stage with one line naming the file and the field; nothing is left half-written.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.atomic import atomic_dir, write_json
 from pipeline.config import load_section
 from pipeline.datasets.ingest import IngestParams, ingest_log
 from pipeline.errors import RigtwinError
-from pipeline.stages.common import find_logs, log_key, run_stage
+from pipeline.logs.discovery import find_logs, log_key
+from pipeline.stages.common import stage_main
+
+
+@dataclass(frozen=True)
+class Paths:
+    out_dir: Path
+    metrics: Path
+    log_dirs: list[Path]
+
+
+def run(params: Path, paths: Paths) -> None:
+    p = load_section(params, IngestParams)
+    logs = find_logs(paths.log_dirs)
+    if not logs:
+        raise RigtwinError(f"ingest: no *.mcap logs under {', '.join(map(str, paths.log_dirs))}")
+    metrics: dict[str, dict] = {}
+    t0 = time.perf_counter()
+    with atomic_dir(paths.out_dir) as out:
+        for root, path in logs:
+            key = log_key(root, path)
+            res = ingest_log(path, p, log=key)
+            res.dataset().to_parquet(out / f"{key}.parquet")
+            metrics[key] = {**res.metrics, "source": res.source, "experiment": res.experiment, "ts": res.ts}
+            m = res.metrics
+            print(f"ingest: {path} -> {key}.parquet: {m['samples']} samples, {m['gaps']} gaps, "
+                  f"{m['interpolated']} interpolated, {m['dropped']} dropped", flush=True)
+    write_json(paths.metrics, metrics)
+    print(f"ingest: {len(logs)} logs in {time.perf_counter() - t0:.1f} s -> {paths.out_dir}")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.stages.ingest", description=__doc__.splitlines()[0])
-    ap.add_argument("params", type=Path)
-    ap.add_argument("out_dir", type=Path)
-    ap.add_argument("metrics", type=Path)
-    ap.add_argument("log_dirs", type=Path, nargs="+")
-    args = ap.parse_args(argv)
-
-    def body() -> None:
-        params: IngestParams = load_section(args.params, "ingest")
-        logs = find_logs(args.log_dirs)
-        if not logs:
-            raise RigtwinError(f"ingest: no *.mcap logs under {', '.join(map(str, args.log_dirs))}")
-        metrics: dict[str, dict] = {}
-        t0 = time.perf_counter()
-        with atomic_dir(args.out_dir) as out:
-            for root, path in logs:
-                key = log_key(root, path)
-                res = ingest_log(path, params, log=key)
-                res.dataset().to_parquet(out / f"{key}.parquet")
-                metrics[key] = {**res.metrics, "source": res.source, "experiment": res.experiment, "ts": res.ts}
-                m = res.metrics
-                print(f"ingest: {path} -> {key}.parquet: {m['samples']} samples, {m['gaps']} gaps, "
-                      f"{m['interpolated']} interpolated, {m['dropped']} dropped", flush=True)
-        write_json(args.metrics, metrics)
-        print(f"ingest: {len(logs)} logs in {time.perf_counter() - t0:.1f} s -> {args.out_dir}")
-
-    return run_stage("ingest", body)
+    return stage_main("ingest", __doc__, run, Paths, argv)
 
 
 if __name__ == "__main__":

@@ -10,45 +10,31 @@ damaged-but-readable logs are reported, not fatal (ingest decides what to do wit
 
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.atomic import write_json
-from pipeline.errors import RigtwinError
-from pipeline.logs.info import log_info
-from pipeline.stages.common import run_stage
+from pipeline.logs.info import inventory
+from pipeline.stages.common import stage_main
 
 
-def inventory(logs_dir: Path, check: bool = True) -> dict:
-    logs: dict[str, dict] = {}
-    for path in sorted(logs_dir.rglob("*.mcap")):
-        info = log_info(path, check=check)
-        info["path"] = str(path.relative_to(logs_dir))
-        logs[info["path"]] = info
-    return {
-        "logs": logs,
-        "messages": sum(i["messages"] for i in logs.values()),
-        "problems": {k: v["problems"] for k, v in logs.items() if v["problems"]},
-    }
+@dataclass(frozen=True)
+class Paths:
+    logs_dir: Path
+    out: Path
+    no_check: bool = field(default=False, metadata={"help": "trust indexes, skip CRC checks"})
+
+
+def run(paths: Paths) -> None:
+    result = inventory(paths.logs_dir, check=not paths.no_check)
+    write_json(paths.out, result)
+    print(f"inventory: {len(result['logs'])} logs, {result['messages']} messages, "
+          f"{len(result['problems'])} with problems -> {paths.out}")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.stages.inventory", description=__doc__.splitlines()[0])
-    ap.add_argument("logs_dir", type=Path)
-    ap.add_argument("out", type=Path)
-    ap.add_argument("--no-check", dest="check", action="store_false", help="trust indexes, skip CRC checks")
-    args = ap.parse_args(argv)
-
-    def body() -> None:
-        if not args.logs_dir.is_dir():
-            raise RigtwinError(f"{args.logs_dir}: not a folder")
-        result = inventory(args.logs_dir, args.check)
-        write_json(args.out, result)
-        print(f"inventory: {len(result['logs'])} logs, {result['messages']} messages, "
-              f"{len(result['problems'])} with problems -> {args.out}")
-
-    return run_stage("inventory", body)
+    return stage_main("inventory", __doc__, run, Paths, argv, params=False)
 
 
 if __name__ == "__main__":

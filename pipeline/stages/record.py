@@ -12,61 +12,54 @@ Durations come from ``record.sizes[profile]``. A real rig's logs are added besid
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import (
-    LogsParams,
-    RecordParams,
-    RigParams,
-    load_profile,
-    load_section,
-    sizes_for,
-)
+from pipeline.config import load_profile, load_section, load_sized
 from pipeline.errors import ConfigError
 from pipeline.experiments.designs import load_design
+from pipeline.logs.params import LogsParams
 from pipeline.rig.logger import record
+from pipeline.rig.params import RecordParams, RigParams
 from pipeline.rig.process import start_sim_rig, stop_sim_rig
-from pipeline.stages.common import run_stage
+from pipeline.stages.common import stage_main
 
-__all__ = ["main"]
+__all__ = ["Paths", "main", "run"]
+
+
+@dataclass(frozen=True)
+class Paths:
+    out_dir: Path
+
+
+def run(params: Path, paths: Paths) -> None:
+    rec, sizes = load_sized(params, RecordParams)
+    rig, logs = load_section(params, RigParams), load_section(params, LogsParams)
+    if rig.truth is not None and not Path(rig.truth).is_file():
+        raise ConfigError(f"{params}: rig.truth: no such file {rig.truth!r}")
+    designs = [load_design(name) for name in rec.experiments]
+    missing = [d.name for d, _ in designs if d.name not in sizes.duration_s]
+    if missing:
+        raise ConfigError(f"{params}: record.sizes.{load_profile(params)}.duration_s: no duration for {missing[0]!r}")
+    paths.out_dir.mkdir(parents=True, exist_ok=True)
+    proc, port = start_sim_rig(rec.seed, rig.truth)
+    try:
+        for design, text in designs:
+            t0 = time.perf_counter()
+            out = paths.out_dir / f"{design.name}.mcap"
+            stats = record(port, design, text, out, duration_s=sizes.duration_s[design.name], logs=logs,
+                           install_signals=False)
+            print(f"record: {out}: {stats.samples} samples in {time.perf_counter() - t0:.1f} s "
+                  f"({stats.frames_lost} frames lost, {stats.crc_errors} CRC errors)", flush=True)
+    finally:
+        stop_sim_rig(proc)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.stages.record", description=__doc__.splitlines()[0])
-    ap.add_argument("params", type=Path)
-    ap.add_argument("out_dir", type=Path)
-    args = ap.parse_args(argv)
-
-    def body() -> None:
-        rec: RecordParams = load_section(args.params, "record")
-        rig: RigParams = load_section(args.params, "rig")
-        logs: LogsParams = load_section(args.params, "logs")
-        profile = load_profile(args.params)
-        sizes = sizes_for(rec.sizes, profile, f"{args.params}: record")
-        if rig.truth is not None and not Path(rig.truth).is_file():
-            raise ConfigError(f"{args.params}: rig.truth: no such file {rig.truth!r}")
-        designs = [load_design(name) for name in rec.experiments]
-        missing = [d.name for d, _ in designs if d.name not in sizes.duration_s]
-        if missing:
-            raise ConfigError(f"{args.params}: record.sizes.{profile}.duration_s: no duration for {missing[0]!r}")
-        args.out_dir.mkdir(parents=True, exist_ok=True)
-        proc, port = start_sim_rig(rec.seed, rig.truth)
-        try:
-            for design, text in designs:
-                t0 = time.perf_counter()
-                out = args.out_dir / f"{design.name}.mcap"
-                stats = record(port, design, text, out, duration_s=sizes.duration_s[design.name], logs=logs,
-                               install_signals=False)
-                print(f"record: {out}: {stats.samples} samples in {time.perf_counter() - t0:.1f} s "
-                      f"({stats.frames_lost} frames lost, {stats.crc_errors} CRC errors)", flush=True)
-        finally:
-            stop_sim_rig(proc)
-
-    return run_stage("record", body)
+    return stage_main("record", __doc__, run, Paths, argv)
 
 
 if __name__ == "__main__":

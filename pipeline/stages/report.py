@@ -11,26 +11,27 @@ one is an error naming the file and the field (exit status 1). docs/report.md de
 
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from pipeline.stages.common import run_stage
+from pipeline.stages.common import stage_main
+
+
+@dataclass(frozen=True)
+class Paths:
+    root: Path = field(metadata={"help": "the project folder (its inputs are read relative to it)"})
+    out: Path = field(metadata={"help": "the HTML page to write"})
+
+
+def run(paths: Paths) -> None:
+    from pipeline.reports import build_report
+
+    print(f"report: {build_report(paths.root, paths.out).summary()}")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.stages.report", description=__doc__.splitlines()[0])
-    ap.add_argument("root", type=Path, help="the project folder (its inputs are read relative to it)")
-    ap.add_argument("out", type=Path, help="the HTML page to write")
-    args = ap.parse_args(argv)
-
-    def body() -> None:
-        from pipeline.reports import build_report
-
-        result = build_report(args.root, args.out)
-        print(f"report: {result.summary()}")
-
-    return run_stage("report", body)
+    return stage_main("report", __doc__, run, Paths, argv, params=False)
 
 
 if __name__ == "__main__":

@@ -11,42 +11,33 @@ Tables of other sources (``external``, from ``ingest.map``) are not split here.
 
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.config import load_section
 from pipeline.datasets.dataset import Dataset
-from pipeline.datasets.split import SplitParams, split_tables, write_splits
-from pipeline.errors import RigtwinError
-from pipeline.stages.common import run_stage
+from pipeline.datasets.split import SplitParams, split_sources, write_splits
+from pipeline.stages.common import stage_main
 
-SOURCES = ("generated", "rig")
+
+@dataclass(frozen=True)
+class Paths:
+    states: Path
+    out_dir: Path
+
+
+def run(params: Path, paths: Paths) -> None:
+    datasets = [Dataset.read_parquet(f) for f in sorted(paths.states.glob("*.parquet"))]
+    result, hashes = split_sources(datasets, load_section(params, SplitParams), where=str(paths.states))
+    manifest = write_splits(result, paths.out_dir, hashes)
+    for src, splits in manifest["splits"].items():
+        rows = ", ".join(f"{name} {info['rows']}" for name, info in splits.items())
+        print(f"split: {src}: {rows}")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.stages.split", description=__doc__.splitlines()[0])
-    ap.add_argument("params", type=Path)
-    ap.add_argument("states", type=Path)
-    ap.add_argument("out_dir", type=Path)
-    args = ap.parse_args(argv)
-
-    def body() -> None:
-        params: SplitParams = load_section(args.params, "split")
-        files = sorted(args.states.glob("*.parquet"))
-        datasets = [Dataset.read_parquet(f) for f in files]
-        datasets = [d for d in datasets if d.frame["source"][0] in SOURCES]
-        missing = [s for s in SOURCES if not any(d.frame["source"][0] == s for d in datasets)]
-        if missing:
-            raise RigtwinError(f"split: no {missing[0]!r} tables in {args.states}; expected both of {list(SOURCES)}")
-        result = split_tables(datasets, params)
-        hashes = {src.name: src.sha256 for d in datasets for src in d.provenance.sources}
-        manifest = write_splits({k: v for k, v in result.items() if k in SOURCES}, args.out_dir, hashes)
-        for src, splits in manifest["splits"].items():
-            rows = ", ".join(f"{name} {info['rows']}" for name, info in splits.items())
-            print(f"split: {src}: {rows}")
-
-    return run_stage("split", body)
+    return stage_main("split", __doc__, run, Paths, argv)
 
 
 if __name__ == "__main__":

@@ -10,8 +10,7 @@ Public API::
     one_step_loss, multi_step_loss              the losses                                     (losses)
     TrainConfig, FitResult, fit,
     pretrain_then_finetune, PretrainFinetuneResult, resolve_device   Adam + early stopping    (engine)
-    Population, fit_population, fit_single, with_ones,
-    benchmark_population, PopulationBenchmark   many small MLPs at once                       (population)
+    Population, fit_population, fit_single, with_ones   many small MLPs at once               (population)
     TrainingError                               non-finite data or loss, divergence           (errors)
 """
 
@@ -21,13 +20,12 @@ from pipeline.training.engine import (FitResult, PretrainFinetuneResult, TrainCo
 from pipeline.training.errors import TrainingError
 from pipeline.training.losses import (StepModel, inverse_variance_weights, multi_step_loss, one_step_loss,
                                       weighted_mse)
-from pipeline.training.population import (Population, PopulationBenchmark, benchmark_population, fit_population,
-                                          fit_single, with_ones)
+from pipeline.training.population import Population, fit_population, fit_single, with_ones
 
 __all__ = [
     "TrainData",
     "StepModel", "weighted_mse", "inverse_variance_weights", "one_step_loss", "multi_step_loss",
     "TrainConfig", "FitResult", "PretrainFinetuneResult", "fit", "pretrain_then_finetune", "resolve_device",
-    "Population", "PopulationBenchmark", "fit_population", "fit_single", "with_ones", "benchmark_population",
+    "Population", "fit_population", "fit_single", "with_ones",
     "TrainingError",
 ]

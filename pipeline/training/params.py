@@ -9,7 +9,9 @@ epochs without improvement); ``sizes`` holds the epochs per profile.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, Literal
+
+from pipeline.config import check_choices
 
 __all__ = ["TrainParams", "TrainSizes", "DEFAULT_STRUCTURES"]
 
@@ -34,12 +36,14 @@ class TrainSizes:
 class TrainParams:
     """The ``train`` section of params.yaml."""
 
-    family: str = "nnss"
+    SECTION: ClassVar[str] = "train"
+
+    family: Literal["mnn", "narx", "nnss", "rnn", "rnn_ff"] = "nnss"  # pipeline.models.FAMILIES
     hidden: tuple[int, ...] = (132,)  # seed 000: one hidden layer of 132 neurons ...
-    activation: str = "sigmoid"  # ... with sigmoid activations
+    activation: Literal["sigmoid", "tanh"] = "sigmoid"  # ... with sigmoid activations
     increments: bool = False
-    loss: str = "one_step"
-    loss_finetune: str | None = "multi_step"  # the fine-tuning's loss (None: as ``loss``)
+    loss: Literal["one_step", "multi_step"] = "one_step"
+    loss_finetune: Literal["one_step", "multi_step"] | None = "multi_step"  # the fine-tuning's loss (None: as ``loss``)
     horizon: int = 10
     lr_pretrain: float = 1e-3
     lr_finetune: float = 3e-4
@@ -47,10 +51,13 @@ class TrainParams:
     patience: int = 10  # epochs without improvement before early stopping (seed 000: 5; docs/training.md)
     window: int = 50  # samples per training sequence (windows never cross runs or splits)
     seed: int = 0
-    device: str = "auto"
-    init: str = "params"  # params: build from hidden/activation; tuned: start from models/tuned.json (nnss)
+    device: Literal["cpu", "cuda", "auto"] = "auto"
+    init: Literal["params", "tuned"] = "params"  # params: build from hidden/activation; tuned: start from models/tuned.json (nnss)
     threads: int = 1  # tiny networks: more threads are slower (docs/training.md, Threads)
     prior_std: float | None = None  # seed 002 eq. 9 prior on rnn_ff's physics gains (None: off)
     structure: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DEFAULT_STRUCTURES))
     sizes: dict[str, TrainSizes] = field(default_factory=lambda: {
         "quick": TrainSizes(20, 20), "standard": TrainSizes(200, 200), "paper": TrainSizes(800, 800)})
+
+    def __post_init__(self) -> None:
+        check_choices(self, "train")

@@ -37,15 +37,13 @@ models' losses are independent (the gradient of model ``i`` is the one it would 
 :meth:`Population.select` keeps a subset of the models with their Adam state (for successive
 halving and for models that reached their epoch budget) and trims the padding to the survivors.
 :func:`fit_single` is the one-at-a-time reference (``nn.Sequential`` + ``torch.optim.Adam`` on the
-same data order). :func:`benchmark_population` times both (``benchmarks/tuning.py``).
+same data order); ``benchmarks/tuning.py`` times the two against each other.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
@@ -57,8 +55,8 @@ from pipeline.training.errors import TrainingError
 if TYPE_CHECKING:
     from pipeline.training.native import PopulationKernel
 
-__all__ = ["Population", "PopulationBenchmark", "fit_population", "fit_single", "with_ones", "benchmark_population",
-           "ACTIVATIONS", "KERNELS", "batch_orders", "resolve_kernel_name"]
+__all__ = ["Population", "fit_population", "fit_single", "with_ones", "ACTIVATIONS", "KERNELS", "batch_orders",
+           "resolve_kernel_name"]
 
 #: Activation name -> (in-place function, backward from output, module class, backward with out=).
 ACTIVATIONS = {
@@ -452,62 +450,3 @@ def fit_population(pop: Population, x: torch.Tensor, y: torch.Tensor, *, epochs:
         m = None if mask is None else mask.to(pop.device, pop.dtype)
         hist.append(pop.fit_epoch(xa, y, order, batch_size, epoch, m).tolist())
     return hist
-
-
-@dataclass(frozen=True)
-class PopulationBenchmark:
-    """Seconds per network-epoch, batched (all ``n_models`` at once) vs one at a time."""
-
-    batched_s_per_net_epoch: float
-    single_s_per_net_epoch: float
-    speedup: float
-    n_models: int
-    n_single: int
-    samples: int
-    batch_size: int
-    widths: tuple[int, int, int]
-    threads: int
-    device: str
-    max_abs_diff: float  # largest weight difference population vs one at a time (same data order)
-
-
-def benchmark_population(n_models: int = 32, n_in: int = 8, hidden: int = 132, n_out: int = 5, *,
-                         samples: int = 20_000, batch_size: int = 256, epochs: int = 2, n_single: int = 2,
-                         threads: int = 1, activation: str = "sigmoid", device: str = "cpu",
-                         seed: int = 0) -> PopulationBenchmark:
-    """Time a :class:`Population` of ``n_models`` nets against :func:`fit_single` on ``n_single``
-    of them (``nn.Sequential`` + ``torch.optim.Adam``) on random data, and compare their weights.
-    Not asserted anywhere; for ``benchmarks/tuning.py`` and docs/training.md."""
-    dev = torch.device(device)
-    n_single = min(n_single, n_models)
-    gen = torch.Generator().manual_seed(seed)
-    x = torch.randn(samples, n_in, generator=gen).to(dev)
-    y = torch.randn(samples, n_out, generator=gen).to(dev)
-    old = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
-        hidden_l = [[hidden]] * n_models
-        warm = Population(n_in, hidden_l, n_out, activation, device=dev)
-        fit_population(warm, x[:batch_size * 2], y[:batch_size * 2], epochs=1, batch_size=batch_size)
-        pop = Population(n_in, hidden_l, n_out, activation, device=dev)
-        start = [pop.extract(i) for i in range(n_single)]
-        t0 = time.perf_counter()
-        fit_population(pop, x, y, epochs=epochs, batch_size=batch_size, seed=seed)
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-        batched = (time.perf_counter() - t0) / (epochs * n_models)
-        fit_single(pop.extract(0), x[:batch_size * 2], y[:batch_size * 2], epochs=1, lr=1e-3, batch_size=batch_size)
-        t0 = time.perf_counter()
-        for net in start:
-            fit_single(net, x, y, epochs=epochs, lr=1e-3, batch_size=batch_size, seed=seed)
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-        single = (time.perf_counter() - t0) / (epochs * n_single)
-        diff = 0.0
-        for i, net in enumerate(start):
-            for a, b in zip(net.parameters(), pop.extract(i).parameters()):
-                diff = max(diff, float((a - b).detach().abs().max()))
-    finally:
-        torch.set_num_threads(old)
-    return PopulationBenchmark(batched, single, single / batched, n_models, n_single, samples, batch_size,
-                               (n_in, hidden, n_out), threads, str(dev), diff)

@@ -33,20 +33,23 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
+import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import polars as pl
 import torch
 
+from pipeline.config import check_choices
 from pipeline.errors import ConfigError
+from pipeline.training.errors import TrainingError
 from pipeline.plants.ce150 import INPUT_NAMES as INPUTS
 from pipeline.plants.ce150 import STATE_NAMES as STATES
 from pipeline.tuning.executors import Chunk, chunk_seed
 from pipeline.tuning.space import SearchSpace, n_weights
 
-__all__ = ["pareto_mask", "TuneParams", "TuneSizes", "HalvingParams", "TuningData", "DatasetArrays", "build_tuning_data",
+__all__ = ["pareto_mask", "ChunkSettings", "TuneParams", "TuneSizes", "HalvingParams", "TuningData", "DatasetArrays", "build_tuning_data",
            "plan_chunks", "by_cost",
            "train_chunk", "score_table",
            "choose", "retrain", "nstep_errors", "RESULT_COLUMNS"]
@@ -75,6 +78,8 @@ class HalvingParams:
 class TuneParams:
     """The ``tune`` section of params.yaml (see docs/tuning.md)."""
 
+    SECTION: ClassVar[str] = "tune"
+
     space: dict[str, Any]
     seed: int = 0
     n_step: int = 10            # the predictor's horizon (seed 000: 10-step-ahead)
@@ -86,17 +91,18 @@ class TuneParams:
     error_weight: float = 0.9   # seed 000: 90 % normalised prediction error ...
     complexity_weight: float = 0.1  # ... and 10 % normalised complexity (weights)
     halving: HalvingParams = field(default_factory=HalvingParams)
-    executor: str = "inprocess"  # inprocess | dask
+    executor: Literal["inprocess", "dask"] = "inprocess"
     scheduler: str | None = None  # dask: tcp://host:port (None: DASK_SCHEDULER_ADDRESS or a local cluster)
     workers: int | None = None   # dask local cluster: worker processes (None: 1)
     threads: int = 1             # torch threads per worker
-    device: str = "cpu"          # cpu | cuda | auto
-    kernel: str = "auto"         # auto | native | torch: the population's training step (docs/tuning.md)
+    device: Literal["cpu", "cuda", "auto"] = "cpu"
+    kernel: Literal["auto", "native", "torch"] = "auto"  # the population's training step (docs/tuning.md)
     sizes: dict[str, TuneSizes] = field(default_factory=lambda: {
         "quick": TuneSizes(16, 0.01, 5000), "standard": TuneSizes(160, 0.1, 20_000),
         "paper": TuneSizes(10_000, 1.0, 20_000)})
 
     def __post_init__(self) -> None:
+        check_choices(self, "tune")
         SearchSpace.from_mapping(self.space, "tune.space")  # raises naming the key
         for name, low in (("n_step", 1), ("stride", 1), ("window", 2), ("batch_size", 1), ("chunk_size", 1),
                           ("threads", 1)):
@@ -105,12 +111,6 @@ class TuneParams:
                 raise ConfigError(f"tune.{name}: expected an int >= {low}, got {v}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ConfigError(f"tune.lr: expected a number > 0, got {self.lr}")
-        if self.executor not in ("inprocess", "dask"):
-            raise ConfigError(f"tune.executor: expected 'inprocess' or 'dask', got {self.executor!r}")
-        if self.device not in ("cpu", "cuda", "auto"):
-            raise ConfigError(f"tune.device: expected 'cpu', 'cuda' or 'auto', got {self.device!r}")
-        if self.kernel not in ("auto", "native", "torch"):
-            raise ConfigError(f"tune.kernel: expected 'auto', 'native' or 'torch', got {self.kernel!r}")
         if self.halving.eta < 2 or self.halving.min_epochs < 1:
             raise ConfigError(f"tune.halving: expected eta >= 2 and min_epochs >= 1, got {self.halving}")
         if self.error_weight < 0 or self.complexity_weight < 0 or self.error_weight + self.complexity_weight <= 0:
@@ -148,6 +148,28 @@ class TuningData:
     u: np.ndarray            # (W, n, 2) measured inputs u(k0 .. k0+n-1)
     y_val: np.ndarray        # (W, 2) measured psi, phi at k0 + n
     locked: np.ndarray | None = None  # (W, 2) psi / phi locked over the window: held by the predictor
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkSettings:
+    """What every chunk of one search gets (the executor's payload, pickled to Dask workers): the
+    data and the training settings. :meth:`fingerprint` is its part of the search's fingerprint."""
+
+    data: TuningData
+    scale: float                # epoch_scale: each network trains round(epochs x scale) epochs
+    lr: float
+    batch_size: int
+    halving: HalvingParams
+    error_weight: float
+    complexity_weight: float
+    device: str                 # a resolved torch device ("cpu", "cuda:0")
+    kernel: str                 # a resolved kernel name ("native" or "torch"), one for every worker
+
+    def fingerprint(self) -> dict[str, Any]:
+        """Every setting but the data (the search hashes its input files instead)."""
+        return {"epoch_scale": self.scale, "lr": self.lr, "batch_size": self.batch_size,
+                "halving": dataclasses.asdict(self.halving), "weights": [self.error_weight, self.complexity_weight],
+                "device": self.device, "kernel": self.kernel}
 
 
 def _template(ts: float, hidden: Sequence[int], activation: str, normalisation: Mapping | None = None):
@@ -242,17 +264,17 @@ def _epochs(c: Mapping[str, Any], scale: float) -> int:
     return max(1, int(round(c["epochs"] * scale)))
 
 
-def _rungs(p: Mapping[str, Any], scale: float, max_epochs: int) -> list[int]:
-    if not p.get("enabled", True):
+def _rungs(p: HalvingParams, scale: float, max_epochs: int) -> list[int]:
+    if not p.enabled:
         return []
-    rungs, r = [], p["min_epochs"]
+    rungs, r = [], p.min_epochs
     while True:
         e = max(1, int(round(r * scale)))
         if e >= max_epochs:
             return rungs
         if not rungs or e > rungs[-1]:
             rungs.append(e)
-        r *= p["eta"]
+        r *= p.eta
 
 
 @torch.no_grad()
@@ -314,27 +336,26 @@ def _arrays(ds: DatasetArrays, device: torch.device) -> tuple[torch.Tensor, torc
     return with_ones(torch.from_numpy(ds.x).to(device)), torch.from_numpy(ds.y).to(device), mask
 
 
-def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
+def train_chunk(chunk: Chunk, payload: ChunkSettings) -> pl.DataFrame:
     """Train one chunk (same depth, activation and training set) as a population; one row per
-    configuration (:data:`RESULT_COLUMNS`). ``payload``: ``{"data": TuningData, "scale":
-    epoch_scale, "lr", "batch_size", "halving": {...}, "error_weight", "complexity_weight",
-    "device", "kernel"}``. Deterministic given the chunk (its seed fixes the data order) and the kernel."""
+    configuration (:data:`RESULT_COLUMNS`). Deterministic given the chunk (its seed fixes the
+    data order) and the kernel."""
     from pipeline.training.population import Population, batch_orders
 
-    data: TuningData = payload["data"]
+    data: TuningData = payload.data
     items = list(chunk.items)
     first = items[0]
     ds = data.datasets[first["dataset"]]
-    device = torch.device(payload.get("device", "cpu"))
+    device = torch.device(payload.device)
     t0 = time.perf_counter()
     template = _template(data.ts, first["hidden"], first["activation"], ds.normalisation)
     n_in, n_out = ds.x.shape[1], ds.y.shape[1]
     pop = Population(n_in, [c["hidden"] for c in items], n_out, first["activation"], seeds=[c["seed"] for c in items],
-                     lr=payload["lr"], device=device,
-                     kernel=payload.get("kernel", "auto"))
-    target = np.array([_epochs(c, payload["scale"]) for c in items])
+                     lr=payload.lr, device=device,
+                     kernel=payload.kernel)
+    target = np.array([_epochs(c, payload.scale) for c in items])
     weights = np.array([n_weights(n_in, c["hidden"], n_out) for c in items])
-    rungs = set(_rungs(payload["halving"], payload["scale"], int(target.max())))
+    rungs = set(_rungs(payload.halving, payload.scale, int(target.max())))
     xa, y, mask = _arrays(ds, device)
     gen = batch_orders(chunk.seed)
     alive = list(range(len(items)))                   # population row -> item index
@@ -343,7 +364,7 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
     while alive:
         epoch += 1
         order = torch.randperm(xa.shape[0], generator=gen).to(device)
-        pop.fit_epoch(xa, y, order, payload["batch_size"], epoch, mask)
+        pop.fit_epoch(xa, y, order, payload.batch_size, epoch, mask)
         done = [r for r, i in enumerate(alive) if target[i] == epoch]  # population rows at their budget
         keep = [r for r, i in enumerate(alive) if target[i] != epoch]
         rung = epoch in rungs and len(keep) > 1
@@ -354,9 +375,9 @@ def train_chunk(chunk: Chunk, payload: dict[str, Any]) -> pl.DataFrame:
             result[alive[r]] = {"epochs_trained": epoch, "pruned": False, "mse": err[r]}
         if rung:
             tot = err[keep].sum(axis=1)
-            sc = _scores(tot, weights[[alive[r] for r in keep]], payload["error_weight"],
-                         payload["complexity_weight"])[2]
-            n_keep = max(1, math.ceil(len(keep) / payload["halving"]["eta"]))
+            sc = _scores(tot, weights[[alive[r] for r in keep]], payload.error_weight,
+                         payload.complexity_weight)[2]
+            n_keep = max(1, math.ceil(len(keep) / payload.halving.eta))
             ranked = [keep[j] for j in np.argsort(sc, kind="stable")]
             for r in ranked[n_keep:]:
                 result[alive[r]] = {"epochs_trained": epoch, "pruned": True, "mse": err[r]}
@@ -388,26 +409,26 @@ def choose(scored: pl.DataFrame) -> dict[str, Any]:
     """The best-scoring network among those trained to their full epochs."""
     full = scored.filter(~pl.col("pruned") & pl.col("error").is_finite())
     if full.height == 0:
-        raise ConfigError("tune: no network of the search finished its training with a finite error")
+        raise TrainingError("tune: no network of the search finished its training with a finite error")
     return full.sort(["score", "config_id"]).row(0, named=True)
 
 
-def retrain(row: Mapping[str, Any], chunk_seed_value: int, payload: dict[str, Any]) -> Any:
+def retrain(row: Mapping[str, Any], chunk_seed_value: int, payload: ChunkSettings) -> Any:
     """Train configuration ``row`` alone, with its chunk's data order, to its full epochs;
     returns the :class:`~pipeline.models.NNSSModel` (cpu, float32) with those weights."""
     from pipeline.training.population import Population, batch_orders
 
-    data: TuningData = payload["data"]
+    data: TuningData = payload.data
     ds = data.datasets[row["dataset"]]
-    device = torch.device(payload.get("device", "cpu"))
+    device = torch.device(payload.device)
     pop = Population(ds.x.shape[1], [list(row["hidden"])], ds.y.shape[1], row["activation"], seeds=[row["seed"]],
-                     lr=payload["lr"], device=device,
-                     kernel=payload.get("kernel", "auto"))
+                     lr=payload.lr, device=device,
+                     kernel=payload.kernel)
     xa, y, mask = _arrays(ds, device)
     gen = batch_orders(chunk_seed_value)
-    for epoch in range(1, _epochs(row, payload["scale"]) + 1):
+    for epoch in range(1, _epochs(row, payload.scale) + 1):
         order = torch.randperm(xa.shape[0], generator=gen).to(device)
-        pop.fit_epoch(xa, y, order, payload["batch_size"], epoch, mask)
+        pop.fit_epoch(xa, y, order, payload.batch_size, epoch, mask)
     model = _template(data.ts, row["hidden"], row["activation"], ds.normalisation)
     lin = [m for m in model.net if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():

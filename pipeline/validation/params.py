@@ -7,7 +7,9 @@ Contract: the dataclass's fields are the section's keys, checked on construction
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar, Literal
 
+from pipeline.config import check_choices
 from pipeline.errors import ConfigError
 
 __all__ = ["ValidateParams", "SEED_TABLE_2"]
@@ -20,16 +22,15 @@ SEED_TABLE_2 = {"black_box": {"psi": 0.011128, "phi": 0.083265}, "gray_box": {"p
 class ValidateParams:
     """The ``validate`` section of params.yaml."""
 
+    SECTION: ClassVar[str] = "validate"
+
     n_step: int = 10            # seed 000: 10-step-ahead prediction
     stride: int = 1             # a predictor start at every sample
-    source: str = "rig"         # rig | generated
-    split: str = "test"
+    source: Literal["rig", "generated"] = "rig"
+    split: Literal["train", "val", "test"] = "test"
     truth: bool = True          # also the virtual rig's truth (the best achievable), rig source only
 
     def __post_init__(self) -> None:
+        check_choices(self, "validate")
         if self.n_step < 1 or self.stride < 1:
             raise ConfigError(f"validate: n_step and stride: expected ints >= 1, got {self.n_step}, {self.stride}")
-        if self.source not in ("rig", "generated"):
-            raise ConfigError(f"validate.source: expected 'rig' or 'generated', got {self.source!r}")
-        if self.split not in ("train", "val", "test"):
-            raise ConfigError(f"validate.split: expected 'train', 'val' or 'test', got {self.split!r}")

@@ -1,4 +1,4 @@
-"""Select the size profile in params.yaml: ``python -m pipeline.stages.profile PARAMS NAME``.
+"""Select the size profile in params.yaml: ``python -m pipeline.profile PARAMS NAME``.
 
 ``make repro PROFILE=quick|standard|paper`` calls this before ``dvc repro``. It rewrites only the
 top-level ``profile:`` line (comments and everything else stay as they are), atomically, and only
@@ -38,7 +38,7 @@ def set_profile(path: Path, name: str) -> bool:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 2:
-        print("usage: python -m pipeline.stages.profile PARAMS NAME", file=sys.stderr)
+        print("usage: python -m pipeline.profile PARAMS NAME", file=sys.stderr)
         return 2
     try:
         changed = set_profile(Path(args[0]), args[1])
