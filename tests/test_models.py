@@ -175,6 +175,37 @@ def test_save_load_identical(tmp_path, name):
     assert load_model(tmp_path / "model").config() == m2.config()
 
 
+def test_weights_header_has_one_order(tmp_path):
+    """safetensors' own writer orders ``__metadata__`` by a randomly seeded hash map (so two saves
+    of one model could differ in bytes, and DVC's hash of models/ with them): the saved header is
+    canonical: metadata keys sorted, tensors by offset, loadable, data untouched."""
+    import struct
+
+    from safetensors.torch import load_file
+    from safetensors.torch import save as safetensors_bytes
+
+    from pipeline.models.io import canonical_safetensors
+
+    state = {"b": torch.arange(3.0), "a": torch.ones(2, 2)}
+    shuffled = safetensors_bytes(state, metadata={"z": "1", "a": "2", "m": "3"})
+    canon = canonical_safetensors(shuffled)
+    n = struct.unpack_from("<Q", canon)[0]
+    header = json.loads(canon[8:8 + n])
+    assert list(header) == ["__metadata__", *sorted((k for k in header if k != "__metadata__"),
+                                                    key=lambda k: header[k]["data_offsets"])]
+    assert list(header["__metadata__"]) == ["a", "m", "z"] and (8 + n) % 8 == 0
+    assert canon[8 + n:] == shuffled[8 + struct.unpack_from("<Q", shuffled)[0]:]
+    assert canonical_safetensors(canon) == canon
+    path = tmp_path / "w.safetensors"
+    path.write_bytes(canon)
+    loaded = load_file(str(path))
+    assert all(torch.equal(loaded[k], v) for k, v in state.items())
+    m = NARXModel(names={"inputs": ["u_m"], "outputs": ["psi", "phi"]}, ts=0.05)
+    save_model(m, tmp_path / "narx")
+    blob = (tmp_path / "narx" / "weights.safetensors").read_bytes()
+    assert canonical_safetensors(blob) == blob
+
+
 def test_model_info(tmp_path):
     m = NARXModel(names={"inputs": ["u_m"], "outputs": ["psi", "phi"]}, ts=0.05)
     save_model(m, tmp_path / "narx")

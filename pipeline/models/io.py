@@ -1,8 +1,11 @@
 """Model artefacts on disk, and the ONNX export of the one-step map.
 
 A model folder holds ``config.json`` (``model.config()`` plus ``format``), ``weights.safetensors``
-(the ``state_dict``; no pickles) and optionally ``metrics.json``. :func:`save_model` writes them
+(the ``state_dict``; no pickles) and optionally ``metrics.json`` (a JSON object; a malformed one is a
+:class:`ModelError` naming the file, never a traceback). :func:`save_model` writes them
 into a temporary sibling folder and renames it into place, so a reader never sees half a model.
+The same model gives the same bytes: the safetensors header is written in one order (its
+``__metadata__`` keys sorted; the library's own writer orders them by a randomly seeded hash map).
 :func:`load_model` needs only the family modules (:data:`pipeline.models.FAMILIES`).
 """
 
@@ -11,12 +14,14 @@ from __future__ import annotations
 import copy
 import json
 import os
+import struct
 import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
+from safetensors.torch import save as safetensors_bytes
 
 from pipeline.atomic import atomic_dir, atomic_path
 from pipeline.models.base import DynamicalModel, ModelError
@@ -43,10 +48,24 @@ def save_model(model: DynamicalModel, directory: str | os.PathLike, metrics: dic
     with atomic_dir(target) as tmp:  # a failed save leaves the previous model folder
         (tmp / CONFIG_FILE).write_text(json.dumps(cfg, indent=2) + "\n")
         state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-        save_file(state, str(tmp / WEIGHTS_FILE), metadata={"family": model.family, "format": FORMAT})
+        (tmp / WEIGHTS_FILE).write_bytes(canonical_safetensors(
+            safetensors_bytes(state, metadata={"family": model.family, "format": FORMAT})))
         if metrics is not None:
             (tmp / METRICS_FILE).write_text(json.dumps(metrics, indent=2) + "\n")
     return target
+
+
+def canonical_safetensors(blob: bytes) -> bytes:
+    """``blob`` (a safetensors file) with its header in one order: ``__metadata__`` first with its
+    keys sorted, then the tensors by their data offsets; the data is unchanged."""
+    n = struct.unpack_from("<Q", blob)[0]
+    header = json.loads(blob[8:8 + n])
+    meta = header.pop("__metadata__", None)
+    ordered = {"__metadata__": dict(sorted(meta.items()))} if meta else {}
+    ordered |= dict(sorted(header.items(), key=lambda kv: (kv[1]["data_offsets"], kv[0])))
+    text = json.dumps(ordered, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)  # the format aligns the data to 8 bytes
+    return struct.pack("<Q", len(text)) + text + blob[8 + n:]
 
 
 def read_config(directory: str | os.PathLike) -> dict:
@@ -143,8 +162,23 @@ def model_info(directory: str | os.PathLike) -> dict:
     }
     mpath = Path(directory) / METRICS_FILE
     if mpath.exists():
-        info["metrics"] = json.loads(mpath.read_text())
+        info["metrics"] = _read_metrics(mpath)
     return info
+
+
+def _read_metrics(path: Path) -> dict:
+    """``metrics.json`` of a model folder: a JSON object, else a :class:`ModelError` naming the file."""
+    try:
+        metrics = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ModelError(f"{path}: expected UTF-8 JSON, got undecodable bytes at byte {e.start}") from None
+    except json.JSONDecodeError as e:
+        raise ModelError(f"{path}: expected JSON, got invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    except OSError as e:
+        raise ModelError(f"{path}: cannot read the metrics: {e.strerror or e}") from None
+    if not isinstance(metrics, dict):
+        raise ModelError(f"{path}: expected a JSON object, got {type(metrics).__name__}")
+    return metrics
 
 
 class _OneStep(torch.nn.Module):
