@@ -78,7 +78,7 @@ def run_drain(seconds: float, tmp: Path) -> dict:
 
         ser = serial.Serial(port, timeout=0.05)
         enc = p.Encoder()
-        ser.write(enc.encode(p.Hello(protocol_version=p.PROTOCOL_VERSION, host="bench")))
+        ser.write(enc.encode(p.Hello(protocol_version=p.PROTOCOL_VERSION, session_id=1, host="bench")))
         n = int(round(seconds * SPEED / 0.05))
         ser.write(enc.encode(p.StartExperiment(experiment_id=1, mode=0, ts_us=50_000, n_samples=n, u_fixed=0.0,
                                                lock_angle=0.0)))

@@ -13,11 +13,18 @@ Contract (every writer of a finished artefact in the package goes through here):
   itself are fsynced, it gets ``0o777`` less the umask, and it replaces the target folder (the
   old one is moved aside and removed after the swap); on failure it is removed and the old
   folder stays.
-* ``overwrite=False`` refuses an existing target with :class:`FileExistsError` before anything
-  is written (the CLI turns it into its one-line error; ``--force`` passes ``overwrite=True``).
+* ``overwrite=False`` refuses an existing target with
+  :class:`~pipeline.errors.OutputExistsError` (a ``FileExistsError``) before anything is written
+  (the CLI prints it as its one-line error; ``--force`` passes ``overwrite=True``).
+* :func:`check_output` is the check every command runs on its output path *before any work*:
+  an existing output is refused unless ``force``; an output that is one of the inputs is refused
+  even with ``force``; a folder where a file is expected (or a file where a folder is), a parent
+  that is a file, or a missing path whose nearest existing ancestor is not a writable folder is
+  refused. It raises :class:`~pipeline.errors.OutputError` and writes nothing.
 
 Temporary names start with ``.`` and contain ``.tmp`` so globbing tools and DVC's ``.dvcignore``
-can skip them. Only the standard library is imported: this module sits below every package.
+can skip them. Only the standard library and :mod:`pipeline.errors` are imported: this module
+sits below every package.
 """
 
 from __future__ import annotations
@@ -30,10 +37,12 @@ import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Literal
+
+from pipeline.errors import OutputError, OutputExistsError
 
 __all__ = ["atomic_path", "atomic_file", "atomic_dir", "write_text", "write_bytes", "write_json", "fsync_dir",
-           "default_mode"]
+           "default_mode", "check_output"]
 
 _UMASK_LOCK = threading.Lock()
 
@@ -62,7 +71,54 @@ def fsync_dir(directory: Path) -> None:
 
 def _refuse_existing(path: Path, overwrite: bool) -> None:
     if not overwrite and (path.exists() or path.is_symlink()):
-        raise FileExistsError(f"{path}: exists (pass --force to replace it)")
+        raise OutputExistsError(f"{path}: exists (pass --force to replace it)")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet): compare where they would be
+        return a.resolve() == b.resolve()
+
+
+def _creatable(path: Path) -> None:
+    """Refuse a missing ``path`` whose nearest existing ancestor is not a writable folder."""
+    ancestor = path.parent
+    while not (ancestor.exists() or ancestor.is_symlink()) and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputError(f"{path}: cannot be created: {ancestor} is a file, expected a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: cannot be created: no permission to write in {ancestor}")
+
+
+def check_output(path: str | os.PathLike, *, force: bool = False, kind: Literal["file", "dir"] = "file",
+                 inputs: tuple[str | os.PathLike, ...] | list[str | os.PathLike] = ()) -> Path:
+    """Refuse the output ``path`` before any work (module docstring); returns it as a Path.
+
+    ``kind="file"``: ``path`` is replaced as a whole (an existing file needs ``force``).
+    ``kind="dir"``: files are written into the folder ``path`` (a folder that is not empty needs
+    ``force``; an empty one is fine). ``inputs``: paths the command reads; ``path`` may be none
+    of them, whatever ``force`` says.
+    """
+    target = Path(path)
+    for src in inputs:
+        if _same_file(target, Path(src)):
+            raise OutputError(f"{target}: is the input {src}; write the output to another path "
+                              "(the input is never replaced, even with --force)")
+    if target.is_dir():
+        if kind == "file":
+            raise OutputError(f"{target}: is a folder, expected a file path")
+        if not force and any(target.iterdir()):
+            raise OutputExistsError(f"{target}: is a folder that is not empty (pass --force to write into it)")
+        if not os.access(target, os.W_OK | os.X_OK):
+            raise OutputError(f"{target}: no permission to write in this folder")
+        return target
+    if kind == "dir" and (target.exists() or target.is_symlink()):
+        raise OutputError(f"{target}: is a file, expected a folder")
+    _refuse_existing(target, force)
+    _creatable(target)
+    return target
 
 
 @contextlib.contextmanager

@@ -2,7 +2,13 @@
 
 Errors that rigtwin raises on purpose (:class:`~pipeline.errors.RigtwinError`) are printed as one
 line on stderr, ``rigtwin: error: <file>: <what is wrong>``, with exit status 2; ``--debug``
-shows the traceback instead. Usage errors exit 2 as well (click's convention).
+shows the traceback instead. Usage errors exit 2 as well (click's convention). Exit status 3 is a
+partial result that the command says on stderr (``logs export`` / ``logs recover`` of a damaged
+file); exit status 1 is a check that failed (``logs info --check`` finding damage) or, for
+``logs recover``, nothing recoverable.
+
+Outputs (``-o``) are checked before any work (:func:`pipeline.atomic.check_output`): an existing
+one is refused unless ``--force``; an input is never an output, not even with ``--force``.
 
 Commands (docs/reference.md): ``logs info``, ``logs export``, ``logs recover``, ``logs import``,
 ``sim-rig`` (the virtual rig), ``log`` (record an experiment), ``model info``. Later issues add
@@ -22,7 +28,8 @@ from rich.console import Console
 from rich.table import Table
 
 from pipeline import __version__
-from pipeline.errors import RigtwinError
+from pipeline.atomic import check_output
+from pipeline.errors import OptionError, RigtwinError
 
 __all__ = ["app", "main"]
 
@@ -42,6 +49,14 @@ app.add_typer(model_app, name="model")
 
 _out = Console(soft_wrap=True)
 _err = Console(stderr=True, soft_wrap=True)
+
+#: exit status of a partial result (said on stderr): some messages could not be read
+PARTIAL = 3
+Force = Annotated[bool, typer.Option("--force", help="Replace an existing output (never an input).")]
+
+
+def _warn(line: str) -> None:
+    _err.print(line, highlight=False, markup=False)
 
 
 def _version(value: bool) -> None:
@@ -73,13 +88,17 @@ def logs_info(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (docs/reference.md keys).")] = False,
     check: Annotated[bool, typer.Option("--check", help="Decompress and CRC-check every chunk.")] = False,
 ) -> None:
-    """Summarise an MCAP file: channels, counts, time range, metadata, problems."""
+    """Summarise an MCAP file: channels, counts, time range, metadata, problems.
+
+    Exit status: 0; with --check, 1 when the check finds a damaged chunk or any other problem.
+    """
     from pipeline.logs.info import log_info
 
     info = log_info(file, check=check)
+    damaged = 1 if check and info["problems"] else 0
     if as_json:
         typer.echo(json.dumps(info))
-        return
+        raise typer.Exit(damaged)
     duration = (info["end_ns"] - info["start_ns"]) / 1e9 if info["messages"] else 0.0
     _out.print(f"[bold]{info['path']}[/]  profile={info['profile']!r}  library={info['library']!r}")
     _out.print(
@@ -97,6 +116,7 @@ def logs_info(
         _out.print("attachments: " + ", ".join(info["attachments"]))
     for p in info["problems"]:
         _out.print(f"[yellow]problem:[/] {p}", highlight=False)
+    raise typer.Exit(damaged)
 
 
 @logs_app.command("export")
@@ -104,13 +124,24 @@ def logs_export(
     file: Annotated[Path, typer.Argument(help="MCAP file.")],
     out: Annotated[Path, typer.Option("-o", "--output", help="Output folder, or OUT.parquet for one topic.")],
     topic: Annotated[Optional[list[str]], typer.Option("--topic", "-t", help="Topic to export (repeatable; default all).")] = None,
+    force: Force = False,
 ) -> None:
-    """Export topics to parquet (one file per topic, flattened fields, log_time_ns)."""
-    from pipeline.logs.export import export_parquet
+    """Export topics to parquet (one file per topic, flattened fields, log_time_ns).
 
-    written = export_parquet(file, out, topic or None)
-    for t, path in written.items():
+    Exit status: 0; 3 when the file is damaged: the readable messages are written and stderr
+    says how many could not be read.
+    """
+    from pipeline.logs.export import export_log
+
+    check_output(out, force=force, kind="file" if out.suffix == ".parquet" else "dir", inputs=(file,))
+    result = export_log(file, out, topic or None)
+    for t, path in result.written.items():
         _out.print(f"{t} -> {path}", highlight=False)
+    if result.loss.lossy:
+        for p in result.problems:
+            _warn(f"problem: {p}")
+        _warn(f"rigtwin: warning: {result.summary(file)}")
+        raise typer.Exit(PARTIAL)
 
 
 @logs_app.command("recover")
@@ -118,25 +149,27 @@ def logs_recover(
     broken: Annotated[Path, typer.Argument(help="Damaged MCAP file (e.g. a killed logger's .part).")],
     out: Annotated[Path, typer.Option("-o", "--output", help="Where to write the recovered, indexed file.")],
     compression: Annotated[str, typer.Option(help="Chunk compression of the output: zstd, lz4 or none.")] = "zstd",
+    force: Force = False,
 ) -> None:
-    """Salvage every complete message into a new, fully indexed file.
+    """Salvage every complete message into a new, fully indexed file (never over BROKEN).
 
-    Exit status: 0 nothing lost, 3 some messages lost, 1 nothing recoverable.
+    Exit status: 0 nothing lost, 3 some messages lost (or maybe lost: the summary says which),
+    1 nothing recoverable (not an MCAP file, or no complete message); 2 an error (a missing or
+    unreadable BROKEN, a refused output).
     """
-    from pipeline.errors import LogError
+    from pipeline.errors import NotMcapError
     from pipeline.logs.recovery import recover
 
     if compression not in ("zstd", "lz4", "none"):
         raise typer.BadParameter(f"expected zstd, lz4 or none, got {compression!r}", param_hint="--compression")
+    check_output(out, force=force, inputs=(broken,))
     try:
         result = recover(broken, out, compression=compression)
-    except LogError as exc:
-        if isinstance(exc, FileNotFoundError):
-            raise
-        _err.print(f"rigtwin: error: {exc}; nothing recovered", highlight=False, markup=False)
+    except NotMcapError as exc:
+        _warn(f"rigtwin: error: {exc}; nothing recovered")
         raise typer.Exit(1) from None
     for p in result.problems:
-        _err.print(f"problem: {p}", highlight=False, markup=False)
+        _warn(f"problem: {p}")
     typer.echo(result.summary())
     raise typer.Exit(result.exit_code)
 
@@ -151,12 +184,17 @@ def logs_import(
     topic: Annotated[str, typer.Option(help="Topic of the imported stream.")] = "/import/data",
     column: Annotated[Optional[list[str]], typer.Option("--column", "-c", help="Columns to import (repeatable; default all).")] = None,
     unit: Annotated[Optional[list[str]], typer.Option("--unit", help="COLUMN=UNIT (repeatable).")] = None,
+    missing: Annotated[str, typer.Option("--missing", help="Empty or NaN cells: error (default), drop (their rows) or keep-nan.")] = "error",
+    force: Force = False,
 ) -> None:
     """Convert a time-series table to MCAP with rigtwin's conventions (one fixed-layout topic)."""
-    from pipeline.logs.importer import import_table
+    from pipeline.logs.importer import MISSING, import_table
 
     if fmt not in ("csv", "mat"):
         raise typer.BadParameter(f"expected csv or mat, got {fmt!r}", param_hint="--format")
+    if missing not in MISSING:
+        raise OptionError(f"--missing: expected one of {', '.join(MISSING)}, got {missing!r}")
+    check_output(out, force=force, inputs=(file,))
     units = {}
     for item in unit or []:
         if "=" not in item:
@@ -164,8 +202,10 @@ def logs_import(
         k, v = item.split("=", 1)
         units[k] = v
     res = import_table(file, out, fmt, time_column=time, time_unit=time_unit, topic=topic,
-                       columns=column or None, units=units)
+                       columns=column or None, units=units, missing=missing)
     _out.print(f"imported {res.rows} rows x {len(res.fields)} columns into {res.path} ({res.topic})", highlight=False)
+    if res.dropped:
+        _out.print(f"dropped {res.dropped} rows with an empty or NaN cell (--missing drop)", highlight=False)
     if res.skipped:
         _out.print(f"skipped (not numeric or not of the time vector's length): {', '.join(res.skipped)}", highlight=False)
 
@@ -222,12 +262,20 @@ class _Status:
         self.start = None
         self.last_print = 0.0
         self.live = None
+        self.recording = False
 
     def __call__(self, st: dict) -> None:
         import math
         import time
 
         now = time.monotonic()
+        if "waiting" in st:  # the logger waits for a vanished rig to come back
+            line = f"waiting for the rig on {st['port']} (attempt {st['waiting']})"
+            if _err.is_terminal and self.live is not None:
+                self.live.update(line)
+            else:
+                _err.print(line, highlight=False, markup=False)
+            return
         if self.start is None:
             self.start = (now, st["samples"])
         elapsed = now - self.start[0]
@@ -235,7 +283,7 @@ class _Status:
         total_s = st["n"] * st["ts"]
         done_s = st["k"] * st["ts"]
         line = (f"segment {st['segment'] + 1}/{st['segments']}  {done_s:7.1f}/{total_s:.0f} s rig time  "
-                f"{rate:7.0f} samples/s  lost {st['frames_lost']}  crc {st['crc_errors']}  gaps {st['gaps']}  "
+                f"{st['samples']} samples  {rate:7.0f} samples/s  lost {st['frames_lost']}  crc {st['crc_errors']}  gaps {st['gaps']}  "
                 f"psi {math.degrees(st['psi']):6.1f} (ref {math.degrees(st['psi_ref']):6.1f}) deg  "
                 f"phi {math.degrees(st['phi']):7.1f} (ref {math.degrees(st['phi_ref']):7.1f}) deg")
         if _err.is_terminal:
@@ -245,8 +293,9 @@ class _Status:
                 self.live = Live(console=_err, refresh_per_second=4, transient=True)
                 self.live.start()
             self.live.update(line)
-        elif now - self.last_print >= 5.0:
-            self.last_print = now
+        elif now - self.last_print >= 5.0 or (st["samples"] and not self.recording):
+            # a line every 5 s, and one as soon as the first samples are recorded
+            self.last_print, self.recording = now, self.recording or bool(st["samples"])
             _err.print(line, highlight=False, markup=False)
 
     def close(self) -> None:
@@ -263,20 +312,27 @@ def log_cmd(
     baud: Annotated[int, typer.Option(help="Baud rate.")] = 921_600,
     params: Annotated[Optional[Path], typer.Option(help="params.yaml whose `logs` section sets the writer.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No status line.")] = False,
+    force: Force = False,
 ) -> None:
     """Run an experiment on the rig and record it to MCAP (Ctrl-C stops cleanly)."""
+    import math
+
     from pipeline.config import load_section
     from pipeline.logs.params import LogsParams
     from pipeline.experiments.designs import load_design
     from pipeline.rig.logger import record
 
-    if duration is not None and not duration > 0:
-        raise typer.BadParameter(f"expected > 0 s, got {duration}", param_hint="--duration")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise OptionError(f"--duration: expected a finite number of seconds > 0, got {duration}")
+    if baud <= 0:
+        raise OptionError(f"--baud: expected a baud rate > 0, got {baud}")
+    check_output(out, force=force)
     design, text = load_design(experiment)
     logs = load_section(params, LogsParams) if params else LogsParams()
     status = None if quiet else _Status()
     try:
-        stats = record(port, design, text, out, baud=baud, duration_s=duration, logs=logs, status=status)
+        stats = record(port, design, text, out, baud=baud, duration_s=duration, logs=logs, status=status,
+                       force=force)
     finally:
         if status is not None:
             status.close()
@@ -292,16 +348,19 @@ def report_cmd(
     root: Annotated[Path, typer.Option("--root", help="Project folder whose artefacts the report reads.")] = Path("."),
     out: Annotated[Optional[Path], typer.Option("-o", "--output", help="Page to write (default ROOT/reports/index.html, or ROOT/reports/compare.html with --compare).")] = None,
     compare: Annotated[Optional[tuple[str, str]], typer.Option("--compare", metavar="REV_A REV_B", help="Compare the metrics of two git revisions (commits, branches, DVC experiment refs) of ROOT.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing -o page (the default page is always regenerated).")] = False,
 ) -> None:
     """Write the validation report (reports/index.html), or a comparison page of two revisions."""
+    page = out or root / "reports" / ("compare.html" if compare is not None else "index.html")
+    check_output(page, force=force or out is None)
     if compare is not None:
         from pipeline.reports import build_comparison
 
-        result = build_comparison(root, compare[0], compare[1], out or root / "reports" / "compare.html")
+        result = build_comparison(root, compare[0], compare[1], page)
     else:
         from pipeline.reports import build_report
 
-        result = build_report(root, out or root / "reports" / "index.html")
+        result = build_report(root, page)
     typer.echo(f"wrote {result.summary()}")
 
 

@@ -10,7 +10,9 @@ The errors of the packages derive from it too and live beside their code: ``Sign
 (signals), ``PlantError`` (plants), ``ProtocolError``, ``LinkError``, ``LoggerError`` (rig),
 ``ControllerError`` (experiments), ``DatasetError`` (datasets), ``EstimationError`` (estimation),
 ``ModelError`` (models), ``TrainingError`` (training), ``ValidationError`` (validation),
-``ExecutorError``, ``StoreError`` (tuning), ``ReportInputError`` (reports). :class:`ConfigError`
+``ExecutorError``, ``StoreError`` (tuning), ``ReportInputError`` (reports). :class:`OutputError`
+is an output path refused before any work (it exists, it is a folder, it is the input, it cannot
+be created); :class:`OptionError` a command-line option's value out of range. :class:`ConfigError`
 is for configuration only: a params file or section, a truth or design file, a key or value in
 them; data, a failed computation or a bad file of results raise the package's own error.
 """
@@ -28,6 +30,9 @@ __all__ = [
     "UnknownTopicError",
     "LogWriteError",
     "SchemaError",
+    "OutputError",
+    "OutputExistsError",
+    "OptionError",
 ]
 
 
@@ -37,6 +42,19 @@ class RigtwinError(Exception):
 
 class ConfigError(RigtwinError, ValueError):
     """A parameter file or section is invalid: unknown key, wrong type, value out of range."""
+
+
+class OptionError(RigtwinError, ValueError):
+    """A command-line option's value is out of range (the message names the option)."""
+
+
+class OutputError(RigtwinError, OSError):
+    """An output path is refused before anything is read or written: it is a folder where a file
+    is expected (or the reverse), it is one of the command's inputs, or it cannot be created."""
+
+
+class OutputExistsError(OutputError, FileExistsError):
+    """An output exists and the caller did not ask to replace it (``--force``)."""
 
 
 class SchemaError(RigtwinError, ValueError):

@@ -82,13 +82,14 @@ def test_recover_exit_codes(example, tmp_path):
     cut.write_bytes(data[: len(data) // 2])
     r = rigtwin("logs", "recover", str(cut), "-o", str(tmp_path / "fixed.mcap"))
     assert r.returncode == 3, r.stderr
-    assert r.stdout.startswith("recovered ") and "lost)" in r.stdout
+    assert r.stdout.startswith("recovered ") and " lost: the file is cut at byte " in r.stdout
     n = int(r.stdout.split()[1])
     assert 0 < n < 330
     head = tmp_path / "head.mcap"
     head.write_bytes(data[:40])  # magic + part of the header: nothing to recover
     r = rigtwin("logs", "recover", str(head), "-o", str(tmp_path / "none.mcap"))
-    assert (r.returncode, r.stdout.strip()) == (1, "recovered 0 messages (0 lost)")
+    assert (r.returncode, r.stdout.strip()) == (
+        1, "recovered 0 messages (an unknown number lost: the file is cut at byte 8, its last 32 bytes unreadable)")
 
 
 @pytest.mark.parametrize(

@@ -44,6 +44,7 @@ from pipeline.rig.protocol import (
     Sample,
     SampleFlags,
     StartExperiment,
+    StopReason,
     StopExperiment,
     cobs_decode,
     cobs_encode,
@@ -87,8 +88,8 @@ def with_bad_crc(frame: bytes, byte: int = 4) -> bytes:
 # --------------------------------------------------------------------------------------------
 
 REPRESENTATIVE = [
-    Hello(PROTOCOL_VERSION, "rigtwin/0.1.0 labpc"),
-    DeviceInfo(1, "trms-fw 1.2.0", "0035002A3436511836383938", 1000, 2000, 4096, 512, -77, 1000, 0b11111),
+    Hello(PROTOCOL_VERSION, 0x1A2B3C4D, "rigtwin/0.1.0 labpc"),
+    DeviceInfo(2, "trms-fw 1.2.0", "0035002A3436511836383938", 1000, 2000, 4096, 512, -77, 1000, 0b11111, 0xC0FFEE, 42),
     StartExperiment(42, 0, 1000, 60000, 0.0, 0.0),
     StartExperiment(43, 1, 2000, 0, 0.35, 0.0),
     StartExperiment(44, 2, 1000, 10, -0.2, 0.1),
@@ -108,10 +109,10 @@ REPRESENTATIVE = [
 ]
 
 EXTREME = [
-    Hello(0, ""),
-    Hello(U16, "é" * 127 + "a"),  # 255 UTF-8 bytes, multi-byte characters
-    DeviceInfo(U16, "x" * 255, "€" * 85, U32, U32, 0, I32_MIN, I32_MAX, U32, U32),
-    DeviceInfo(0, "", "", 0, 0, U32, I32_MAX, I32_MIN, 0, 0),
+    Hello(0, 0, ""),
+    Hello(U16, U32, "é" * 127 + "a"),  # 255 UTF-8 bytes, multi-byte characters
+    DeviceInfo(U16, "x" * 255, "€" * 85, U32, U32, 0, I32_MIN, I32_MAX, U32, U32, U32, U32),
+    DeviceInfo(0, "", "", 0, 0, U32, I32_MAX, I32_MIN, 0, 0, 0, 0),
     StartExperiment(U32, 255, U32, U32, F32_MAX, -F32_MAX),
     StartExperiment(0, 0, 0, 0, -0.0, F32_TINY),
     StartExperiment(1, 2, 1, 1, math.inf, -math.inf),
@@ -156,7 +157,9 @@ def test_type_codes_and_flag_values_are_the_specified_ones():
         "AT_STOP_PSI": 32, "AT_STOP_PHI": 64, "FAULT": 128}
     assert {c.name: c.value for c in NackCode} == {
         "BAD_STATE": 1, "BAD_VALUE": 2, "CRC": 3, "LENGTH": 4, "UNSUPPORTED": 5, "VERSION": 6}
-    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK) == (1, 1024, 512)
+    assert {r.name: r.value for r in StopReason} == {
+        "USER": 0, "COMPLETED": 1, "FAULT": 2, "HOST_LOST": 3, "NEW_SESSION": 4}
+    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK) == (2, 1024, 512)  # 2: the session identity
 
 
 @pytest.mark.parametrize("msg", ALL_MESSAGES, ids=lambda m: type(m).__name__)
@@ -226,12 +229,12 @@ def test_sample_flags_property():
     (Sample(0, 0, I32_MAX + 1, 0, 0.0, 0.0, 0.0, 0.0, 0), "enc_psi"),
     (Sample(0, 0, 0, 0, 1e39, 0.0, 0.0, 0.0, 0), "u_m"),  # beyond float32 range
     (Reference(0, "x", 0.0), "psi_ref"),
-    (Hello(1, "a" * 256), "host"),
-    (Hello(1, "é" * 128), "host"),  # 128 characters but 256 bytes
-    (Hello(1, b"bytes"), "host"),
+    (Hello(1, 1, "a" * 256), "host"),
+    (Hello(1, 1, "é" * 128), "host"),  # 128 characters but 256 bytes
+    (Hello(1, 1, b"bytes"), "host"),
     (ParamChunk(0, 0, b"\x00" * (MAX_CHUNK + 1)), "data"),
     (ParamChunk(0, 0, "text"), "data"),
-    (DeviceInfo(1, "fw", "id", 0, 0, 0, I32_MIN - 1, 0, 0, 0), "psi_zero_count"),
+    (DeviceInfo(1, "fw", "id", 0, 0, 0, I32_MIN - 1, 0, 0, 0, 1, 0), "psi_zero_count"),
 ])
 def test_values_that_do_not_fit_raise_protocol_error_naming_the_field(msg, field):
     with pytest.raises(ProtocolError, match=rf"{type(msg).__name__} field {field}\b") as info:
@@ -317,7 +320,7 @@ def test_cobs_round_trip_and_overhead(data):
 # --------------------------------------------------------------------------------------------
 
 DOC_SAMPLE = Sample(k=1000, device_time_us=1234567, enc_psi=-1234, enc_phi=5678, u_m=0.25, u_t=-0.125,
-                    psi_ref=0.5, phi_ref=-1.0, flags=SampleFlags.RUNNING | SampleFlags.SAT_T)
+                    psi_ref=0.5, phi_ref=-1.0, flags=SampleFlags.RUNNING | SampleFlags.SAT_T, experiment_id=0x12345678)
 
 
 def _doc_hex(marker: str) -> bytes:
@@ -329,14 +332,14 @@ def _doc_hex(marker: str) -> bytes:
 def test_worked_example_of_the_doc_decodes_to_the_documented_sample():
     wire = _doc_hex("frame")
     payload = _doc_hex("payload")
-    assert len(wire) == 47 and len(payload) == 45 and wire[-1] == 0
+    assert len(wire) == 51 and len(payload) == 49 and wire[-1] == 0
     assert decode_frame(wire[:-1]) == (DOC_SAMPLE, 5)
     assert cobs_decode(wire[:-1]) == payload
     assert encode_frame(DOC_SAMPLE, 5) == wire
     dec = FrameDecoder()
     assert dec.feed(wire) == [(DOC_SAMPLE, 5)]
     # The documented CRC bytes are the CRC of the bytes before them.
-    assert payload[-4:] == struct.pack("<I", 0xD5446D6B) == struct.pack("<I", zlib.crc32(payload[:-4]))
+    assert payload[-4:] == struct.pack("<I", 0x61E903F9) == struct.pack("<I", zlib.crc32(payload[:-4]))
 
 
 _DOC_TYPES = {"u8": "B", "u16": "H", "u32": "I", "u64": "Q", "i32": "i", "f32": "f", "str": "S",
@@ -401,7 +404,7 @@ def _payload(msg, seq=3) -> bytes:
 
 
 @pytest.mark.parametrize("msg, expected", [
-    (Sample(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0), 38),
+    (Sample(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0), 42),
     (StartExperiment(1, 0, 1000, 0, 0.0, 0.0), 21),
     (StopExperiment(1, 0), 5),
     (Reference(0, 0.0, 0.0), 12),
@@ -424,12 +427,12 @@ def test_fixed_bodies_of_the_wrong_length_raise_naming_message_and_lengths(msg, 
 
 
 @pytest.mark.parametrize("msg, cut, pattern", [
-    (Hello(1, "host"), 1, r"Hello \(type 0x01\) body: expected at least 7 bytes \(a length field says 4\), got 6"),
-    (Hello(1, "host"), -1, r"Hello \(type 0x01\) body: expected 7 bytes, got 8"),
-    (Hello(1, "host"), 6, r"Hello \(type 0x01\) body: expected at least 3 bytes, got 1"),
+    (Hello(1, 9, "host"), 1, r"Hello \(type 0x01\) body: expected at least 11 bytes \(a length field says 4\), got 10"),
+    (Hello(1, 9, "host"), -1, r"Hello \(type 0x01\) body: expected 11 bytes, got 12"),
+    (Hello(1, 9, "host"), 10, r"Hello \(type 0x01\) body: expected at least 7 bytes, got 1"),
     (Nack(1, 2, ""), 1, r"Nack \(type 0x41\) body: expected at least 4 bytes, got 3"),
-    (DeviceInfo(1, "fw", "id", 1, 2, 3, 4, 5, 6, 7), 1,
-     r"DeviceInfo \(type 0x02\) body: expected at least 36 bytes, got 35"),
+    (DeviceInfo(1, "fw", "id", 1, 2, 3, 4, 5, 6, 7, 8, 9), 1,
+     r"DeviceInfo \(type 0x02\) body: expected at least 44 bytes, got 43"),
     (ParamChunk(1, 0, b"abc"), 2, r"ParamChunk \(type 0x31\) body: expected at least 11 bytes "
                                   r"\(a length field says 3\), got 9"),
 ])
@@ -447,7 +450,7 @@ def test_chunk_longer_than_max_chunk_is_refused_on_decode():
 
 
 def test_invalid_utf8_raises_naming_the_message_and_field():
-    payload = bytes([0x01, 0, 0]) + struct.pack("<HB", 1, 2) + b"\xc3\x28"
+    payload = bytes([0x01, 0, 0]) + struct.pack("<HIB", 2, 7, 2) + b"\xc3\x28"
     with pytest.raises(ProtocolError, match=r"Hello \(type 0x01\) field host: invalid UTF-8") as info:
         decode_frame(frame_from_payload(payload))
     assert info.value.nack is NackCode.BAD_VALUE
@@ -474,7 +477,7 @@ def test_frame_decoder_counts_each_kind_of_bad_frame_and_continues():
               + b"\x05\x01\x02\x00"                                   # cobs (block beyond end)
               + cobs_encode(b"\x60\x01\x00") + b"\x00"                # runt -> crc
               + frame_from_payload(b"\x7e\x09\x00")                   # unknown type
-              + frame_from_payload(b"\x20\x0a\x00" + b"\x01" * 37)   # Sample body 37 bytes
+              + frame_from_payload(b"\x20\x0a\x00" + b"\x01" * 41)   # Sample body 41 bytes
               + frame_from_payload(b"\x7f\x00\x00" + b"\x01" * 1100)  # oversize
               + b"\x00\x00"                                           # empty frames: ignored
               + encode_frame(Heartbeat(2), 1))
@@ -486,7 +489,7 @@ def test_frame_decoder_counts_each_kind_of_bad_frame_and_continues():
     assert len(dec.errors) == 6
     assert re.fullmatch(r"crc mismatch in 15-byte frame", dec.errors[0])
     assert dec.errors[2] == "runt frame: 3 bytes, too short for type, seq and crc"
-    assert "Sample (type 0x20) body: expected 38 bytes, got 37" in dec.errors[4]
+    assert "Sample (type 0x20) body: expected 42 bytes, got 41" in dec.errors[4]
     assert dec.rejected == [(0x7E, 9, NackCode.UNSUPPORTED), (0x20, 10, NackCode.LENGTH)]
 
 
@@ -572,8 +575,8 @@ def test_reset_sequence_starts_a_new_run():
 
 
 @pytest.mark.parametrize("opener, lost", [
-    (DeviceInfo(1, "fw", "id", 1000, 1, 1, 0, 0, 1000, 0), 1),
-    (Hello(1, "h"), 1),
+    (DeviceInfo(1, "fw", "id", 1000, 1, 1, 0, 0, 1000, 0, 1, 0), 1),
+    (Hello(1, 1, "h"), 1),
     (Heartbeat(0), 1 + 25535),  # control: an ordinary frame at seq 0 after 40000 is a gap
 ])
 def test_hello_and_device_info_start_a_new_run(opener, lost):
@@ -617,10 +620,10 @@ _i32 = st.integers(I32_MIN, I32_MAX)
 _text = st.text(max_size=20)
 
 MESSAGES = st.one_of(
-    st.builds(Sample, _u32, st.integers(0, U64), _i32, _i32, _f32s, _f32s, _f32s, _f32s, st.integers(0, U16)),
+    st.builds(Sample, _u32, st.integers(0, U64), _i32, _i32, _f32s, _f32s, _f32s, _f32s, st.integers(0, U16), _u32),
     st.builds(Heartbeat, st.integers(0, U64)),
     st.builds(Reference, _u32, _f32s, _f32s),
-    st.builds(Hello, st.integers(0, U16), _text),
+    st.builds(Hello, st.integers(0, U16), _u32, _text),
     st.builds(Nack, st.integers(0, U16), st.integers(0, 255), _text),
     st.builds(ParamChunk, st.integers(0, U16), _u32, st.binary(max_size=600).map(lambda b: b[:MAX_CHUNK])),
     st.builds(Ack, st.integers(0, U16), st.just(0)),

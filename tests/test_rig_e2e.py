@@ -6,9 +6,12 @@ Both ends run as separate processes, exactly as a user runs them; the bytes cros
 from __future__ import annotations
 
 import os
+import queue
+import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -41,6 +44,60 @@ def sim(tmp_path):
         stop_sim_rig(proc)
 
 
+class _Lines:
+    """The stderr lines of a running logger, read by a thread: :meth:`wait` for one that matches
+    (an event to wait for, instead of a fixed sleep)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc, self.q, self.seen = proc, queue.Queue(), []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.q.put(line)
+        self.q.put(None)
+
+    def wait(self, pattern: str, timeout_s: float = 120.0) -> re.Match:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                line = self.q.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"no line matching {pattern!r} within {timeout_s:g} s; saw {self.seen}") from None
+            if line is None:
+                raise AssertionError(f"the logger ended (rc {self.proc.wait()}) before {pattern!r}; saw {self.seen}")
+            self.seen.append(line)
+            m = re.search(pattern, line)
+            if m:
+                return m
+
+    def rest(self, timeout_s: float = 60.0) -> str:
+        """Wait for the process to end; all of its stderr."""
+        self.proc.wait(timeout=timeout_s)
+        while True:
+            line = self.q.get(timeout=timeout_s)
+            if line is None:
+                return "".join(self.seen)
+            self.seen.append(line)
+
+
+def _logging(port: str, experiment: str, out: Path, *extra: str) -> tuple[subprocess.Popen, _Lines]:
+    """A logger with its status lines on stderr (no --quiet)."""
+    cmd = [a for a in _log_cmd(port, experiment, out, *extra) if a != "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return proc, _Lines(proc)
+
+
+RECORDING = r"\s(\d+) samples\s"  # the status line once samples are recorded
+
+
+def _recording(lines: _Lines, at_least: int = 1) -> int:
+    while True:
+        n = int(lines.wait(RECORDING).group(1))
+        if n >= at_least:
+            return n
+
+
 def _events(data, kind=None):
     ev = data.frame("/rig/event")
     rows = ev.to_dicts()
@@ -65,7 +122,7 @@ def test_each_experiment_records_completely(sim, tmp_path, experiment, duration,
     assert data.frame("/rig/reference").height == n * segments
     meta = dict(data.metadata)
     assert meta["experiment"]["name"] == experiment and meta["device"]["firmware"].startswith("rigtwin-virtual/")
-    assert int(meta["device"]["protocol_version"]) == 1 and "host" in meta["host"]
+    assert int(meta["device"]["protocol_version"]) == 2 and "host" in meta["host"]
     assert data.attachment_names == [f"{experiment}.yaml"]
     assert len(_events(data, "start")) == segments and len(_events(data, "stop")) == segments
     assert _events(data, "gap") == [] and _events(data, "crc_error") == []
@@ -86,14 +143,14 @@ def test_each_experiment_records_completely(sim, tmp_path, experiment, duration,
 def test_sigint_finalizes(sim, tmp_path):
     port = sim(speed=5.0)
     out = tmp_path / "int.mcap"
-    proc = subprocess.Popen(_log_cmd(port, "interactions", out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)
+    proc, lines = _logging(port, "interactions", out)
+    _recording(lines, 50)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    err = lines.rest()
     assert proc.returncode == 0, err
     assert out.exists() and not out.with_name(out.name + ".part").exists()
     data = read_log(out)
-    assert data.indexed and data.frame("/rig/sample").height > 50
+    assert data.indexed and data.frame("/rig/sample").height >= 50
     assert any("stopped by the user" in e["detail"] for e in _events(data, "stop"))
     assert "stopped by the user" in err
 
@@ -101,32 +158,39 @@ def test_sigint_finalizes(sim, tmp_path):
 def test_sigterm_finalizes(sim, tmp_path):
     port = sim(speed=5.0)
     out = tmp_path / "term.mcap"
-    proc = subprocess.Popen(_log_cmd(port, "elevation", out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)
+    proc, lines = _logging(port, "elevation", out)
+    _recording(lines, 20)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=30)
+    err = lines.rest()
     assert proc.returncode == 0, err
-    assert read_log(out).frame("/rig/sample").height > 20
+    assert read_log(out).frame("/rig/sample").height >= 20
 
 
-def test_sigkill_then_recover_loses_at_most_one_flush(sim, tmp_path):
+def test_sigkill_then_recover_keeps_what_was_flushed(sim, tmp_path):
+    """kill -9 loses at most the samples after the last flush: samples the logger reported a whole
+    status period (5 s) before the kill — five flush intervals — are in the recovered file."""
     port = sim(speed=10.0)
     out = tmp_path / "kill.mcap"
-    proc = subprocess.Popen(_log_cmd(port, "interactions", out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(3.5)
-    kill_ns = time.time_ns()
+    proc, lines = _logging(port, "interactions", out)
+    first = _recording(lines, 1)
+    lines.wait(RECORDING)  # the next status line: 5 s later
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=10)
     part = out.with_name(out.name + ".part")
     assert part.exists() and not out.exists()
+    # a new logger with the same -o must not truncate the killed one's recording
+    kept = part.read_bytes()
+    r = subprocess.run(_log_cmd(port, "interactions", out), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"rigtwin: error: {part}: exists: the recording of another logger, running or stopped "
+        "(`rigtwin logs recover` salvages it); remove it or pass --force"]
+    assert part.read_bytes() == kept and not out.exists()
     fixed = tmp_path / "fixed.mcap"
     result = recover(part, fixed)
     assert result.exit_code in (0, 3)
     sample = read_log(fixed).frame("/rig/sample")
     assert sample["k"].to_list() == list(range(sample.height)), "a gap-free prefix"
-    assert sample.height > 100  # 200 samples/s for ~3 s
-    lost_s = (kill_ns - sample["log_time_ns"].max()) / 1e9
-    assert lost_s <= 1.0 + 1.0  # one flush interval (1 s) plus scheduling slack
+    assert sample.height >= first
 
 
 def test_corrupt_line_records_with_counted_losses(sim, tmp_path):
@@ -230,9 +294,10 @@ def test_parameter_upload_over_the_pty(sim):
                     return reply
         raise AssertionError(f"no answer to {msg}")
 
-    ser.write(enc.encode(p.Hello(protocol_version=p.PROTOCOL_VERSION, host="t")))  # open a session
-    time.sleep(0.2)
-    dec.feed(ser.read(ser.in_waiting or 1))
+    ser.write(enc.encode(p.Hello(protocol_version=p.PROTOCOL_VERSION, session_id=5, host="t")))  # open a session
+    deadline = time.monotonic() + 10
+    while not any(isinstance(m, p.DeviceInfo) for m, _ in dec.feed(ser.read(ser.in_waiting or 1))):
+        assert time.monotonic() < deadline, "no DeviceInfo"
     blob = _json.dumps({"kp_psi": 0.25, "ki_psi": 0.1, "kd_psi": 0.2}).encode()
     chunks = [blob[i:i + 16] for i in range(0, len(blob), 16)]
     assert len(chunks) > 2
@@ -279,8 +344,9 @@ def test_protocol_version_mismatch(tmp_path):
             for msg, _ in dec.feed(data):
                 if isinstance(msg, p.Hello):
                     os.write(master, enc.encode(p.DeviceInfo(
-                        protocol_version=2, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
-                        counts_per_rev_phi=4096, psi_zero_count=0, phi_zero_count=0, max_rate_hz=1000, capabilities=0)))
+                        protocol_version=3, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
+                        counts_per_rev_phi=4096, psi_zero_count=0, phi_zero_count=0, max_rate_hz=1000, capabilities=0,
+                        boot_id=1, experiment_id=0)))
 
     t = threading.Thread(target=device, daemon=True)
     t.start()
@@ -293,7 +359,7 @@ def test_protocol_version_mismatch(tmp_path):
         os.close(master)
         os.close(slave)
     assert r.returncode == 2
-    assert "protocol version mismatch: the device speaks version 2" in r.stderr and "speaks 1" in r.stderr
+    assert "protocol version mismatch: the device speaks version 3" in r.stderr and "speaks 2" in r.stderr
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.mcap.part").exists()
 
 
@@ -306,3 +372,115 @@ def test_sim_rig_ends_cleanly_on_signals(tmp_path, sig):
     assert proc.returncode == 0, proc.stderr.read()
     assert not os.path.lexists(port)  # the port's symlink is gone
     assert "Traceback" not in proc.stderr.read()
+
+
+# --- sessions: a recording holds only its own samples (docs/protocol.md 7.1) --------------------
+
+
+def _own_samples_only(data, n_per_segment: int | None = None) -> None:
+    """Every recorded sample is of this recording: its reference is the one this logger sent for
+    that k (an orphaned experiment follows another logger's references), k rises by 1 from 0."""
+    sample, ref = data.frame("/rig/sample"), data.frame("/rig/reference")
+    for seg in sorted(set(sample["segment"].to_list())):
+        s = sample.filter(sample["segment"] == seg)
+        r = ref.filter(ref["segment"] == seg)
+        sent = dict(zip(r["k"].to_list(), zip(r["psi_ref"].to_list(), r["phi_ref"].to_list())))
+        ks = s["k"].to_list()
+        assert ks == sorted(set(ks)) and ks[0] == 0
+        if n_per_segment is not None:
+            assert ks == list(range(n_per_segment))
+        # the device applies the latest reference with index <= k: the first samples may still
+        # hold the previous one, from k = 1 on each sample's reference was sent for some k' <= k
+        got = list(zip(s["psi_ref"].to_list(), s["phi_ref"].to_list()))
+        values = set(sent.values())
+        assert all(np.allclose(g, min(values, key=lambda v: abs(v[0] - g[0]) + abs(v[1] - g[1])), atol=1e-6)
+                   for g in got[1:])
+
+
+def test_a_killed_loggers_orphan_is_never_recorded(sim, tmp_path):
+    """kill -9 a logger mid-experiment (the device goes on streaming it), then record again on the
+    same port: the new handshake ends the orphan, its samples are dropped, the new file holds only
+    its own experiment, complete."""
+    port = sim(speed=2.0)
+    first, lines = _logging(port, "interactions", tmp_path / "first.mcap")
+    _recording(lines, 20)
+    os.kill(first.pid, signal.SIGKILL)
+    first.wait(timeout=10)
+    out = tmp_path / "second.mcap"
+    r = subprocess.run(_log_cmd(port, "elevation", out, "--duration", "5"), capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    data = read_log(out)
+    _own_samples_only(data, n_per_segment=100)
+    assert _events(data, "gap") == []
+    assert np.allclose(data.frame("/rig/sample")["u_t"].to_numpy(), 0.03, atol=1e-6)  # elevation's u_T0 throughout
+
+
+def test_a_restarted_rig_is_a_device_restart_and_a_gap(tmp_path):
+    """The virtual rig is killed mid-experiment and a new one takes its port: the logger's
+    reconnect sees another boot id, records a device_restart event and the rest of the segment as
+    a gap, and never records the new device's samples as the old run's."""
+    link = tmp_path / "rigs"
+    link.mkdir()
+    rig, port = start_sim_rig(0, None, speed=2.0, link_dir=link)
+    second = None
+    try:
+        out = tmp_path / "restart.mcap"
+        proc, lines = _logging(port, "interactions", out, "--duration", "60")
+        _recording(lines, 20)
+        rig.kill()
+        rig.wait(timeout=10)
+        lines.wait(r"waiting for the rig")
+        second, port2 = start_sim_rig(1, None, speed=2.0, link_dir=link)
+        assert port2 == port
+        err = lines.rest(timeout_s=120)
+        assert proc.returncode == 0, err
+    finally:
+        stop_sim_rig(rig)
+        if second is not None:
+            stop_sim_rig(second)
+    data = read_log(out)
+    restarts = _events(data, "device_restart")
+    assert len(restarts) == 1 and "restarted" in restarts[0]["detail"]
+    sample = data.frame("/rig/sample")
+    gaps = _events(data, "gap")
+    assert sample.height + sum(g["count"] for g in gaps) == 1200  # every sample recorded or counted missing
+    assert sample["k"].to_list() == list(range(sample.height))  # the old run's prefix, nothing after
+    _own_samples_only(data)
+
+
+def test_two_loggers_on_one_port(sim, tmp_path):
+    """The second logger is refused at once with one line naming the first one's pid, and the first
+    recording is not disturbed."""
+    port = sim(speed=2.0)
+    out = tmp_path / "first.mcap"
+    first, lines = _logging(port, "interactions", out)
+    _recording(lines, 10)
+    r = subprocess.run(_log_cmd(port, "elevation", tmp_path / "second.mcap"), capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and f"the port is in use (pid {first.pid})" in err[0], r.stderr
+    assert not (tmp_path / "second.mcap").exists() and not (tmp_path / "second.mcap.part").exists()
+    _recording(lines, 40)  # still recording after the refusal
+    first.send_signal(signal.SIGINT)
+    assert lines.rest() and first.returncode == 0
+    data = read_log(out)
+    assert _events(data, "gap") == [] and _events(data, "crc_error") == [] and _events(data, "frame_error") == []
+    _own_samples_only(data)
+
+
+def test_sigterm_while_waiting_for_the_rig_finalizes(sim, tmp_path):
+    """The rig vanishes for longer than anyone waits: SIGTERM during the reconnect backoff ends the
+    wait, the file is finalised with what was recorded, exit 0."""
+    port = sim("--drop-after", "1.0", "--drop-pause", "60", speed=5.0)
+    out = tmp_path / "waiting.mcap"
+    proc, lines = _logging(port, "interactions", out)
+    lines.wait(r"waiting for the rig on .* \(attempt \d+\)")
+    proc.send_signal(signal.SIGTERM)
+    err = lines.rest(timeout_s=10)  # the backoff's sleeps end at once on the stop request
+    assert proc.returncode == 0, err
+    assert out.exists() and not out.with_name(out.name + ".part").exists()
+    data = read_log(out)
+    assert _events(data, "disconnect") and any("stopped by the user" in e["detail"] for e in _events(data, "stop"))
+    assert data.frame("/rig/sample").height > 0

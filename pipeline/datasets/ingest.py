@@ -116,8 +116,8 @@ class IngestParams:
             raise ConfigError(f"ingest.max_interp_samples: expected >= 0, got {self.max_interp_samples}")
         if not (0 < self.ts_rtol < 1):
             raise ConfigError(f"ingest.ts_rtol: expected a fraction in (0, 1), got {self.ts_rtol}")
-        if not self.encoder_tol_counts >= 0:
-            raise ConfigError(f"ingest.encoder_tol_counts: expected >= 0, got {self.encoder_tol_counts}")
+        if not (math.isfinite(self.encoder_tol_counts) and self.encoder_tol_counts >= 0):
+            raise ConfigError(f"ingest.encoder_tol_counts: expected a finite number >= 0, got {self.encoder_tol_counts}")
 
     def map_for(self, path: str | Path) -> tuple[str, IngestMap] | None:
         """The first ``map`` entry whose glob matches the file name (or, with a ``/``, the path)."""

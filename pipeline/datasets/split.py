@@ -42,6 +42,7 @@ import numpy as np
 import polars as pl
 
 from pipeline.atomic import write_text
+from pipeline.config import check_choices
 from pipeline.datasets.dataset import (
     Dataset,
     Provenance,
@@ -75,6 +76,9 @@ class SplitParams:
     explicit: dict[str, tuple[str, ...]] = field(default_factory=dict)  # split -> experiment/log names pinned to it
 
     def __post_init__(self) -> None:
+        check_choices(self, "split")
+        if not 0 <= self.seed <= 2**32 - 1:  # every section's seed range (NumPy refuses negative seeds)
+            raise ConfigError(f"split.seed: expected an integer in [0, {2**32 - 1}], got {self.seed}")
         if len(self.ratios) != 3 or any(not (math.isfinite(r) and r >= 0) for r in self.ratios):
             raise ConfigError(f"split.ratios: expected three shares >= 0 (train, val, test), got {list(self.ratios)}")
         if abs(sum(self.ratios) - 1.0) > 1e-6:

@@ -154,8 +154,9 @@ class ReconstructParams:
             for i, v in enumerate(value):
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                     raise ConfigError(f"{w}.{name}[{i}]: expected a finite number > 0, got {v!r}")
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ConfigError(f"{w}.substeps: expected an integer >= 1, got {self.substeps!r}")
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or not 1 <= self.substeps <= 1000:
+            raise ConfigError(f"{w}.substeps: expected an integer >= 1 and <= 1000 (RK4 substeps per sample), "
+                              f"got {self.substeps!r}")
 
     @property
     def Q(self) -> np.ndarray:  # noqa: N802 - the symbol of the equations

@@ -81,6 +81,15 @@ _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 
 
+def _whole_messages(raw: np.ndarray, offsets: np.ndarray, cid: int) -> bool:
+    """Whether a whole Message record of channel ``cid`` starts at every offset (all within ``raw``)."""
+    head = raw[(offsets[:, None] + np.arange(MESSAGE_HEADER_SIZE - 20))]  # opcode, length, channel id
+    lengths = np.ascontiguousarray(head[:, 1:9]).view("<u8")[:, 0]
+    channels = np.ascontiguousarray(head[:, 9:11]).view("<u2")[:, 0]
+    return bool(np.all(head[:, 0] == Op.MESSAGE) and np.all(lengths >= MESSAGE_HEADER_SIZE - 9)
+                and np.all(lengths <= (raw.size - 9 - offsets).astype(np.uint64)) and np.all(channels == cid))
+
+
 class _Short(Exception):
     """A record's content ended before its fields did (a corrupt length)."""
 
@@ -274,11 +283,18 @@ class LogFile:
                     last_chunk = self._read_chunk(cur, pos, end - pos)
                     self.chunks.append(last_chunk)
                 elif opcode == Op.MESSAGE_INDEX:
-                    cid = cur.u16()
-                    if last_chunk is not None:
+                    cid, entries = cur.u16(), cur.u32()
+                    if entries % 16 or entries > end - cur.pos:
+                        self.problems.append(f"message index at byte offset {pos} is malformed: {entries} bytes of "
+                                             f"entries declared, {end - cur.pos} present; its chunk is walked instead")
+                    elif last_chunk is not None:
                         last_chunk.message_indexes[cid] = (pos, end - pos)
                 elif opcode == Op.MESSAGE:
-                    self.top_level_messages.setdefault(cur.u16(), []).append(pos)
+                    if length < MESSAGE_HEADER_SIZE - 9:
+                        self.problems.append(f"message at byte offset {pos} is malformed: {length} bytes, expected "
+                                             f">= {MESSAGE_HEADER_SIZE - 9}; skipped")
+                    else:
+                        self.top_level_messages.setdefault(cur.u16(), []).append(pos)
                     last_chunk = None
                 elif opcode == Op.SCHEMA:
                     self._add_schema(cur)
@@ -485,16 +501,22 @@ class LogFile:
             self.problems.append(f"chunk at byte offset {chunk.offset}: its records end {size - pos} bytes early")
         return {cid: np.asarray(v, dtype=np.int64) for cid, v in offsets.items()}
 
-    def _indexed_offsets(self, chunk: ChunkRef, channel_ids: set[int] | None) -> dict[int, np.ndarray]:
+    def _indexed_offsets(self, chunk: ChunkRef, data: Any) -> dict[int, np.ndarray] | None:
+        """Per channel, the offsets the chunk's MessageIndex records give, in file order; None when
+        one of them does not point at a whole Message record of its channel in ``data``."""
+        raw = np.frombuffer(data, dtype=np.uint8)
         out: dict[int, np.ndarray] = {}
-        for cid, (pos, length) in chunk.message_indexes.items():
-            if channel_ids is not None and cid not in channel_ids:
-                continue
+        for cid, (pos, _length) in chunk.message_indexes.items():
             n = struct.unpack_from("<I", self.buf, pos + 11)[0] // 16
             pairs = np.frombuffer(self.buf, dtype="<u8", count=2 * n, offset=pos + 15)
-            offs = pairs[1::2].astype(np.int64)
+            offs = pairs[1::2]
+            if n and int(offs.max()) > raw.size - MESSAGE_HEADER_SIZE:
+                return None
+            offs = offs.astype(np.int64)
             if n > 1 and np.any(np.diff(offs) < 0):
                 offs = np.sort(offs)  # MessageIndex is in log-time order; we want file order
+            if n and not _whole_messages(raw, offs, cid):
+                return None
             out[cid] = offs
         return out
 
@@ -540,9 +562,11 @@ class LogFile:
                 _, data = next(inflated)
                 if data is None:
                     continue  # a bad chunk, skipped and reported
-                if self._uses_index(chunk):
-                    offs = self._indexed_offsets(chunk, None)
-                else:
+                offs = self._indexed_offsets(chunk, data) if self._uses_index(chunk) else None
+                if offs is None:
+                    if self._uses_index(chunk):
+                        self.problems.append(f"chunk at byte offset {chunk.offset}: its message index does not "
+                                             "match its records; the chunk was walked instead")
                     offs = self.walk_chunk(chunk, data)
                     if len(self.chunks) <= 64:
                         self._walked_chunks[chunk.offset] = (data, offs)

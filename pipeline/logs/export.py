@@ -6,6 +6,12 @@ is chosen and the output path ends in ``.parquet``. Every file is written to a t
 and renamed, so an interrupted export leaves no half-written parquet. Column units (fixed-layout
 streams) and the source file go into the parquet key-value metadata (``rigtwin.units``,
 ``rigtwin.source``, ``rigtwin.topic``).
+
+:func:`export_log` is the CLI's variant: a truncated or damaged file exports its readable
+messages (bad chunks skipped) and the :class:`ExportResult` says what could not be read
+(:func:`pipeline.logs.recovery.count_loss`: a lossy result is the CLI's exit status 3). A file
+that the reader reports no problem with is not read twice; a damaged one is walked a second time
+to count what is missing.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
@@ -20,9 +27,24 @@ import polars as pl
 from pipeline.atomic import atomic_file
 from pipeline.errors import LogWriteError, UnknownTopicError
 from pipeline.logs.conventions import topic_file_stem
-from pipeline.logs.reader import LogData, TopicData, read_log
+from pipeline.logs.container import open_log
+from pipeline.logs.reader import LogData, TopicData, read_log, topic_channels
+from pipeline.logs.recovery import Loss, count_loss
 
-__all__ = ["export_parquet", "write_parquet_atomic"]
+__all__ = ["ExportResult", "export_log", "export_parquet", "write_parquet_atomic"]
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export_log` wrote (topic -> parquet path), the messages in it, and the loss."""
+
+    written: dict[str, Path]
+    messages: int
+    loss: Loss
+    problems: tuple[str, ...]
+
+    def summary(self, src: str | os.PathLike[str]) -> str:
+        return f"{src}: exported {self.messages} messages; {self.loss.describe('could not be read')}"
 
 
 def write_parquet_atomic(frame: pl.DataFrame, path: Path, metadata: dict[str, str] | None = None) -> None:
@@ -46,9 +68,34 @@ def _kv(data: LogData, td: TopicData) -> dict[str, str]:
 
 def export_parquet(src: str | os.PathLike[str], out: str | os.PathLike[str],
                    topics: Sequence[str] | None = None) -> dict[str, Path]:
-    """Export topics of ``src`` to parquet under ``out``; returns topic -> written path."""
-    out = Path(out)
-    data = read_log(src, topics=list(topics) if topics else None)
+    """Export topics of ``src`` to parquet under ``out``; returns topic -> written path.
+
+    A corrupt chunk raises :class:`~pipeline.errors.CorruptChunkError` (:func:`export_log` skips it)."""
+    return _write(read_log(src, topics=list(topics) if topics else None), src, Path(out))
+
+
+def export_log(src: str | os.PathLike[str], out: str | os.PathLike[str],
+               topics: Sequence[str] | None = None) -> ExportResult:
+    """Export the readable messages of ``src`` (bad chunks skipped) and count what is missing."""
+    data = read_log(src, topics=list(topics) if topics else None, skip_bad_chunks=True)
+    written = _write(data, src, Path(out))
+    read = sum(td.frame.height for td in data.topics.values())
+    loss = Loss(0)
+    if data.problems or not data.indexed:
+        with open_log(src, skip_bad_chunks=True) as log:
+            located: dict[int, int] = {}
+            for block in log.blocks():  # decompresses every chunk: the bad ones become known
+                for cid, offs in block.offsets.items():
+                    located[cid] = located.get(cid, 0) + len(offs)
+            if topics:
+                channels = [c.id for t in topics for c in topic_channels(log).get(t, [])]
+                loss = count_loss(log, read, channels)
+            else:  # messages on a channel that is never defined cannot be exported either
+                loss = count_loss(log, read, unusable=sum(n for c, n in located.items() if c not in log.channels))
+    return ExportResult(written, read, loss, tuple(data.problems))
+
+
+def _write(data: LogData, src: str | os.PathLike[str], out: Path) -> dict[str, Path]:
     single = out.suffix == ".parquet"
     if single and len(data.topics) != 1:
         raise UnknownTopicError(

@@ -114,6 +114,7 @@ class LogWriter:
         profile: str = PROFILE,
         provenance: bool = True,
         reproducible: bool = False,
+        exclusive: bool = False,
     ) -> None:
         if compression not in _COMPRESSION:
             raise SchemaError(f"compression: expected one of {sorted(_COMPRESSION)}, got {compression!r}")
@@ -131,7 +132,10 @@ class LogWriter:
         self.messages_written = 0
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.part_path, "wb")
+            self._file = open(self.part_path, "xb" if exclusive else "wb")
+        except FileExistsError:
+            raise LogWriteError(self.part_path, "exists: the recording of another logger, running or stopped "
+                                "(`rigtwin logs recover` salvages it); remove it or pass --force") from None
         except OSError as exc:
             raise LogWriteError(self.part_path, f"cannot create: {exc.strerror or exc}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])

@@ -4,7 +4,9 @@
 renders the sections (:mod:`pipeline.reports.sections`) with provenance at the top (generation
 time, git revision of ROOT, params profile) and writes one self-contained HTML file atomically.
 Absent inputs leave their sections "not run"; malformed ones raise
-:class:`~pipeline.reports.sources.ReportInputError`.
+:class:`~pipeline.reports.sources.ReportInputError`. An output that is a folder, or that cannot be
+created, is refused (:func:`pipeline.atomic.check_output`) before any input is read; an existing
+page is replaced (the CLI asks for ``--force`` first).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.atomic import write_text
+from pipeline.atomic import check_output, write_text
 from pipeline.reports.markup import render_page
 from pipeline.reports.sections import all_sections
 from pipeline.reports.sources import Provenance, ReportInputError, Sources
@@ -52,6 +54,7 @@ def build_report(root: Path, out: Path) -> ReportResult:
     """Render the report of project folder ``root`` to ``out`` (written atomically)."""
     if not Path(root).is_dir():
         raise ReportInputError(f"{root}: not a folder; expected the project folder (ROOT)")
+    check_output(out, force=True)
     src = Sources(Path(root))
     prov = src.provenance()
     src.load_all()  # a malformed input fails here, before any figure is drawn

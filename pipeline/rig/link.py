@@ -4,20 +4,32 @@
 frames, and reads whatever bytes have arrived. A missing or unopenable port raises
 :class:`LinkError` naming the port and the reason. A port that goes away while open (a cable
 pull, the virtual rig's ``--drop-after``) raises :class:`LinkLost`; :meth:`SerialLink.reopen`
-then retries with exponential backoff until it opens again or the deadline passes.
+then retries with exponential backoff until it opens again, the deadline passes or the caller's
+``stop`` event is set (:class:`LinkInterrupted`, within one poll of 0.1 s).
+
+One logger per port: a link holds an exclusive lock for its whole life (reopens included) — an
+advisory ``flock`` on a lock file named after the port's real path, holding the owner's pid, and
+``flock`` on the port itself (pyserial's ``exclusive``) — so a second link on the same port fails
+at once with :class:`PortInUseError` ("PORT is in use (pid N)") and never touches the port.
 """
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import logging
 import os
+import tempfile
+import threading
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import serial
 
 from pipeline.errors import RigtwinError
 
-__all__ = ["LinkError", "LinkLost", "SerialLink"]
+__all__ = ["LinkError", "LinkInterrupted", "LinkLost", "PortInUseError", "SerialLink", "lock_dir"]
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +42,50 @@ class LinkLost(LinkError):
     """The port went away while open (disconnect)."""
 
 
+class LinkInterrupted(LinkError):
+    """Waiting for the port was interrupted by the caller's stop event (Ctrl-C, SIGTERM)."""
+
+
+class PortInUseError(LinkError):
+    """Another process holds the port's lock."""
+
+
+def lock_dir() -> Path:
+    """Where port locks live: ``$RIGTWIN_LOCK_DIR``, else ``$XDG_RUNTIME_DIR/rigtwin``, else the
+    temp folder's ``rigtwin-locks``."""
+    if os.environ.get("RIGTWIN_LOCK_DIR"):
+        return Path(os.environ["RIGTWIN_LOCK_DIR"])
+    if os.environ.get("XDG_RUNTIME_DIR"):
+        return Path(os.environ["XDG_RUNTIME_DIR"]) / "rigtwin"
+    return Path(tempfile.gettempdir()) / "rigtwin-locks"
+
+
+class _PortLock:
+    """An exclusive advisory lock on a lock file named after the port's real path."""
+
+    def __init__(self, port: str) -> None:
+        real = os.path.realpath(port)
+        folder = lock_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        name = hashlib.sha256(real.encode()).hexdigest()[:16]
+        self.path = folder / f"{Path(real).name}-{name}.lock"
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(self.fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(self.fd)
+            raise PortInUseError(f"{port}: the port is in use (pid {holder}); one logger per port") from None
+        os.ftruncate(self.fd, 0)
+        os.pwrite(self.fd, f"{os.getpid()}\n".encode(), 0)
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            os.ftruncate(self.fd, 0)
+            os.close(self.fd)  # closing drops the flock
+            self.fd = -1
+
+
 class SerialLink:
     """A serial port to the rig. ``read()`` returns the bytes available (b"" after ``timeout_s``)."""
 
@@ -38,24 +94,43 @@ class SerialLink:
         self.baud = baud
         self.timeout_s = timeout_s
         self._ser: serial.Serial | None = None
-        self.open()
+        local = not port.startswith(("socket://", "loop://", "rfc2217://"))
+        if local and not os.path.exists(port):
+            raise LinkError(f"{port}: no such serial port")
+        self._lock = _PortLock(port) if local else None
+        try:
+            self.open()
+        except BaseException:
+            self.release()
+            raise
 
     def open(self) -> None:
         if not os.path.exists(self.port) and not self.port.startswith(("socket://", "loop://", "rfc2217://")):
             raise LinkError(f"{self.port}: no such serial port")
+        local = not self.port.startswith(("socket://", "loop://", "rfc2217://"))
         try:
             self._ser = serial.serial_for_url(self.port, baudrate=self.baud, timeout=self.timeout_s,
-                                              write_timeout=2.0, exclusive=None)
+                                              write_timeout=2.0, exclusive=True if local else None)
         except (serial.SerialException, OSError, ValueError) as exc:
+            if "exclusively lock" in str(exc):
+                raise PortInUseError(f"{self.port}: the port is in use by another process; one logger per port") from None
             raise LinkError(f"{self.port}: cannot open the serial port: {exc}") from None
 
     def close(self) -> None:
+        """Close the port (the port lock stays: :meth:`reopen` may follow; :meth:`release` ends it)."""
         if self._ser is not None:
             try:
                 self._ser.close()
             except (serial.SerialException, OSError):
                 pass
             self._ser = None
+
+    def release(self) -> None:
+        """Close the port and drop the port lock."""
+        self.close()
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     @property
     def is_open(self) -> bool:
@@ -80,21 +155,32 @@ class SerialLink:
             self.close()
             raise LinkLost(f"{self.port}: disconnected while writing: {exc}") from None
 
-    def reopen(self, deadline_s: float = 30.0, first_delay_s: float = 0.05, max_delay_s: float = 1.0) -> int:
+    def reopen(self, deadline_s: float = 30.0, first_delay_s: float = 0.05, max_delay_s: float = 1.0, *,
+               stop: threading.Event | None = None, attempt: Callable[[int], None] | None = None) -> int:
         """Retry opening with exponential backoff; returns the number of attempts.
 
-        Raises :class:`LinkError` when the port has not come back within ``deadline_s``.
+        ``attempt(n)`` is called before each attempt. Raises :class:`LinkError` when the port has
+        not come back within ``deadline_s``, :class:`LinkInterrupted` as soon as ``stop`` is set.
         """
         self.close()
         delay, attempts, start = first_delay_s, 0, time.monotonic()
         while True:
+            if stop is not None and stop.is_set():
+                raise LinkInterrupted(f"{self.port}: stopped while waiting for the rig")
             attempts += 1
+            if attempt is not None:
+                attempt(attempts)
             try:
                 self.open()
                 return attempts
+            except PortInUseError:
+                raise
             except LinkError as exc:
                 if time.monotonic() - start + delay > deadline_s:
                     raise LinkError(f"{self.port}: did not come back within {deadline_s:g} s ({exc})") from None
                 log.info("reconnect attempt %d failed: %s", attempts, exc)
-            time.sleep(delay)
+            if stop is not None:
+                stop.wait(delay)
+            else:
+                time.sleep(delay)
             delay = min(max_delay_s, delay * 2)

@@ -9,9 +9,22 @@ the device info), every Reference sent to ``/rig/reference``, and everything not
 ``/rig/event``: start/stop, lock changes, faults, CRC and frame errors (counted and skipped; the
 decoder resynchronises at the next delimiter), sample gaps, disconnects and reconnects.
 
-Stopping: Ctrl-C or SIGTERM stops the experiment on the device, finalises the file and returns
-normally (exit 0). A disconnect is retried with backoff; the gap is recorded and the recording
-resumes. Errors (:class:`LoggerError`, :class:`~pipeline.rig.link.LinkError`) name the port and
+Sessions (docs/protocol.md 7.1): the logger opens the file first (``OUT.part``), then the
+handshake with a random session id — which ends anything another session left running on the
+device — and gives every segment a random experiment id; a Sample of any other experiment (an
+orphan of a killed logger, stale bytes on a reused port) is dropped and counted
+(``foreign_samples``, one ``foreign`` event per segment), never recorded. A disconnect is
+retried with backoff; after the reconnect the DeviceInfo says whether the device is the same
+boot and still runs our experiment: then the gap is recorded and the recording resumes; a
+restarted device (``device_restart`` event) or a lost experiment (``experiment_lost``) ends the
+segment with its missing samples recorded as a gap — samples of the old run are never mixed with
+a new one.
+
+One logger per port: the port is locked for the whole recording (:mod:`pipeline.rig.link`).
+
+Stopping: Ctrl-C or SIGTERM at any moment — handshake, running, waiting for a vanished rig —
+stops the experiment on the device (when there is one), finalises the file within about 0.5 s
+and returns normally (exit 0). Errors (:class:`LoggerError`, :class:`~pipeline.rig.link.LinkError`) name the port and
 what went wrong: no such port, no answer to the handshake, protocol version mismatch, a device
 that refuses the experiment.
 """
@@ -22,6 +35,7 @@ import dataclasses
 import logging
 import math
 import platform
+import secrets
 import signal
 import threading
 import time
@@ -31,12 +45,13 @@ from pathlib import Path
 
 from pipeline import __version__
 from pipeline.logs.params import LogsParams
-from pipeline.errors import RigtwinError
+from pipeline.atomic import check_output
+from pipeline.errors import OutputExistsError, RigtwinError
 from pipeline.experiments.designs import Design, Segment, design_yaml, plan
 from pipeline.logs.writer import LogWriter
 from pipeline.rig import protocol as p
 from pipeline.rig import streams as s
-from pipeline.rig.link import LinkError, LinkLost, SerialLink
+from pipeline.rig.link import LinkError, LinkInterrupted, LinkLost, SerialLink
 
 __all__ = ["LoggerError", "LoggerStats", "record", "REFERENCE_WINDOW"]
 
@@ -63,6 +78,8 @@ class LoggerStats:
     gaps: int = 0
     gap_samples: int = 0
     reconnects: int = 0
+    foreign_samples: int = 0  #: samples of another experiment or session, dropped
+    device_restarts: int = 0
     segments_done: int = 0
     stopped_by_user: bool = False
     path: str = ""
@@ -81,6 +98,7 @@ class _Session:
             design = dataclasses.replace(design, duration_s=float(duration_s))
         self.design, self.design_text = design, design_text
         self.out = out
+        self.force = False  # replace an existing OUT.part (record's force)
         self.logs = logs
         self.status = status
         self.segments = plan(design, hover_u_m)
@@ -96,6 +114,9 @@ class _Session:
         self._pending: list[tuple[p.Message, int]] = []
         self._seen_errors = 0
         self.segment = 0
+        self.session_id = secrets.randbits(32) or 1
+        self.experiment_id = 0  # the running segment's (0: none)
+        self._foreign_in_segment = 0
 
     # --- link ------------------------------------------------------------------------------
     def send(self, msg: p.Message) -> int:
@@ -137,9 +158,12 @@ class _Session:
 
     def handshake(self) -> p.DeviceInfo:
         for _attempt in range(3):
-            self.send(p.Hello(protocol_version=p.PROTOCOL_VERSION, host=platform.node()[:64]))
+            self.send(p.Hello(protocol_version=p.PROTOCOL_VERSION, session_id=self.session_id,
+                              host=f"rigtwin/{__version__} {platform.node()}"[:64]))
             deadline = time.monotonic() + HANDSHAKE_TIMEOUT_S / 3
             while time.monotonic() < deadline:
+                if self.stop_requested.is_set():
+                    raise _Stop
                 batch = self._read_link(0.05)
                 for i, (msg, seq) in enumerate(batch):
                     if isinstance(msg, p.Nack) and msg.code == p.NackCode.VERSION:
@@ -163,6 +187,8 @@ class _Session:
             seq = self.send(msg)
             deadline = time.monotonic() + HANDSHAKE_TIMEOUT_S / tries
             while time.monotonic() < deadline:
+                if self.stop_requested.is_set():
+                    raise _Stop
                 batch = self._read_link(0.05)
                 for i, (reply, rseq) in enumerate(batch):
                     if isinstance(reply, p.Ack) and reply.ack_seq == seq:
@@ -182,9 +208,11 @@ class _Session:
                               s.EVENT.encode({"kind": kind, "detail": detail, "k": k, "segment": segment, "count": count}))
 
     def open_writer(self) -> None:
-        info = self.info
+        """Open ``OUT.part`` with the experiment's metadata (before the handshake: a stop during it
+        still leaves a finished file)."""
         self.writer = LogWriter(self.out, compression=self.logs.compression, chunk_size=self.logs.chunk_size,
-                                flush_interval_s=self.logs.flush_interval_s, fsync_interval_s=self.logs.fsync_interval_s)
+                                flush_interval_s=self.logs.flush_interval_s, fsync_interval_s=self.logs.fsync_interval_s,
+                                exclusive=not self.force)
         w = self.writer
         self.ch_sample = w.add_fixed_stream(s.TOPIC_SAMPLE, s.SAMPLE)
         self.ch_ref = w.add_fixed_stream(s.TOPIC_REFERENCE, s.REFERENCE)
@@ -195,9 +223,13 @@ class _Session:
             "samples_per_segment": str(self.n_samples), "source": "rig",
             "design_yaml": design_yaml(self.design),
         })
-        w.add_metadata("device", {k: str(v) for k, v in dataclasses.asdict(info).items()} | {"port": self.port})
-        w.add_metadata("host", {"host": platform.node(), "rigtwin_version": __version__, "baud": str(self.baud)})
+        w.add_metadata("host", {"host": platform.node(), "rigtwin_version": __version__, "baud": str(self.baud),
+                                "session_id": str(self.session_id)})
         w.add_attachment(f"{self.design.name}.yaml", self.design_text.encode(), "application/yaml")
+
+    def write_device(self) -> None:
+        self.writer.add_metadata("device", {k: str(v) for k, v in dataclasses.asdict(self.info).items()}
+                                 | {"port": self.port})
 
     def counts_to_rad(self, enc_psi: int, enc_phi: int) -> tuple[float, float]:
         info = self.info
@@ -214,6 +246,7 @@ class _Session:
         if seg.lock_phi is not None:
             self.request(p.Lock(axis=1, locked=1, angle=seg.lock_phi), "locking the azimuth")
             self.event("lock", f"azimuth locked at {math.degrees(seg.lock_phi):.1f} deg", segment=seg.index)
+        self.experiment_id, self._foreign_in_segment = experiment_id, 0
         self.request(p.StartExperiment(experiment_id=experiment_id, mode=seg.mode,
                                        ts_us=int(round(self.design.ts * 1e6)), n_samples=n,
                                        u_fixed=float(seg.u_fixed or 0.0),
@@ -229,11 +262,17 @@ class _Session:
             try:
                 msgs = self.receive(0.02)
             except LinkLost as exc:
-                self._reconnect(str(exc), seg)
+                if not self._reconnect(str(exc), seg, last_k, n):
+                    break
                 last_sample_at = time.monotonic()
                 continue
             done = False
             for msg, _seq in msgs:
+                if isinstance(msg, p.Sample) and msg.experiment_id != experiment_id:
+                    self._foreign(msg, seg)
+                    continue
+                if isinstance(msg, p.StopExperiment) and msg.experiment_id != experiment_id:
+                    continue  # the end of another session's experiment
                 if isinstance(msg, p.Sample):
                     last_sample_at = time.monotonic()
                     heartbeat_since_sample = False
@@ -272,7 +311,8 @@ class _Session:
                     self.send(p.Heartbeat(time_us=time.monotonic_ns() // 1000))
                     self._report(seg, last_k, n)
             except LinkLost as exc:
-                self._reconnect(str(exc), seg)
+                if not self._reconnect(str(exc), seg, last_k, n):
+                    break
                 last_sample_at = time.monotonic()
                 continue
             if last_k >= 0 and heartbeat_since_sample and now - last_sample_at > IDLE_END_S:
@@ -286,6 +326,10 @@ class _Session:
                 break
             if now - last_sample_at > SAMPLE_TIMEOUT_S:
                 raise LoggerError(f"{self.port}: no sample from the device for {SAMPLE_TIMEOUT_S:g} s")
+        self.experiment_id = 0
+        if self._foreign_in_segment:
+            self.event("foreign", f"{self._foreign_in_segment} samples of another experiment or session dropped",
+                       segment=seg.index, count=self._foreign_in_segment)
         if seg.lock_psi is not None:
             self.request(p.Lock(axis=0, locked=0, angle=0.0), "unlocking the elevation")
             self.event("unlock", "elevation unlocked", segment=seg.index)
@@ -313,14 +357,53 @@ class _Session:
         self.stats.samples += 1
         self.last = {"psi": psi, "phi": phi, "psi_ref": msg.psi_ref, "phi_ref": msg.phi_ref}
 
-    def _reconnect(self, why: str, seg: Segment) -> None:
+    def _foreign(self, msg: p.Sample, seg: Segment) -> None:
+        self.stats.foreign_samples += 1
+        self._foreign_in_segment += 1
+        if self._foreign_in_segment == 1:
+            log.info("%s: dropping samples of experiment %d (ours: %d)", self.port, msg.experiment_id,
+                     self.experiment_id)
+
+    def _reconnect(self, why: str, seg: Segment, last_k: int, n: int) -> bool:
+        """Reopen the port and redo the handshake; True when the device still runs our experiment
+        (the recording resumes), False when it restarted or lost it (the rest of the segment is
+        recorded as a gap). A stop request while waiting raises :class:`_Stop`."""
         self.event("disconnect", why, segment=seg.index)
-        attempts = self.link.reopen(deadline_s=RECONNECT_DEADLINE_S)
+
+        def waiting(attempt: int) -> None:
+            if self.status is not None:
+                self.status({"waiting": attempt, "port": self.port})
+
+        try:
+            attempts = self.link.reopen(deadline_s=RECONNECT_DEADLINE_S, stop=self.stop_requested, attempt=waiting)
+        except LinkInterrupted:
+            raise _Stop from None
         self.decoder = p.FrameDecoder()
         self._seen_errors = 0
+        self._pending.clear()
         self.stats.reconnects += 1
-        self.handshake()
+        first = self.info
+        info = self.handshake()
         self.event("reconnect", f"port reopened after {attempts} attempts", segment=seg.index)
+        lost = None
+        if info.boot_id != first.boot_id or info.device_id != first.device_id:
+            self.stats.device_restarts += 1
+            lost = ("device_restart", f"the device restarted (boot {first.boot_id:#x} -> {info.boot_id:#x}): "
+                                      f"segment {seg.index} ends")
+        elif info.experiment_id != self.experiment_id:
+            lost = ("experiment_lost", f"the device no longer runs experiment {self.experiment_id} "
+                                       f"(it reports {info.experiment_id}): segment {seg.index} ends")
+        self.info = info
+        if lost is None:
+            return True
+        self.event(lost[0], lost[1], k=last_k + 1, segment=seg.index)
+        missing = n - 1 - last_k
+        if missing > 0:
+            self.stats.gaps += 1
+            self.stats.gap_samples += missing
+            self.event("gap", f"samples {last_k + 1}..{n - 1} missing: {lost[0].replace('_', ' ')}", k=last_k + 1,
+                       segment=seg.index, count=missing)
+        return False
 
     def _report(self, seg: Segment, last_k: int, n: int) -> None:
         if self.status is None:
@@ -332,12 +415,15 @@ class _Session:
         })
 
     def stop_device(self) -> None:
+        if self.link is None or not self.link.is_open or self.info is None:
+            return
         try:
-            self.send(p.StopExperiment(experiment_id=0, reason=0))
+            self.send(p.StopExperiment(experiment_id=self.experiment_id, reason=0))
             deadline = time.monotonic() + 0.5
             while time.monotonic() < deadline:
                 for msg, _ in self._read_link(0.05):
-                    if isinstance(msg, p.Sample) and msg.flags & p.SampleFlags.RUNNING:
+                    if (isinstance(msg, p.Sample) and msg.flags & p.SampleFlags.RUNNING
+                            and msg.experiment_id == self.experiment_id and self.experiment_id):
                         self._write_sample(msg, self.segment)
                     if isinstance(msg, (p.Ack, p.StopExperiment)):
                         return
@@ -347,23 +433,35 @@ class _Session:
 
 def record(port: str, design: Design, design_text: str, out: str | Path, *, baud: int = 921_600,
            duration_s: float | None = None, logs: LogsParams | None = None,
-           status: Callable[[dict], None] | None = None, install_signals: bool = True) -> LoggerStats:
-    """Run ``design`` on the rig at ``port`` and record it to ``out`` (see the module docstring)."""
+           status: Callable[[dict], None] | None = None, install_signals: bool = True,
+           force: bool = False) -> LoggerStats:
+    """Run ``design`` on the rig at ``port`` and record it to ``out`` (see the module docstring).
+
+    ``out`` (and ``out.part``) must not exist (unless ``force``), nor be a folder, and must be
+    creatable (missing folders are made): checked before the port is touched. ``duration_s`` (finite, > 0) replaces the design's per segment.
+    """
     from pipeline.plants.ce150 import CE150Nominal
 
-    session = _Session(port, baud, design, design_text, Path(out), duration_s, logs or LogsParams(), status,
+    out = Path(out)
+    _check_out(out, force)
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise LoggerError(f"duration: expected a finite number of seconds > 0, got {duration_s}")
+    if baud <= 0:
+        raise LoggerError(f"baud: expected a baud rate > 0, got {baud}")
+    session = _Session(port, baud, design, design_text, out, duration_s, logs or LogsParams(), status,
                        CE150Nominal().u_m_star)
+    session.force = force
     previous = None
     if install_signals and threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, lambda *_: session.stop_requested.set())
-    session.link = SerialLink(port, baud)
     try:
-        session.info = session.handshake()
+        session.link = SerialLink(port, baud)  # raises before anything is written: no port, port in use
         session.open_writer()
-        base_id = int(time.time()) & 0x7FFF_FFFF
         try:
+            session.info = session.handshake()
+            session.write_device()
             for seg in session.segments:
-                session.run_segment(seg, base_id + seg.index)
+                session.run_segment(seg, _experiment_id(session.experiment_id))
             session.writer.close()
         except (_Stop, KeyboardInterrupt):
             session.stats.stopped_by_user = True
@@ -373,11 +471,32 @@ def record(port: str, design: Design, design_text: str, out: str | Path, *, baud
         except BaseException:
             session.stop_device()
             session.writer.close(rename=False)
+            if session.info is None:  # nothing but a header: no answer, wrong version, port trouble
+                Path(str(out) + ".part").unlink(missing_ok=True)
             raise
     finally:
-        session.link.close()
+        if session.link is not None:
+            session.link.release()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     session.stats.frames_lost = session.decoder.stats.lost
     return session.stats
 
+
+def _experiment_id(previous: int) -> int:
+    """A random non-zero 31-bit experiment id, not the previous segment's."""
+    while True:
+        value = secrets.randbits(31)
+        if value and value != previous:
+            return value
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse, before any work, an output that exists (without ``force``), is a folder or cannot be
+    created (:func:`pipeline.atomic.check_output`), and a ``OUT.part`` left by another logger
+    (running, or stopped: its recording is salvaged with ``rigtwin logs recover``)."""
+    check_output(out, force=force)
+    part = out.with_name(out.name + ".part")
+    if not force and (part.exists() or part.is_symlink()):
+        raise OutputExistsError(f"{part}: exists: the recording of another logger, running or stopped "
+                                "(`rigtwin logs recover` salvages it); remove it or pass --force")

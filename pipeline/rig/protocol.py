@@ -83,7 +83,7 @@ __all__ = [
 ]
 
 #: Version of the protocol in docs/protocol.md; both sides must speak the same one.
-PROTOCOL_VERSION: int = 1
+PROTOCOL_VERSION: int = 2
 #: Largest decoded frame (type byte through CRC) in bytes.
 MAX_FRAME: int = 1024
 #: Largest ``ParamChunk.data`` in bytes.
@@ -176,6 +176,7 @@ class StopReason(enum.IntEnum):
     COMPLETED = 1
     FAULT = 2
     HOST_LOST = 3
+    NEW_SESSION = 4  #: a Hello of another session ended it (docs/protocol.md 7.1)
 
 
 class Axis(enum.IntEnum):
@@ -201,11 +202,13 @@ class ParamKind(enum.IntEnum):
 
 @dataclass(frozen=True, slots=True)
 class Hello:
-    """Host -> device: opens a session. ``host``: free text naming the host software."""
+    """Host -> device: opens a session. ``session_id``: chosen by the host (non-zero); a Hello with
+    another session than the device's ends its running experiment. ``host``: free text."""
 
     TYPE: ClassVar[int] = 0x01
-    _LAYOUT: ClassVar[str] = "HS"
+    _LAYOUT: ClassVar[str] = "HIS"
     protocol_version: int
+    session_id: int
     host: str
 
 
@@ -214,7 +217,7 @@ class DeviceInfo:
     """Device -> host: the answer to Hello; describes the device."""
 
     TYPE: ClassVar[int] = 0x02
-    _LAYOUT: ClassVar[str] = "HSSIIIiiII"
+    _LAYOUT: ClassVar[str] = "HSSIIIiiIIII"
     protocol_version: int
     firmware: str
     device_id: str
@@ -225,6 +228,8 @@ class DeviceInfo:
     phi_zero_count: int  #: encoder count at phi = 0
     max_rate_hz: int  #: highest sample rate the device supports [Hz]
     capabilities: int  #: :class:`Capability` bits
+    boot_id: int  #: random non-zero id drawn at every device start: a change means the device restarted
+    experiment_id: int  #: the experiment running after this Hello (0: none)
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,7 +283,7 @@ class Sample:
     """Device -> host: one sample of the rig."""
 
     TYPE: ClassVar[int] = 0x20
-    _LAYOUT: ClassVar[str] = "IQiiffffH"
+    _LAYOUT: ClassVar[str] = "IQiiffffHI"
     k: int  #: sample index within the experiment
     device_time_us: int  #: device clock at the sampling instant [us]
     enc_psi: int  #: elevation encoder [counts]
@@ -288,6 +293,7 @@ class Sample:
     psi_ref: float  #: reference in effect [rad]
     phi_ref: float  #: reference in effect [rad]
     flags: int  #: :class:`SampleFlags` bits
+    experiment_id: int = 0  #: the experiment this sample belongs to (0: outside experiments)
 
     @property
     def sample_flags(self) -> SampleFlags:

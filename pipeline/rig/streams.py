@@ -57,7 +57,7 @@ SIM_STATE = fixed_stream(
 )
 
 EVENT_KINDS = ("start", "stop", "lock", "unlock", "fault", "crc_error", "frame_error", "gap", "disconnect",
-               "reconnect", "nack", "segment")
+               "reconnect", "nack", "segment", "foreign", "device_restart", "experiment_lost")
 
 EVENT = json_stream(
     "rigtwin_msgs/RigEvent",

@@ -114,6 +114,9 @@ class VirtualRig:
         self.link = options.link_path or Path(tempfile.mkdtemp(prefix="rigtwin-sim-")) / "rig"
         self.samples_sent = 0
         self._locks: dict[str, float | None] = {"psi": None, "phi": None}
+        #: drawn at every start (not from the seed: a restarted rig must look restarted)
+        self.boot_id = int.from_bytes(os.urandom(4), "little") or 1
+        self.session_id = 0  # NO_SESSION
 
     def _lock(self, axis: str, angle: float | None) -> None:
         self.rig.lock(axis, angle)
@@ -155,6 +158,8 @@ class VirtualRig:
             phi_zero_count=self.rig.phi_zero_count,
             max_rate_hz=MAX_RATE_HZ,
             capabilities=0,
+            boot_id=self.boot_id,
+            experiment_id=self.exp.experiment_id if self.exp is not None else 0,
         )
 
     # --- output --------------------------------------------------------------------------
@@ -213,6 +218,15 @@ class VirtualRig:
             if msg.protocol_version != p.PROTOCOL_VERSION:
                 self._nack(seq, p.NackCode.VERSION,
                            f"protocol version {msg.protocol_version} not supported, device speaks {p.PROTOCOL_VERSION}")
+                self.send(self.info())
+                return
+            if msg.session_id != self.session_id:
+                # another host session: what the old one left running ends here, and its queued
+                # samples never reach the new host (docs/protocol.md 7.1)
+                self.out.clear()
+                if self.exp is not None:
+                    self._end(p.StopReason.NEW_SESSION)
+                self.session_id = msg.session_id
             self.send(self.info())
         elif isinstance(msg, p.Heartbeat):
             pass
@@ -220,8 +234,7 @@ class VirtualRig:
             self._start(msg, seq)
         elif isinstance(msg, p.StopExperiment):
             if self.exp is not None:
-                self.send(p.StopExperiment(experiment_id=self.exp.experiment_id, reason=msg.reason))
-                self.exp = None
+                self._end(msg.reason)
             self._ack(seq)
         elif isinstance(msg, p.Reference):
             if self.exp is not None:
@@ -246,6 +259,14 @@ class VirtualRig:
             self._finish_upload(msg, seq)
         else:
             self._nack(seq, p.NackCode.UNSUPPORTED, f"{type(msg).__name__} is not accepted by the device")
+
+    def _end(self, reason: int) -> None:
+        """End the running experiment: its StopExperiment, inputs off. (The host releases the
+        locks it set; the virtual rig keeps them, so a segment's end leaves the plant as it was.)"""
+        assert self.exp is not None
+        self.send(p.StopExperiment(experiment_id=self.exp.experiment_id, reason=int(reason)))
+        self.exp = None
+        self.rig.apply(np.zeros(2))
 
     def _start(self, msg: p.StartExperiment, seq: int) -> None:
         if self.exp is not None and self.exp.experiment_id == msg.experiment_id:
@@ -325,14 +346,12 @@ class VirtualRig:
             flags |= p.SampleFlags.AT_STOP_PHI
         self.send(p.Sample(k=k, device_time_us=int(round(k * self.opt.ts * 1e6)), enc_psi=enc_psi, enc_phi=enc_phi,
                            u_m=float(applied[0]), u_t=float(applied[1]), psi_ref=psi_ref, phi_ref=phi_ref,
-                           flags=int(flags)))
+                           flags=int(flags), experiment_id=exp.experiment_id))
         self.samples_sent += 1
         self.rig.advance()
         exp.k += 1
         if exp.n_samples and exp.k >= exp.n_samples:
-            self.send(p.StopExperiment(experiment_id=exp.experiment_id, reason=1))
-            self.exp = None
-            self.rig.apply(np.zeros(2))
+            self._end(p.StopReason.COMPLETED)
 
     def _due(self, now: float) -> bool:
         exp = self.exp
@@ -365,9 +384,8 @@ class VirtualRig:
                     self._last_heartbeat = now
                     self.send(p.Heartbeat(time_us=int((now - self._t0) * 1e6)))
                 if self.exp is not None and now - self._last_heard > HOST_LOST_S:
-                    self.send(p.StopExperiment(experiment_id=self.exp.experiment_id, reason=3))
-                    self.exp = None
-                    self.rig.apply(np.zeros(2))
+                    self._end(p.StopReason.HOST_LOST)
+                    self.session_id = 0  # NO_SESSION
                 burst = 0
                 while self._due(time.monotonic()) and burst < 64:
                     if self.master is None:

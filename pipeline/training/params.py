@@ -3,15 +3,19 @@
 Contract: the dataclass's fields are the section's keys (an unknown key is a
 :class:`~pipeline.errors.ConfigError` naming it, :func:`pipeline.config.load_section`); the
 defaults are the seed's (seed 000: one hidden layer of 132 sigmoid neurons, early stopping after 5
-epochs without improvement); ``sizes`` holds the epochs per profile.
+epochs without improvement); ``sizes`` holds the epochs per profile. Values are checked on
+construction: a value out of range (NaN and inf included) is a ConfigError naming the key's path
+(``train.sizes.quick.epochs_pretrain: expected an int >= 1, got 0``), expected and actual value.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
 
 from pipeline.config import check_choices
+from pipeline.errors import ConfigError
 
 __all__ = ["TrainParams", "TrainSizes", "DEFAULT_STRUCTURES"]
 
@@ -26,10 +30,24 @@ DEFAULT_STRUCTURES: dict[str, dict[str, Any]] = {
 }
 
 
+#: The widest hidden layer ``train.hidden`` may ask for (the seed's best: 132; Table 1: 200).
+MAX_WIDTH = 4096
+
+
+def _need(ok: bool, key: str, expected: str, got: object) -> None:
+    if not ok:
+        raise ConfigError(f"{key}: expected {expected}, got {got!r}")
+
+
 @dataclass(frozen=True)
 class TrainSizes:
     epochs_pretrain: int
     epochs_finetune: int
+
+    def check(self, where: str) -> None:
+        """Raise :class:`ConfigError` naming ``<where>.<key>`` for a value out of range."""
+        for name in ("epochs_pretrain", "epochs_finetune"):
+            _need(getattr(self, name) >= 1, f"{where}.{name}", "an int >= 1", getattr(self, name))
 
 
 @dataclass(frozen=True)
@@ -61,3 +79,18 @@ class TrainParams:
 
     def __post_init__(self) -> None:
         check_choices(self, "train")
+        _need(1 <= len(self.hidden) <= 3 and all(1 <= n <= MAX_WIDTH for n in self.hidden), "train.hidden",
+              f"1 to 3 layer widths in [1, {MAX_WIDTH}]", list(self.hidden))
+        for name in ("lr_pretrain", "lr_finetune"):
+            _need(math.isfinite(getattr(self, name)) and getattr(self, name) > 0, f"train.{name}",
+                  "a finite number > 0", getattr(self, name))
+        for name, low in (("window", 2), ("batch_size", 1), ("patience", 1), ("threads", 1)):
+            _need(getattr(self, name) >= low, f"train.{name}", f"an int >= {low}", getattr(self, name))
+        _need(1 <= self.horizon < self.window, "train.horizon",
+              f"an int in [1, train.window - 1] = [1, {self.window - 1}]", self.horizon)
+        _need(0 <= self.seed <= 2**32 - 1, "train.seed", f"an int in [0, {2**32 - 1}] (every section's seed range)",
+              self.seed)
+        _need(self.prior_std is None or (math.isfinite(self.prior_std) and self.prior_std > 0), "train.prior_std",
+              "a finite number > 0 or null", self.prior_std)
+        for profile, sizes in self.sizes.items():
+            sizes.check(f"train.sizes.{profile}")

@@ -55,6 +55,9 @@ __all__ = ["pareto_mask", "ChunkSettings", "TuneParams", "TuneSizes", "HalvingPa
            "choose", "retrain", "nstep_errors", "RESULT_COLUMNS"]
 
 
+#: The most networks one search samples (``tune.sizes.<profile>.networks``).
+MAX_NETWORKS = 1_000_000
+
 #: Columns of one chunk's table (and of reports/tuning/results.parquet, before scoring).
 RESULT_COLUMNS = ("config_id", "chunk", "layers", "hidden", "width", "activation", "epochs", "dataset", "seed",
                   "weights", "epochs_trained", "pruned", "mse_psi", "mse_phi", "error", "seconds")
@@ -65,6 +68,16 @@ class TuneSizes:
     networks: int
     epoch_scale: float
     max_pairs: int | None = None  # one-step pairs per training set (a seeded subset; None: all)
+
+    def check(self, where: str) -> None:
+        """Raise :class:`ConfigError` naming ``<where>.<key>`` for a value out of range."""
+        if not 1 <= self.networks <= MAX_NETWORKS:  # the sampled configurations are one table in memory
+            raise ConfigError(f"{where}.networks: expected an int in [1, {MAX_NETWORKS}], got {self.networks}")
+        if not (math.isfinite(self.epoch_scale) and 0 < self.epoch_scale <= 1):
+            raise ConfigError(f"{where}.epoch_scale: expected a fraction of each network's epochs in (0, 1], "
+                              f"got {self.epoch_scale}")
+        if self.max_pairs is not None and self.max_pairs < 1:
+            raise ConfigError(f"{where}.max_pairs: expected an int >= 1 or null, got {self.max_pairs}")
 
 
 @dataclass(frozen=True)
@@ -109,12 +122,22 @@ class TuneParams:
             v = getattr(self, name)
             if v < low:
                 raise ConfigError(f"tune.{name}: expected an int >= {low}, got {v}")
+        if not 0 <= self.seed <= 2**32 - 1:  # every section's seed range (NumPy refuses negative seeds)
+            raise ConfigError(f"tune.seed: expected an int in [0, {2**32 - 1}], got {self.seed}")
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"tune.workers: expected an int >= 1 or null, got {self.workers}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ConfigError(f"tune.lr: expected a number > 0, got {self.lr}")
-        if self.halving.eta < 2 or self.halving.min_epochs < 1:
-            raise ConfigError(f"tune.halving: expected eta >= 2 and min_epochs >= 1, got {self.halving}")
-        if self.error_weight < 0 or self.complexity_weight < 0 or self.error_weight + self.complexity_weight <= 0:
-            raise ConfigError("tune: error_weight and complexity_weight: expected numbers >= 0, not both 0")
+        for name, low in (("eta", 2), ("min_epochs", 1)):
+            if getattr(self.halving, name) < low:
+                raise ConfigError(f"tune.halving.{name}: expected an int >= {low}, got {getattr(self.halving, name)}")
+        for name in ("error_weight", "complexity_weight"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"tune.{name}: expected a finite number >= 0, got {getattr(self, name)}")
+        if self.error_weight + self.complexity_weight <= 0:
+            raise ConfigError("tune.complexity_weight: expected a number > 0 when tune.error_weight is 0, got 0")
+        for profile, sizes in self.sizes.items():
+            sizes.check(f"tune.sizes.{profile}")
 
     @property
     def search_space(self) -> SearchSpace:

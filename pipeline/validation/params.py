@@ -32,5 +32,6 @@ class ValidateParams:
 
     def __post_init__(self) -> None:
         check_choices(self, "validate")
-        if self.n_step < 1 or self.stride < 1:
-            raise ConfigError(f"validate: n_step and stride: expected ints >= 1, got {self.n_step}, {self.stride}")
+        for name in ("n_step", "stride"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"validate.{name}: expected an int >= 1, got {getattr(self, name)}")
