@@ -340,8 +340,49 @@ stages:
       - reports/metrics/train.json:
           cache: false
 
+  identify:
+    # the gray box of the comparison: CE150Params fitted to the rig's train split, chosen on val
+    cmd: python -m pipeline.stages.identify params.yaml datasets models/graybox reports/metrics/identify.json
+    params:
+      - profile
+      - identify
+    deps:
+      - datasets/rig/train.parquet
+      - datasets/rig/val.parquet
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/identification
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/identify.py
+      - pipeline/validation/__init__.py
+      - pipeline/validation/nstep.py
+    outs:
+      - models/graybox
+    metrics:
+      - reports/metrics/identify.json:
+          cache: false
+
   validate:
-    cmd: python -m pipeline.stages.validate params.yaml datasets models/${train.family} reports/metrics/validation.json reports/validation
+    cmd: python -m pipeline.stages.validate params.yaml datasets models/${train.family} reports/metrics/validation.json reports/validation --graybox models/graybox
     params:
       - validate
       - rig.truth
@@ -349,11 +390,13 @@ stages:
       - datasets/rig/test.parquet
       - datasets/generated/test.parquet
       - models/${train.family}
+      - models/graybox
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
+      - pipeline/identification
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py

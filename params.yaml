@@ -98,7 +98,7 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
   window: 50
   seed: 0
   device: auto             # cuda when present
-  init: params             # params: the seed's structure above; tuned: start from models/tuned.json (docs/training.md)
+  init: params             # params: the seed's structure above (won on the rig val split); tuned: start from models/tuned.json (docs/training.md)
   threads: 1
   prior_std: null          # seed 002 eq. 9: prior on rnn_ff's physics gains (null: off)
   structure:               # the other families (train.family), constructor arguments
@@ -110,6 +110,20 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
     quick:    {epochs_pretrain: 20, epochs_finetune: 20}
     standard: {epochs_pretrain: 200, epochs_finetune: 200}
     paper:    {epochs_pretrain: 800, epochs_finetune: 800}
+
+identify:                  # seed 000's gray box was identified on the rig (its [4]): fit CE150Params to rig train data (docs/identification.md)
+  parameters: [a1, b1, B_psi, tau_g, K_gy, T_M, a2, b2, B_phi, K_r, T_d, T_T, k_c]   # I, I_phi stay (only torque/inertia is identifiable)
+  horizon: 20              # multi-step output error over 20 samples (1 s) from each window's start state
+  stride: 5
+  starts: 3                # the datasheet values + 2 seeded random starts; chosen on the rig val split
+  spread: 0.5              # random starts: datasheet x exp(U(-0.5, 0.5))
+  bound_factor: 10.0       # each parameter within [datasheet / 10, datasheet x 10]
+  substeps: 2              # RK4 steps per sample in the fit (25 ms; validation simulates with 10)
+  seed: 0
+  sizes:
+    quick:    {windows: 400, max_nfev: 30}
+    standard: {windows: 1200, max_nfev: 60}
+    paper:    {windows: 4000, max_nfev: 200}
 
 validate:                  # seed paper 000, section 3.4: n-step-ahead prediction vs the gray-box model
   n_step: 10               # Table 2: 10-step-ahead MSE

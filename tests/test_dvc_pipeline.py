@@ -102,7 +102,12 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert tuning["networks"] == 8 and {"hidden", "activation", "epochs", "dataset", "weights", "score"} <= set(tuning["best"])
     assert (dvc_repo / "models" / "tuned.json").is_file() and (dvc_repo / "reports" / "tuning" / "results.parquet").is_file()
     val = _metrics(dvc_repo, "validation")
-    assert val["n_step"] == 10 and val["units"] == "rad^2" and set(val["mse"]) == {"black_box", "gray_box", "truth"}
+    assert val["n_step"] == 10 and val["units"] == "rad^2"
+    assert set(val["mse"]) == {"black_box", "gray_box", "gray_box_datasheet", "truth"}
+    assert val["gray_box_source"] == "identified"
+    ident = _metrics(dvc_repo, "identify")
+    assert ident["selected_on"] == "val" and set(ident["parameters"]) >= {"a1", "tau_g", "k_c"}
+    assert (dvc_repo / "models" / "graybox" / "graybox.json").is_file()
     assert val["samples"] > 0 and len(val["mse_by_horizon"]["gray_box"]["psi"]) == 10
     page = (dvc_repo / "reports" / "index.html").read_text()
     assert 'id="validation"' in page and 'id="tuning"' in page
@@ -122,10 +127,10 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     out = run("dvc", "repro", cwd=dvc_repo).stdout
     ran = sorted(line.split("'")[1] for line in out.splitlines() if line.startswith("Running stage"))
     # the stages downstream of the reconstruction rerun; nothing before it
-    assert ran == ["reconstruct", "report", "split", "train", "tune", "validate"], out
+    assert ran == ["identify", "reconstruct", "report", "split", "train", "tune", "validate"], out
     # dvc metrics show lists the metrics files
     shown = run("dvc", "metrics", "show", "--json", cwd=dvc_repo).stdout
-    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "validation"):
+    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "identify", "validation"):
         assert f"{name}.json" in shown, name
     plots = run("dvc", "plots", "show", "--json", cwd=dvc_repo).stdout  # the training curves are DVC plots
     assert "pretrain/val_loss.tsv" in plots and "finetune/val_loss.tsv" in plots

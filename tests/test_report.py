@@ -110,6 +110,10 @@ def make_root(root: Path, seed: int = 0) -> Path:
                                                                                "auto, measured: native 6.12 vs torch "
                                                                                "16.90 ms per network-epoch)"}})
     _json(m / "validation.json", validation_metrics())
+    _json(m / "identify.json", {"horizon": 20, "at_bound": ["T_T"], "parameters": {
+        "a1": {"value": 0.064, "std": 0.0004, "datasheet": 0.105}, "T_T": {"value": 3.7, "std": 0.4, "datasheet": 0.37}},
+        "fit_by_split": {"val": {"datasheet": {"all": {"psi": 0.0167, "phi": 0.0345}},
+                        "identified": {"all": {"psi": 0.0032, "phi": 0.00025}}}}})
     _json(m / "control.json", {c: {e: {"mse_psi": 0.001, "mse_phi": 0.002, "ve_um": 0.3, "ve_ut": 0.2, "step_ms": 0.4}
                                    for e in ("simulation", "rig")} for c in ("polynomial", "lqi", "mpc")})
     _json(m / "deploy.json", {"bundle_sha256": "ab" * 32, "c_max_rel_error": 1e-6,

@@ -174,6 +174,28 @@ def test_fit_weighted_inverse_variance_and_plateau() -> None:
     assert res.device == str(resolve_device("auto"))
 
 
+def test_progress_lines_without_a_terminal(caplog, monkeypatch) -> None:
+    """No tty: a line at most every PROGRESS_EVERY_S seconds (0 here: every epoch, no clock
+    involved), the last one says done; with a period no run reaches, only the last epoch's line."""
+    from pipeline.training import engine
+
+    cfg = TrainConfig(epochs=4, lr=0.01, batch_size=64, device="cpu", patience=10)
+    monkeypatch.setattr(engine, "PROGRESS_EVERY_S", 0.0)
+    with caplog.at_level("INFO", logger="pipeline.training.engine"):
+        res = fit(make_model(), linear_data(), linear_data(8, seed=1), cfg, prefix="pretrain/")
+    lines = [r.getMessage() for r in caplog.records if ": epoch " in r.getMessage()]
+    assert [line.split(",")[0] for line in lines] == [f"pretrain/ one_step: epoch {k}/4" for k in range(1, 5)]
+    assert all("ETA <= 0:" in line for line in lines[:-1]) and lines[-1].endswith("done")
+    assert f"val {res.history['val_loss'][1]:.3e}" in lines[1]
+    caplog.clear()
+    monkeypatch.setattr(engine, "PROGRESS_EVERY_S", 1e9)
+    with caplog.at_level("INFO", logger="pipeline.training.engine"):
+        fit(make_model(), linear_data(), linear_data(8, seed=1), cfg)
+        fit(make_model(), linear_data(), linear_data(8, seed=1), cfg, progress=False)
+    lines = [r.getMessage() for r in caplog.records if ": epoch " in r.getMessage()]
+    assert len(lines) == 1 and lines[0].startswith("fit one_step: epoch 4/4") and lines[0].endswith("done")
+
+
 def test_resolve_device() -> None:
     assert resolve_device("cpu") == torch.device("cpu")
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")

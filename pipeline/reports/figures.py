@@ -30,8 +30,9 @@ __all__ = [
 ]
 
 DPI = 90
-_MODEL_COLOURS = {"black_box": "tab:blue", "gray_box": "tab:orange", "truth": "tab:green"}
-_MODEL_LABELS = {"black_box": "black-box", "gray_box": "gray-box", "truth": "truth model"}
+_MODEL_COLOURS = {"black_box": "tab:blue", "gray_box": "tab:orange", "gray_box_datasheet": "tab:red", "truth": "tab:green"}
+_MODEL_LABELS = {"black_box": "black-box", "gray_box": "gray-box", "gray_box_datasheet": "gray-box, datasheet",
+                 "truth": "truth model"}
 
 
 def _colour(model: str, i: int) -> str:

@@ -44,12 +44,13 @@ STATE_UNITS = {"omega_m": "MU", "psi": "rad", "dpsi": "rad/s", "omega_t": "MU", 
 STATE_WINDOW_S = 60.0
 #: Most points per line in the trace plot.
 TRACE_POINTS = 4000
-_MODEL_ORDER = ("black_box", "gray_box", "truth")
+_MODEL_ORDER = ("black_box", "gray_box", "gray_box_datasheet", "truth")
 _CONTROL_METRICS = ("mse_psi", "mse_phi", "ve_um", "ve_ut", "step_ms")
 
 
 def model_label(model: str) -> str:
-    return {"black_box": "black-box", "gray_box": "gray-box", "truth": "truth model"}.get(model, model)
+    return {"black_box": "black-box", "gray_box": "gray-box", "gray_box_datasheet": "gray-box, datasheet",
+            "truth": "truth model"}.get(model, model)
 
 
 def ordered_models(models) -> list[str]:
@@ -264,6 +265,24 @@ def validation_section(src: Sources) -> Section:
                    [(a, fmt(o, 3), fmt(s, 3)) for a, o, s in ratios],
                    caption="How much better the black-box model predicts than the gray-box model")
         sec.parts.append(_h3("Table 2") + t2 + t3)
+    ident = src.identify()
+    if isinstance(ident, Missing):
+        sec.parts.append(ident)
+    else:
+        rows = [(name, fmt(v["datasheet"], 4), f"{fmt(v['value'], 4)} ± {fmt(v['std'], 2)}",
+                 fmt(v["value"] / v["datasheet"], 3) if v["datasheet"] else "–",
+                 "at a bound" if name in ident["at_bound"] else "")
+                for name, v in ident["parameters"].items()]
+        fit = ident["fit_val"]
+        t4 = table(["parameter", "datasheet", "identified ± s.e.", "identified / datasheet", ""], rows,
+                   caption="The gray box: CE 150 nominal-model parameters fitted to the rig's train split (multi-step "
+                           f"output error over {ident['horizon']} samples, start chosen on val; s.e. from the "
+                           "Jacobian, a lower bound)")
+        t5 = table(["gray box", "output error psi", "output error phi"],
+                   [(label, fmt_mse(fit[m]["psi"]), fmt_mse(fit[m]["phi"]))
+                    for label, m in (("datasheet", "datasheet"), ("identified", "identified"))],
+                   caption=f"Output error on the rig's val split [rad^2], MSE over horizons 1 … {ident['horizon']}")
+        sec.parts.append(_h3("Gray box: identified parameters") + t4 + t5)
     traces = src.traces()
     if isinstance(traces, Missing):
         sec.parts.append(traces)
@@ -271,7 +290,8 @@ def validation_section(src: Sources) -> Section:
         pick = longest_run(traces, ["run"])
         run = traces.filter(pl.col("run") == pick["run"]).sort("t")
         run = run[decimate(run.height, TRACE_POINTS)]
-        models = ["black_box", "gray_box"] + (["truth"] if all(f"{a}_truth" in run.columns for a in AXES) else [])
+        models = [m for m in ("black_box", "gray_box", "gray_box_datasheet", "truth")
+                  if all(f"{a}_{m}" in run.columns for a in AXES)]
         n_step = val.n_step if not isinstance(val, Missing) else None
         png = figures.prediction_traces(
             run["t"].to_numpy(), {a: run[a].to_numpy() for a in AXES},

@@ -47,6 +47,7 @@ __all__ = [
     "flatten",
     "parse_control",
     "parse_deploy",
+    "parse_identify",
     "parse_json",
     "parse_params",
     "parse_reconstruct",
@@ -68,6 +69,7 @@ PATHS = {
     "train": "reports/metrics/train.json",
     "tuning": "reports/metrics/tuning.json",
     "validation": "reports/metrics/validation.json",
+    "identify": "reports/metrics/identify.json",
     "control": "reports/metrics/control.json",
     "deploy": "reports/metrics/deploy.json",
     "manifest": "datasets/manifest.json",
@@ -321,6 +323,20 @@ def parse_control(obj: Any, where: str) -> dict[str, dict[str, dict[str, float |
     return out
 
 
+def parse_identify(obj: Any, where: str) -> dict[str, Any]:
+    """``identify.json``: ``parameters`` (name -> value, std, datasheet) and the val output error
+    of the datasheet and the identified gray box (``fit_by_split.val.<model>.all.<axis>``, null
+    allowed)."""
+    obj = _top(obj, where)
+    params = {}
+    for name in _field(obj, "parameters", where, "dict"):
+        params[name] = {k: _field(obj, ("parameters", name, k), where, "number") for k in ("value", "std", "datasheet")}
+    fit = {m: {a: _field(obj, ("fit_by_split", "val", m, "all", a), where, "number", optional=True) for a in AXES}
+           for m in ("datasheet", "identified")}
+    return {"parameters": params, "fit_val": fit, "horizon": _field(obj, "horizon", where, "int"),
+            "at_bound": [str(v) for v in _field(obj, "at_bound", where, "list")]}
+
+
 def parse_deploy(obj: Any, where: str) -> dict[str, Any]:
     """``deploy.json``, flattened to ``key.sub`` -> scalar."""
     obj = _top(obj, where)
@@ -395,7 +411,7 @@ class Sources:
         """Read and check every input now (so a malformed one fails before any rendering);
         later calls return the kept results. Returns the absent inputs."""
         loaders = (self.logs, self.ingest, self.manifest, self.states, self.reconstruct, self.tuning,
-                   self.tuning_results, self.train, self.curves, self.validation, self.traces, self.control,
+                   self.tuning_results, self.train, self.curves, self.validation, self.identify, self.traces, self.control,
                    self.deploy)
         return [r for r in (f() for f in loaders) if isinstance(r, Missing)]
 
@@ -440,6 +456,10 @@ class Sources:
     @_kept
     def validation(self) -> ValidationMetrics | Missing:
         return self._parsed("validation", parse_validation)
+
+    @_kept
+    def identify(self) -> dict | Missing:
+        return self._parsed("identify", parse_identify)
 
     @_kept
     def control(self) -> dict | Missing:

@@ -21,7 +21,9 @@ Writes the model folder (config.json, weights.safetensors, metrics.json;
 epochs_finetune, stopped_early, val_loss, and per phase the best epoch and losses) and the
 dvclive curves under ``LIVE_DIR``. Epochs come from ``train.sizes[profile]``. The work is
 :func:`pipeline.training.recipe.train_twin`; the model folder's metrics.json holds no timing (so
-the same inputs give the same bytes), ``METRICS_JSON`` does.
+the same inputs give the same bytes), ``METRICS_JSON`` does. Progress goes to stderr: a bar on a
+terminal, else a line at most every 5 s per phase (epoch, train/val loss, best so far, ETA;
+:mod:`pipeline.training.engine`).
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ def run(params: Path, paths: Paths) -> None:
 
     p, sizes = load_sized(params, TrainParams)
     with Live(str(paths.live_dir), dvcyaml=None, save_dvc_exp=False) as live:
-        out = train_twin(p, sizes, paths.splits, tuned_path=paths.tuned, log=live, progress=sys.stderr.isatty(),
+        out = train_twin(p, sizes, paths.splits, tuned_path=paths.tuned, log=live, progress=True,
                          params_path=params)
     m = out.metrics
     save_model(out.model, paths.model_dir, metrics={k: v for k, v in m.items() if k not in TIMING})
@@ -67,7 +69,7 @@ def run(params: Path, paths: Paths) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return stage_main("train", __doc__, run, Paths, argv)
+    return stage_main("train", __doc__, run, Paths, argv, log_progress=True)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,10 @@
 
 On ``SPLITS_DIR/<validate.source>/<validate.split>.parquet`` (default: the rig's test split),
 from every start ``k0`` (every ``validate.stride`` samples) the trained model of ``MODEL_DIR``
-(the black box), the nominal gray-box model and — on the virtual rig — its truth (``rig.truth``)
-predict ``validate.n_step`` steps from the reconstructed state on the measured inputs
+(the black box), the gray box — identified by the ``identify`` stage (``--graybox``), with the
+datasheet model as a second row — and, on the virtual rig, its truth (``rig.truth``) predict
+``validate.n_step`` steps from the reconstructed state on the measured inputs; a locked axis's
+windows do not count for that axis, and the errors are also given per experiment
 (:func:`pipeline.validation.evaluate.evaluate`). Writes ``METRICS_JSON`` (docs/reference.md: ``n_step``, ``units``,
 ``mse`` per model and angle at ``n_step``, ``mse_by_horizon``, ``samples``; also the gray/black
 ratios beside the seed's and whether ours reach them), ``OUT_DIR/traces.parquet`` (the longest
@@ -17,7 +19,7 @@ piece: measured angles and each model's ``n_step``-ahead prediction of them, Fig
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.atomic import atomic_dir, write_json
@@ -34,6 +36,8 @@ class Paths:
     model_dir: Path
     metrics: Path
     out_dir: Path
+    graybox: Path | None = field(default=None, metadata={"help": "the identify stage's models/graybox folder "
+                                                                 "(default: the datasheet gray box only)"})
 
 
 def run(params: Path, paths: Paths) -> None:
@@ -56,7 +60,12 @@ def run(params: Path, paths: Paths) -> None:
     truth = None
     if p.truth and p.source == "rig":
         truth = CE150TruthParams() if rig.truth is None else load_params(CE150TruthParams, rig.truth, "truth")
-    result = evaluate(model, ds, p, truth, where=f"validate: {path}")
+    gray = None
+    if paths.graybox is not None:
+        from pipeline.identification import load_graybox
+
+        gray = load_graybox(paths.graybox)
+    result = evaluate(model, ds, p, truth, where=f"validate: {path}", gray_box=gray)
     metrics = result.metrics | {"seconds": round(time.perf_counter() - t0, 2)}
     with atomic_dir(paths.out_dir) as tmp:
         result.traces.write_parquet(tmp / "traces.parquet")

@@ -17,8 +17,14 @@
   after (tiny models are fastest with 1 thread: docs/training.md).
 * **Logging.** ``log`` may be a ``dvclive.Live`` (anything with ``log_metric`` and
   ``next_step``): per epoch ``<prefix>train_loss``, ``<prefix>val_loss``, ``<prefix>lr``.
-  Diagnostics go to :mod:`logging`; the progress bar (rich) is for people and is off when stderr is
-  not a terminal or ``progress=False``.
+  Diagnostics go to :mod:`logging`. Progress (``progress=True``) is for people: a rich bar on a
+  terminal; without one, a line at most every :data:`PROGRESS_EVERY_S` seconds (and after the last
+  epoch) on the ``pipeline.training.engine`` logger at INFO::
+
+      pretrain/ multi_step: epoch 12/40, train 1.234e-03, val 4.567e-04, best 4.5e-04 (epoch 11), ETA <= 0:01:20
+
+  The ETA is the epochs left at the mean epoch time so far: an upper bound, since early stopping
+  may end the phase sooner.
 
 :func:`pretrain_then_finetune` trains on generated data, then goes on from those weights on rig
 data (the pretrain -> fine-tune sequence), logging under ``pretrain/`` and ``finetune/``.
@@ -46,6 +52,9 @@ from pipeline.training.losses import inverse_variance_weights, multi_step_loss, 
 __all__ = ["TrainConfig", "FitResult", "PretrainFinetuneResult", "fit", "pretrain_then_finetune", "resolve_device"]
 
 _log = logging.getLogger(__name__)
+
+#: Seconds between two progress lines when stderr is not a terminal.
+PROGRESS_EVERY_S = 5.0
 
 _LOSSES = ("one_step", "multi_step")
 _SCHEDULES = ("none", "cosine", "plateau")
@@ -190,6 +199,29 @@ def _first_bad(t: torch.Tensor) -> int:
     return int(torch.nonzero(~torch.isfinite(t.reshape(t.shape[0], -1)).all(1))[0])
 
 
+def _hms(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class _Lines:
+    """Progress lines without a terminal: one at most every PROGRESS_EVERY_S s, and the last epoch."""
+
+    def __init__(self, description: str, total: int) -> None:
+        self.description, self.total = description, total
+        self.start = self.last = time.monotonic()
+
+    def epoch(self, epoch: int, train_loss: float, val_loss: float, best: float, best_epoch: int,
+              last: bool) -> None:
+        now = time.monotonic()
+        if not last and now - self.last < PROGRESS_EVERY_S:
+            return
+        self.last = now
+        eta = (now - self.start) / epoch * (self.total - epoch)
+        _log.info("%s: epoch %d/%d, train %.3e, val %.3e, best %.3e (epoch %d), %s", self.description, epoch,
+                  self.total, train_loss, val_loss, best, best_epoch, "done" if last else f"ETA <= {_hms(eta)}")
+
+
 def _progress(enabled: bool, total: int, description: str) -> Any:
     if not (enabled and sys.stderr.isatty()):
         return None
@@ -275,6 +307,7 @@ def _fit(model: torch.nn.Module, train: TrainData, val: TrainData, config: Train
     n_batches = math.ceil(n / config.batch_size)
     stale, epoch = 0, 0
     bar = _progress(progress, config.epochs, f"{prefix or 'fit'} {config.loss}")
+    lines = _Lines(f"{prefix or 'fit'} {config.loss}", config.epochs) if progress and bar is None else None
     try:
         for epoch in range(1, config.epochs + 1):
             t0 = time.perf_counter()
@@ -329,6 +362,9 @@ def _fit(model: torch.nn.Module, train: TrainData, val: TrainData, config: Train
                 stale += 1
             if sched is not None:
                 sched.step(val_loss) if config.lr_schedule == "plateau" else sched.step()
+            if lines is not None:
+                lines.epoch(epoch, train_loss, val_loss, best, best_epoch,
+                            last=stale >= config.patience or epoch == config.epochs)
             if stale >= config.patience:
                 break
     finally:

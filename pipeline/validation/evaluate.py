@@ -1,13 +1,18 @@
 """The validation of a trained model as one call: :func:`evaluate` (the ``validate`` stage wraps it).
 
 Contract: on one split (a :class:`~pipeline.datasets.dataset.Dataset` with the reconstructed
-states), from every start ``k0`` (every ``stride`` samples) the model, the nominal gray-box model
-and, given its parameters, the virtual rig's truth predict ``n_step`` steps from the
-reconstructed state on the measured inputs (:mod:`pipeline.validation.nstep`). Returns an
-:class:`Evaluation`: the metrics (docs/reference.md, ``reports/metrics/validate.json``: ``mse``
-per model and angle at ``n_step`` [rad^2], ``mse_by_horizon``, the gray/black ratios beside
-seed 000's Table 2), the traces of the longest piece (Figure 15) and the error-vs-horizon table.
-Writes nothing.
+states), from every start ``k0`` (every ``stride`` samples) the model (``black_box``), the gray
+box (``gray_box``: the identified parameters when given, :mod:`pipeline.identification`; then the
+datasheet model is a second row, ``gray_box_datasheet``) and, given its parameters, the virtual
+rig's truth predict ``n_step`` steps from the reconstructed (RTS-smoothed: ``start: smoother``)
+state on the measured inputs (:mod:`pipeline.validation.nstep`). An axis that is mechanically
+locked over a window (the single-axis experiments) does not count for that axis's MSE
+(``locked_axes: excluded``): a held axis has no error to speak of. Returns an
+:class:`Evaluation`: the metrics (docs/reference.md, ``reports/metrics/validation.json``: ``mse``
+per model and angle at ``n_step`` [rad^2], ``mse_by_horizon``, ``by_experiment``, the gray/black
+ratios beside seed 000's Table 2), the traces of the longest interactions piece (Figure 15; the
+longest piece when the data has no experiment names) and the error-vs-horizon table. Writes
+nothing.
 """
 
 from __future__ import annotations
@@ -38,31 +43,64 @@ class Evaluation:
     horizon: pl.DataFrame
 
 
-def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = None, where: str = "validate"
-             ) -> Evaluation:
-    """Predict ``p.n_step`` steps from every start of ``ds`` with ``model``, the gray box and (when
-    ``truth_params`` is given) the truth; ``where`` prefixes errors about the data."""
+def _number(v: float) -> float | None:
+    return None if not np.isfinite(v) else float(v)
+
+
+def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = None, where: str = "validate",
+             gray_box: Any | None = None) -> Evaluation:
+    """Predict ``p.n_step`` steps from every start of ``ds`` with ``model``, the gray box
+    (``gray_box``: identified CE150Params, else the datasheet's) and (when ``truth_params`` is
+    given) the truth; ``where`` prefixes errors about the data."""
+    from pipeline.plants.ce150 import CE150Nominal
+
     t0 = time.perf_counter()
     w = NStepWindows.from_dataset(ds, p.n_step, p.stride, history_needed(model), where=where)
-    preds = {"black_box": predict_model(model, w), "gray_box": predict_gray_box(w, ts=ds.ts)}
+    preds = {"black_box": predict_model(model, w)}
+    if gray_box is not None:
+        preds["gray_box"] = predict_gray_box(w, CE150Nominal(gray_box), ts=ds.ts)
+        preds["gray_box_datasheet"] = predict_gray_box(w, ts=ds.ts)
+    else:
+        preds["gray_box"] = predict_gray_box(w, ts=ds.ts)
     if truth_params is not None:
         preds["truth"] = predict_truth(w, truth_params, ts=ds.ts)
-    by_h = {k: mse_by_horizon(v, w) for k, v in preds.items()}  # (n, 2)
+    by_h = {k: mse_by_horizon(v, w, exclude_locked=True) for k, v in preds.items()}  # (n, 2)
     mse = {k: {"psi": float(v[-1, 0]), "phi": float(v[-1, 1])} for k, v in by_h.items()}
     ratio = {a: mse["gray_box"][a] / mse["black_box"][a] for a in _ANGLES}
     seed_ratio = {a: SEED_TABLE_2["gray_box"][a] / SEED_TABLE_2["black_box"][a] for a in _ANGLES}
+    by_experiment: dict[str, Any] = {}
+    windows: dict[str, int] = {}
+    if w.experiment is not None:
+        for name in sorted(set(w.experiment.tolist())):
+            rows = w.experiment == name
+            by_experiment[name], windows[name] = {}, int(rows.sum())
+            for k, v in preds.items():
+                e = mse_by_horizon(v, w, rows, exclude_locked=True)[-1]
+                by_experiment[name][k] = {"psi": _number(e[0]), "phi": _number(e[1])}
     metrics = {
         "n_step": p.n_step, "units": "rad^2", "mse": mse,
         "mse_by_horizon": {k: {"psi": v[:, 0].tolist(), "phi": v[:, 1].tolist()} for k, v in by_h.items()},
+        "by_experiment": by_experiment, "windows_by_experiment": windows,
         "samples": len(w), "family": model.family, "source": p.source, "split": p.split, "stride": p.stride,
+        "start": "smoother", "locked_axes": "excluded",
+        "gray_box_source": "identified" if gray_box is not None else "datasheet",
         "ratio_gray_to_black": ratio, "seed_ratio_gray_to_black": seed_ratio,
         "beats_seed_ratios": {a: ratio[a] >= seed_ratio[a] for a in _ANGLES},
         "seed_table_2": SEED_TABLE_2, "seconds": round(time.perf_counter() - t0, 2),
     }
-    # Figure 15: the longest piece, every start, the n-step-ahead prediction of each sample
-    runs, counts = np.unique(w.run, return_counts=True)
-    longest = w.run == runs[np.argmax(counts)]
-    cols = {"t": w.t[longest, -1], "run": np.full(int(longest.sum()), str(int(runs[np.argmax(counts)]))),
+    if gray_box is not None:
+        metrics["gray_box_datasheet"] = mse["gray_box_datasheet"]  # CONTRACTS: also at the top level
+        metrics["ratio_gray_datasheet_to_black"] = {a: mse["gray_box_datasheet"][a] / mse["black_box"][a]
+                                                    for a in _ANGLES}
+    # Figure 15: the longest interactions piece (both axes move), every start, the n-step-ahead
+    # prediction of each sample
+    pool = np.ones(len(w), dtype=bool)
+    if w.experiment is not None and (w.experiment == "interactions").any():
+        pool = w.experiment == "interactions"
+    runs, counts = np.unique(w.run[pool], return_counts=True)
+    piece = runs[np.argmax(counts)]
+    longest = w.run == piece
+    cols = {"t": w.t[longest, -1], "run": np.full(int(longest.sum()), str(int(piece))),
             "psi": w.y[longest, -1, 0], "phi": w.y[longest, -1, 1]}
     for k, v in preds.items():
         cols[f"psi_{k}"] = v[longest, -1, 0]

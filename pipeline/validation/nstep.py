@@ -30,6 +30,7 @@ n steps" (the seed's Table 2) is its last row.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +56,8 @@ class NStepWindows:
     (W, h+1, 2) and ``past_u`` (W, h, 2): measured outputs k0-h..k0 and inputs k0-h..k0-1
     (oldest first); ``t`` (W, n) times of the predicted samples; ``run`` (W,) the piece ids;
     ``locked`` (W, 2): psi / phi axis mechanically locked over the whole window (the
-    single-axis experiments) — every predictor holds a locked axis at its start angle."""
+    single-axis experiments) — every predictor holds a locked axis at its start angle;
+    ``experiment`` (W,) the experiment name of each window (when the data has the column)."""
 
     x0: np.ndarray
     u: np.ndarray
@@ -68,9 +70,16 @@ class NStepWindows:
     n: int
     history: int
     locked: np.ndarray | None = None
+    experiment: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.x0.shape[0])
+
+    def take(self, rows: np.ndarray) -> NStepWindows:
+        """The windows ``rows`` (an index or boolean array), in that order."""
+        per_window = ("x0", "u", "y", "u_prev", "past_y", "past_u", "t", "run", "locked", "experiment")
+        return dataclasses.replace(self, **{name: None if getattr(self, name) is None else getattr(self, name)[rows]
+                                            for name in per_window})
 
     @classmethod
     def from_dataset(cls, dataset: object, n: int, stride: int = 1, history: int = 1,
@@ -94,10 +103,13 @@ class NStepWindows:
             if col in dataset.frame.columns:  # type: ignore[attr-defined]
                 flags = dataset.windows(h + n + 1, (col,), stride=stride).data[:, h:, 0]  # type: ignore[attr-defined]
                 locked[:, j] = flags.all(axis=1) > 0
+        experiment = None
+        if "experiment" in dataset.frame.columns:  # type: ignore[attr-defined]
+            experiment = dataset.frame["experiment"].cast(str).to_numpy()[win.start]  # type: ignore[attr-defined]
         return cls(x0=d[:, h, xi].copy(), u=d[:, h:h + n, ui].copy(), y=d[:, h + 1:, yi].copy(),
                    u_prev=d[:, h - 1, ui].copy(), past_y=d[:, :h + 1, yi].copy(), past_u=d[:, :h, ui].copy(),
                    t=d[:, h + 1:, ti].copy(), run=dataset.piece_ids()[win.start],  # type: ignore[attr-defined]
-                   n=n, history=h, locked=locked)
+                   n=n, history=h, locked=locked, experiment=experiment)
 
 
 def history_needed(model: object) -> int:
@@ -173,8 +185,9 @@ def predict_model(model: object, w: NStepWindows, rows: int = 8192) -> np.ndarra
     return np.concatenate(out)
 
 
-def predict_gray_box(w: NStepWindows, plant: object | None = None, ts: float = 0.05) -> np.ndarray:
-    """Outputs (W, n, 2) of the nominal gray-box model from the reconstructed states."""
+def predict_gray_box(w: NStepWindows, plant: object | None = None, ts: float = 0.05, substeps: int = 10) -> np.ndarray:
+    """Outputs (W, n, 2) of the nominal gray-box model (or ``plant``: e.g. the identified one)
+    from the reconstructed states; RK4 in ``substeps`` per sample."""
     from pipeline.plants.ce150 import CE150Nominal
 
     plant = plant or CE150Nominal()
@@ -183,7 +196,7 @@ def predict_gray_box(w: NStepWindows, plant: object | None = None, ts: float = 0
     index = state_index(STATES)
     start = w.x0[:, [1, 5]]
     for k in range(w.n):
-        x = hold_locked(plant.step(x, w.u[:, k], ts), w.locked, start, index)  # type: ignore[attr-defined]
+        x = hold_locked(plant.step(x, w.u[:, k], ts, substeps), w.locked, start, index)  # type: ignore[attr-defined]
         out[:, k] = x[:, [1, 5]]
     return out
 
@@ -209,11 +222,21 @@ def predict_truth(w: NStepWindows, params: object | None = None, ts: float = 0.0
     return out
 
 
-def mse_by_horizon(pred: np.ndarray, w: NStepWindows) -> np.ndarray:
-    """Mean squared error (n, 2) per horizon 1..n and output (psi, phi) [rad^2]; windows whose
-    prediction is not finite count as a failure (an error is raised naming how many)."""
+def mse_by_horizon(pred: np.ndarray, w: NStepWindows, rows: np.ndarray | None = None,
+                   exclude_locked: bool = False) -> np.ndarray:
+    """Mean squared error (n, 2) per horizon 1..n and output (psi, phi) [rad^2] over the windows
+    ``rows`` (a boolean (W,) mask; default all); with ``exclude_locked`` an axis's locked windows
+    do not count for that axis (NaN where no window counts). Windows whose prediction is not
+    finite count as a failure (an error is raised naming how many)."""
     err = (pred - w.y) ** 2  # (W, n, 2)
     bad = ~np.isfinite(err).all(axis=(1, 2))
     if bad.any():
         raise ValidationError(f"the prediction is not finite in {int(bad.sum())} of {len(w)} windows")
-    return err.mean(axis=0)
+    use = np.ones((len(w), 2), dtype=bool) if rows is None else np.repeat(np.asarray(rows, bool)[:, None], 2, axis=1)
+    if exclude_locked and w.locked is not None:
+        use &= ~w.locked
+    out = np.full((w.n, 2), np.nan)
+    for j in range(2):
+        if use[:, j].any():
+            out[:, j] = err[use[:, j], :, j].mean(axis=0)
+    return out

@@ -1,0 +1,149 @@
+"""Gray-box identification (pipeline.identification) and the test split that only validate reads.
+
+* Closed-loop runs of a nominal model whose parameters are moved away from the datasheet (and a
+  cable spring added) are identified back from the datasheet start: the model class contains
+  the plant, so the parameters come back to 1 % and the output error left is the data's
+  measurement noise.
+* graybox.json round-trips and a malformed one is one IdentificationError naming file and key.
+* No stage but ``validate`` lists a test split in dvc.yaml, and the identification, training and
+  tuning code never names one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+import yaml
+
+from pipeline.datasets.dataset import Dataset
+from pipeline.estimation.synthetic import nominal_run
+from pipeline.identification import (IdentificationError, IdentifyParams, IdentifySizes, identify, load_graybox,
+                                     save_graybox)
+from pipeline.plants.ce150 import CE150Nominal, CE150Params
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: The plant behind the data: the datasheet's with these changes (within the default bounds).
+MOVED = {"a1": 0.105 * 1.25, "B_psi": 0.00184 * 0.7, "B_phi": 0.00869 * 1.4, "T_T": 0.37 * 1.5, "k_c": 0.004}
+
+
+def _split(plant: CE150Nominal, seeds: range, n: int = 500) -> Dataset:
+    frames = [nominal_run(n, seed=s, plant=plant).frame(f"r{s}", "interactions") for s in seeds]
+    return Dataset.from_frame(pl.concat(frames), 0.05, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
+
+
+@pytest.fixture(scope="module")
+def moved_data() -> tuple[Dataset, Dataset]:
+    plant = CE150Nominal(dataclasses.replace(CE150Params(), **MOVED))
+    return _split(plant, range(3)), _split(plant, range(10, 12))
+
+
+def test_identify_recovers_moved_parameters(moved_data) -> None:
+    train, val = moved_data
+    p = IdentifyParams(parameters=tuple(MOVED), starts=2, substeps=10, horizon=20, stride=5)
+    result = identify(train, val, p, IdentifySizes(windows=300, max_nfev=40))
+    for name, true in MOVED.items():
+        got = getattr(result.params, name)
+        assert abs(got - true) <= 0.01 * true, (name, got, true)
+        assert 0 < result.se[name] < 0.01 * true
+    m = result.metrics
+    assert m["selected_on"] == "val" and m["at_bound"] == [] and len(m["starts"]) == 2
+    fit = m["fit_by_split"]["val"]["identified"]["all"]
+    before = m["fit_by_split"]["val"]["datasheet"]["all"]
+    assert m["fit"]["all"]["mse_psi"] == m["fit_by_split"]["train"]["identified"]["all"]["psi"]
+    assert m["parameters"]["a1"]["std"] == result.se["a1"]
+    # what is left is the measurement noise of nominal_run (0.3 and 0.6 deg white noise)
+    for angle, noise_deg in (("psi", 0.3), ("phi", 0.6)):
+        assert fit[angle] == pytest.approx(np.radians(noise_deg) ** 2, rel=0.1)
+        assert before[angle] > 10 * fit[angle]
+    # the untouched parameters keep the datasheet values
+    assert result.params.I == CE150Params().I and result.params.a2 == CE150Params().a2
+
+
+def test_graybox_file_round_trips_and_bad_ones_are_one_line(moved_data, tmp_path) -> None:
+    train, val = moved_data
+    result = identify(train, val, IdentifyParams(parameters=("a1",), starts=1), IdentifySizes(windows=50, max_nfev=5))
+    path = save_graybox(result, tmp_path / "gb")
+    assert load_graybox(tmp_path / "gb") == result.params
+    doc = json.loads(path.read_text())
+    assert set(doc["fitted"]) == {"a1"} and doc["fitted"]["a1"]["datasheet"] == 0.105
+    with pytest.raises(IdentificationError, match=r"missing[/\\]graybox\.json: no such file \(run the identify stage\)"):
+        load_graybox(tmp_path / "missing")
+    for text, needle in [('{"format": "other"}', "format: expected 'rigtwin-graybox/1', got 'other'"),
+                         ('{"format": "rigtwin-graybox/1", "parameters": {"a9": 1}}', "parameters: expected a mapping"),
+                         ('{"format": "rigtwin-graybox/1", "parameters": {"a1": -1}}', "a1: expected"),
+                         ("[1", "cannot read the gray box")]:
+        path.write_text(text)
+        with pytest.raises(IdentificationError, match=re.escape(needle)) as exc:
+            load_graybox(tmp_path / "gb")
+        assert "\n" not in str(exc.value) and "graybox.json" in str(exc.value)
+
+
+def test_identify_params_refuse_bad_values() -> None:
+    from pipeline.errors import ConfigError
+
+    for kwargs, needle in [({"parameters": ("I",)}, "identify.parameters[0]: expected one of"),
+                           ({"parameters": ("a1", "a1")}, "identify.parameters: expected distinct names"),
+                           ({"spread": 3.0}, "identify.spread: expected a spread inside the bounds"),
+                           ({"bound_factor": 1.0}, "identify.bound_factor: expected a number in (1, 1000]")]:
+        with pytest.raises(ConfigError, match=re.escape(needle)):
+            IdentifyParams(**kwargs)
+
+
+# --- the test split is read once ---------------------------------------------------------------
+
+
+def test_only_validate_lists_a_test_split() -> None:
+    stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
+    readers = {}
+    for name, stage in stages.items():
+        deps = [d if isinstance(d, str) else next(iter(d)) for d in stage.get("deps", [])]
+        tests = [d for d in deps if re.search(r"(^|/)test\.parquet$", d) or d in ("datasets", "datasets/rig")]
+        if tests:
+            readers[name] = tests
+    assert set(readers) == {"validate"}, readers
+    assert "identify" in stages and "datasets/rig/val.parquet" in stages["identify"]["deps"]
+
+
+@pytest.mark.parametrize("package", ["identification", "training", "tuning"])
+def test_choosing_code_never_names_a_test_split(package) -> None:
+    """The code that makes choices (identification, training, the tuning's score) reads train and
+    val only: no test split's name appears in it."""
+    hits = []
+    for path in sorted((REPO / "pipeline" / package).rglob("*.py")):
+        for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if re.search(r"""test\.parquet|["']test["']""", line):
+                hits.append(f"{path.relative_to(REPO)}:{i}: {line.strip()}")
+    assert hits == []
+
+
+def test_validation_compares_identified_and_datasheet_per_experiment(moved_data) -> None:
+    from pipeline.models import NARXModel
+    from pipeline.validation.evaluate import evaluate
+    from pipeline.validation.params import ValidateParams
+
+    train, _ = moved_data
+    frame = train.frame.with_columns(
+        pl.when(pl.col("run") == "r1").then(pl.lit("elevation")).otherwise(pl.col("experiment")).alias("experiment"),
+        pl.when(pl.col("run") == "r1").then(pl.lit(True)).otherwise(pl.lit(False)).alias("phi_locked"))
+    ds = Dataset.from_frame(frame, 0.05, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
+    model = NARXModel(names={"inputs": ["u_m", "u_t"], "outputs": ["psi", "phi"]}, ts=0.05)
+    moved = dataclasses.replace(CE150Params(), **MOVED)
+    ev = evaluate(model, ds, ValidateParams(n_step=5, stride=7, truth=False), gray_box=moved)
+    m = ev.metrics
+    assert m["gray_box_source"] == "identified" and m["locked_axes"] == "excluded" and m["start"] == "smoother"
+    # the data come from `moved`: the identified gray box errs by the measurement noise only
+    assert m["mse"]["gray_box"]["psi"] == pytest.approx(np.radians(0.3) ** 2, rel=0.2)
+    assert m["mse"]["gray_box_datasheet"]["psi"] > 10 * m["mse"]["gray_box"]["psi"]
+    assert set(m["by_experiment"]) == {"elevation", "interactions"} == set(m["windows_by_experiment"])
+    assert m["gray_box_datasheet"] == m["mse"]["gray_box_datasheet"]
+    assert m["by_experiment"]["elevation"]["gray_box"]["phi"] is None  # phi locked there: no phi error
+    assert m["by_experiment"]["elevation"]["gray_box"]["psi"] is not None
+    assert np.isfinite(m["ratio_gray_datasheet_to_black"]["psi"])
+    json.dumps(m)
