@@ -386,6 +386,7 @@ stages:
     params:
       - validate
       - rig.truth
+      - reconstruct        # the causal start: the forward EKF's noise settings
     deps:
       - datasets/rig/test.parquet
       - datasets/generated/test.parquet
@@ -396,6 +397,10 @@ stages:
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
+      - pipeline/estimation/__init__.py
+      - pipeline/estimation/ekf.py
+      - pipeline/estimation/runs.py
+      - pipeline/estimation/tables.py
       - pipeline/identification
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py

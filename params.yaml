@@ -131,3 +131,5 @@ validate:                  # seed paper 000, section 3.4: n-step-ahead predictio
   source: rig              # the "real system": the rig (here the virtual rig) ...
   split: test              # ... its test split
   truth: true              # also the virtual rig's truth (rig.truth) as a reference
+  start: filter            # every predictor starts from the forward EKF of the identified gray box (causal); smoother: the RTS states
+  burn_in_s: 2.0           # start = filter: no prediction starts in a test piece's first 2 s

@@ -22,6 +22,7 @@ import pytest
 import yaml
 
 from pipeline.datasets.dataset import Dataset
+from pipeline.errors import RigtwinError
 from pipeline.estimation.synthetic import nominal_run
 from pipeline.identification import (IdentificationError, IdentifyParams, IdentifySizes, identify, load_graybox,
                                      save_graybox)
@@ -135,7 +136,7 @@ def test_validation_compares_identified_and_datasheet_per_experiment(moved_data)
     ds = Dataset.from_frame(frame, 0.05, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
     model = NARXModel(names={"inputs": ["u_m", "u_t"], "outputs": ["psi", "phi"]}, ts=0.05)
     moved = dataclasses.replace(CE150Params(), **MOVED)
-    ev = evaluate(model, ds, ValidateParams(n_step=5, stride=7, truth=False), gray_box=moved)
+    ev = evaluate(model, ds, ValidateParams(n_step=5, stride=7, truth=False, start="smoother"), gray_box=moved)
     m = ev.metrics
     assert m["gray_box_source"] == "identified" and m["locked_axes"] == "excluded" and m["start"] == "smoother"
     # the data come from `moved`: the identified gray box errs by the measurement noise only
@@ -147,3 +148,47 @@ def test_validation_compares_identified_and_datasheet_per_experiment(moved_data)
     assert m["by_experiment"]["elevation"]["gray_box"]["psi"] is not None
     assert np.isfinite(m["ratio_gray_datasheet_to_black"]["psi"])
     json.dumps(m)
+
+
+def test_causal_start_sees_only_the_past(moved_data) -> None:
+    """The filter's state at k uses the measurements up to k only: changing the data after k
+    changes nothing before it (the smoother's would change)."""
+    from pipeline.estimation.ekf import ReconstructParams
+    from pipeline.validation.causal import SINCE_START, causal_states
+
+    train, _ = moved_data
+    plant = CE150Nominal(dataclasses.replace(CE150Params(), **MOVED))
+    base = causal_states(train, plant, ReconstructParams())
+    cut = 700  # inside the second run (rows 500..999)
+    frame = train.frame.with_row_index("i").with_columns(
+        pl.when(pl.col("i") >= cut).then(pl.col("psi") + 0.05).otherwise(pl.col("psi")).alias("psi")).drop("i")
+    changed = causal_states(Dataset.from_frame(frame, 0.05, inputs=("u_m", "u_t"), outputs=("psi", "phi")), plant,
+                            ReconstructParams())
+    cols = [c for c in base.frame.columns if c.startswith("x_")]
+    before, after = base.frame[cols].to_numpy(), changed.frame[cols].to_numpy()
+    assert np.array_equal(before[:cut], after[:cut]) and not np.allclose(before[cut:cut + 5], after[cut:cut + 5])
+    assert base.frame[SINCE_START].to_list()[498:503] == [498, 499, 0, 1, 2]  # restarts with each piece
+
+
+def test_filter_start_drops_the_burn_in_and_keeps_the_smoother_column(moved_data) -> None:
+    from pipeline.estimation.ekf import ReconstructParams
+    from pipeline.models import NARXModel
+    from pipeline.validation.evaluate import evaluate
+    from pipeline.validation.nstep import history_needed
+    from pipeline.validation.params import ValidateParams
+
+    train, _ = moved_data
+    model = NARXModel(names={"inputs": ["u_m", "u_t"], "outputs": ["psi", "phi"]}, ts=0.05)
+    moved = dataclasses.replace(CE150Params(), **MOVED)
+    p = ValidateParams(n_step=5, stride=1, truth=False, burn_in_s=2.0)
+    ev = evaluate(model, train, p, gray_box=moved, filter_params=ReconstructParams())
+    smooth = evaluate(model, train, dataclasses.replace(p, start="smoother"), gray_box=moved)
+    m = ev.metrics
+    assert m["start"] == "filter" and m["burn_in_s"] == 2.0
+    # per run the starts k0 in [h, 40) are dropped: 2 s = 40 samples, h the model's history
+    assert m["samples"] == smooth.metrics["samples"] - 3 * (40 - history_needed(model))
+    assert set(m["mse_smoother_start"]) == set(m["mse"])
+    # the smoother has seen the future: from its state the exact model errs less than from the filter's
+    assert m["mse_smoother_start"]["gray_box"]["psi"] < m["mse"]["gray_box"]["psi"]
+    with pytest.raises(RigtwinError, match="validate.start 'filter' needs the filter's settings"):
+        evaluate(model, train, p, gray_box=moved)

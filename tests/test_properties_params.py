@@ -39,7 +39,7 @@ CLASSES = _section_classes()
 #: Numbers for which zero is a good value (a seed, a noise-free generator, no interpolation, ...).
 ZERO_OK = {"generate.seed", "generate.noise_std_deg[*]", "record.seed", "ingest.max_interp_samples",
            "ingest.encoder_tol_counts", "split.seed", "split.guard_s", "tune.seed", "tune.error_weight",
-           "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread"}
+           "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread", "validate.burn_in_s"}
 #: Numbers without an upper bound (a huge value is odd, but nothing breaks on it).
 HUGE_OK = {"logs.flush_interval_s", "logs.fsync_interval_s", "ingest.max_interp_samples", "ingest.encoder_tol_counts",
            "reconstruct.q_std[*]", "reconstruct.r_std[*]", "reconstruct.p0_std[*]", "reconstruct.r_std_rig[*]",

@@ -55,9 +55,10 @@ def validation_metrics(scale: float = 1.0) -> dict:
     horizon = {m: {a: [v * scale * (h / N_STEP) for h in range(1, N_STEP + 1)] for a, v in axes.items()}
                for m, axes in {"black_box": {"psi": 0.004, "phi": 0.02}, "gray_box": {"psi": 0.03, "phi": 0.05},
                                "truth": {"psi": 0.001, "phi": 0.002}}.items()}
-    return {"n_step": N_STEP, "units": "rad^2", "samples": 2000, "family": "nnss",
-            "mse": {m: {a: v[-1] for a, v in axes.items()} for m, axes in horizon.items()},
-            "mse_by_horizon": horizon}
+    mse = {m: {a: v[-1] for a, v in axes.items()} for m, axes in horizon.items()}
+    return {"n_step": N_STEP, "units": "rad^2", "samples": 2000, "family": "nnss", "start": "filter",
+            "mse": mse, "mse_by_horizon": horizon,
+            "mse_smoother_start": {m: {a: v / 7.0 for a, v in axes.items()} for m, axes in mse.items()}}
 
 
 def train_metrics(val_loss: float = 7.2e-5) -> dict:
@@ -247,6 +248,9 @@ def test_table2_has_the_seed_numbers_and_ratios(full):
         for axis in ("psi", "phi"):
             assert f"{ours[model][axis]:.6f}" in val
     assert ">8.76<" in val and ">1.46<" in val  # seed ratios
+    # the causal start is said, and the smoother-start figures are a second, labelled column
+    assert "causal EKF estimate" in val and "MSE psi (smoother start)" in val
+    assert f"{ours['gray_box']['phi'] / 7.0:.6f}" in val
     assert f">{0.03 / 0.004:.3g}<" in val  # our gray/black ratio on psi
 
 

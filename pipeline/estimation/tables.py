@@ -27,7 +27,7 @@ from pipeline.estimation.ekf import EstimationError, ReconstructParams, consiste
 from pipeline.estimation.runs import contiguous_runs
 from pipeline.plants.ce150 import STATE_NAMES, STATE_UNITS
 
-__all__ = ["NEEDED", "TablesReconstruction", "reconstruct_tables"]
+__all__ = ["NEEDED", "TablesReconstruction", "lock_angles", "reconstruct_tables"]
 
 #: The columns a table needs to be reconstructed.
 NEEDED = ("psi", "phi", "u_m", "u_t", "run")
@@ -49,7 +49,7 @@ def _runs(frame: pl.DataFrame) -> list[np.ndarray]:
     return contiguous_runs(frame["k"].to_numpy(), keys=keys, valid=valid)
 
 
-def _locks(frame: pl.DataFrame, rows: np.ndarray) -> np.ndarray:
+def lock_angles(frame: pl.DataFrame, rows: np.ndarray) -> np.ndarray:
     """(n, 2) lock angles of a run, NaN where the axis is free: a locked axis is held at its
     reference (the lock angle of the azimuth experiment, 0 for the elevation experiment)."""
     out = np.full((len(rows), 2), np.nan)
@@ -120,7 +120,7 @@ def reconstruct_tables(tables: Sequence[Dataset], params: ReconstructParams) -> 
             jobs.append((i, rows))
             ys.append(psi_phi[rows])
             us.append(inputs[rows])
-            locks.append(_locks(d.frame, rows))
+            locks.append(lock_angles(d.frame, rows))
             r_stds.append(params.r_std_rig if d.frame["source"][0] == "rig" else None)
     if len(ts_values) > 1:
         raise EstimationError(f"reconstruct: the CE 150 tables have different Ts {sorted(ts_values)}; expected one")

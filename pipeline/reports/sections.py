@@ -258,8 +258,18 @@ def validation_section(src: Sources) -> Section:
         sec.parts.append(val)
     else:
         head = ["model", "MSE psi (ours)", "MSE phi (ours)", "MSE psi (seed)", "MSE phi (seed)"]
-        t2 = table(head, table2_rows(val.mse), caption=f"{val.n_step}-step-ahead MSE [{val.units}] on {val.samples} "
-                   f"test samples{f' ({val.family})' if val.family else ''}; seed: {SEED_SOURCE}", cls="table2")
+        rows = table2_rows(val.mse)
+        start = {"filter": "every prediction starts from the causal EKF estimate of the identified gray box",
+                 "smoother": "every prediction starts from the RTS-smoothed reconstruction (it has seen the future)"
+                 }.get(val.start or "", "")
+        if val.mse_smoother_start:
+            head += ["MSE psi (smoother start)", "MSE phi (smoother start)"]
+            rows = [(*r, fmt_mse(val.mse_smoother_start.get(m, {}).get("psi")),
+                     fmt_mse(val.mse_smoother_start.get(m, {}).get("phi")))
+                    for r, m in zip(rows, ordered_models(val.mse))]
+        t2 = table(head, rows, caption=f"{val.n_step}-step-ahead MSE [{val.units}] on {val.samples} "
+                   f"test samples{f' ({val.family})' if val.family else ''}; a locked axis's windows excluded"
+                   f"{'; ' + start if start else ''}; seed: {SEED_SOURCE}", cls="table2")
         ratios = [(a, gray_black_ratio(val.mse, a), gray_black_ratio(SEED_TABLE2, a)) for a in AXES]
         t3 = table(["axis", "gray / black (ours)", "gray / black (seed)"],
                    [(a, fmt(o, 3), fmt(s, 3)) for a, o, s in ratios],

@@ -171,6 +171,8 @@ class ValidationMetrics:
     mse_by_horizon: dict[str, dict[str, list[float]]]  # model -> axis -> [h = 1 .. n]
     samples: int
     family: str | None
+    start: str | None = None  # "filter" (causal) or "smoother"
+    mse_smoother_start: dict[str, dict[str, float]] | None = None  # with start "filter": the same windows
 
 
 @dataclass(frozen=True)
@@ -308,6 +310,10 @@ def parse_validation(obj: Any, where: str) -> ValidationMetrics:
         mse_by_horizon=horizon,
         samples=_field(obj, "samples", where, "int"),
         family=_field(obj, "family", where, "str", optional=True),
+        start=_field(obj, "start", where, "str", optional=True),
+        mse_smoother_start=({m: {a: _field(obj, ("mse_smoother_start", m, a), where, "number") for a in AXES}
+                             for m in _field(obj, "mse_smoother_start", where, "dict")}
+                            if obj.get("mse_smoother_start") is not None else None),
     )
 
 

@@ -7,7 +7,8 @@ On ``SPLITS_DIR/<validate.source>/<validate.split>.parquet`` (default: the rig's
 from every start ``k0`` (every ``validate.stride`` samples) the trained model of ``MODEL_DIR``
 (the black box), the gray box — identified by the ``identify`` stage (``--graybox``), with the
 datasheet model as a second row — and, on the virtual rig, its truth (``rig.truth``) predict
-``validate.n_step`` steps from the reconstructed state on the measured inputs; a locked axis's
+``validate.n_step`` steps on the measured inputs from the causal forward-EKF state of the gray
+box (``validate.start: filter``; the RTS-smoothed start as a second result); a locked axis's
 windows do not count for that axis, and the errors are also given per experiment
 (:func:`pipeline.validation.evaluate.evaluate`). Writes ``METRICS_JSON`` (docs/reference.md: ``n_step``, ``units``,
 ``mse`` per model and angle at ``n_step``, ``mse_by_horizon``, ``samples``; also the gray/black
@@ -65,7 +66,10 @@ def run(params: Path, paths: Paths) -> None:
         from pipeline.identification import load_graybox
 
         gray = load_graybox(paths.graybox)
-    result = evaluate(model, ds, p, truth, where=f"validate: {path}", gray_box=gray)
+    from pipeline.estimation.ekf import ReconstructParams
+
+    result = evaluate(model, ds, p, truth, where=f"validate: {path}", gray_box=gray,
+                      filter_params=load_section(params, ReconstructParams))
     metrics = result.metrics | {"seconds": round(time.perf_counter() - t0, 2)}
     with atomic_dir(paths.out_dir) as tmp:
         result.traces.write_parquet(tmp / "traces.parquet")

@@ -4,8 +4,11 @@ Contract: on one split (a :class:`~pipeline.datasets.dataset.Dataset` with the r
 states), from every start ``k0`` (every ``stride`` samples) the model (``black_box``), the gray
 box (``gray_box``: the identified parameters when given, :mod:`pipeline.identification`; then the
 datasheet model is a second row, ``gray_box_datasheet``) and, given its parameters, the virtual
-rig's truth predict ``n_step`` steps from the reconstructed (RTS-smoothed: ``start: smoother``)
-state on the measured inputs (:mod:`pipeline.validation.nstep`). An axis that is mechanically
+rig's truth predict ``n_step`` steps on the measured inputs (:mod:`pipeline.validation.nstep`)
+from one start state: with ``validate.start: filter`` (the default) the **causal** forward-EKF
+estimate of the gray box (:mod:`pipeline.validation.causal`; no start in a piece's first
+``burn_in_s``), with the same windows from the RTS-smoothed reconstruction as a second, labelled
+result (``mse_smoother_start``); with ``smoother`` the reconstructed ``x_*`` only. An axis that is mechanically
 locked over a window (the single-axis experiments) does not count for that axis's MSE
 (``locked_axes: excluded``): a held axis has no error to speak of. Returns an
 :class:`Evaluation`: the metrics (docs/reference.md, ``reports/metrics/validation.json``: ``mse``
@@ -24,8 +27,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from pipeline.validation.nstep import (NStepWindows, history_needed, mse_by_horizon, predict_gray_box, predict_model,
-                                       predict_truth)
+from pipeline.validation.nstep import (NStepWindows, ValidationError, history_needed, mse_by_horizon,
+                                       predict_gray_box, predict_model, predict_truth)
 from pipeline.validation.params import SEED_TABLE_2, ValidateParams
 
 __all__ = ["Evaluation", "evaluate"]
@@ -47,23 +50,50 @@ def _number(v: float) -> float | None:
     return None if not np.isfinite(v) else float(v)
 
 
-def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = None, where: str = "validate",
-             gray_box: Any | None = None) -> Evaluation:
-    """Predict ``p.n_step`` steps from every start of ``ds`` with ``model``, the gray box
-    (``gray_box``: identified CE150Params, else the datasheet's) and (when ``truth_params`` is
-    given) the truth; ``where`` prefixes errors about the data."""
+def _predictions(model: Any, w: NStepWindows, ts: float, gray_box: Any | None, truth_params: Any | None
+                 ) -> dict[str, np.ndarray]:
     from pipeline.plants.ce150 import CE150Nominal
 
-    t0 = time.perf_counter()
-    w = NStepWindows.from_dataset(ds, p.n_step, p.stride, history_needed(model), where=where)
     preds = {"black_box": predict_model(model, w)}
     if gray_box is not None:
-        preds["gray_box"] = predict_gray_box(w, CE150Nominal(gray_box), ts=ds.ts)
-        preds["gray_box_datasheet"] = predict_gray_box(w, ts=ds.ts)
+        preds["gray_box"] = predict_gray_box(w, CE150Nominal(gray_box), ts=ts)
+        preds["gray_box_datasheet"] = predict_gray_box(w, ts=ts)
     else:
-        preds["gray_box"] = predict_gray_box(w, ts=ds.ts)
+        preds["gray_box"] = predict_gray_box(w, ts=ts)
     if truth_params is not None:
-        preds["truth"] = predict_truth(w, truth_params, ts=ds.ts)
+        preds["truth"] = predict_truth(w, truth_params, ts=ts)
+    return preds
+
+
+def _at_n(preds: dict[str, np.ndarray], w: NStepWindows) -> dict[str, dict[str, float]]:
+    return {k: dict(zip(_ANGLES, map(float, mse_by_horizon(v, w, exclude_locked=True)[-1]))) for k, v in preds.items()}
+
+
+def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = None, where: str = "validate",
+             gray_box: Any | None = None, filter_params: Any | None = None) -> Evaluation:
+    """Predict ``p.n_step`` steps from every start of ``ds`` with ``model``, the gray box
+    (``gray_box``: identified CE150Params, else the datasheet's) and (when ``truth_params`` is
+    given) the truth; ``where`` prefixes errors about the data. ``p.start == "filter"`` needs
+    ``filter_params`` (the reconstruct section's :class:`~pipeline.estimation.ekf.ReconstructParams`)."""
+    from pipeline.plants.ce150 import CE150Nominal
+    from pipeline.validation.causal import SINCE_START, causal_states
+
+    t0 = time.perf_counter()
+    h = history_needed(model)
+    smoothed = NStepWindows.from_dataset(ds, p.n_step, p.stride, h, where=where)
+    if p.start == "filter":
+        if filter_params is None:
+            raise ValidationError(f"{where}: validate.start 'filter' needs the filter's settings (the reconstruct section)")
+        plant = CE150Nominal(gray_box) if gray_box is not None else CE150Nominal()
+        filtered = causal_states(ds, plant, filter_params)
+        w = NStepWindows.from_dataset(filtered, p.n_step, p.stride, h, where=where)
+        keep = filtered.frame[SINCE_START].to_numpy()[w.k0_row] >= int(round(p.burn_in_s / ds.ts))
+        if not keep.any():
+            raise ValidationError(f"{where}: no start after the first validate.burn_in_s = {p.burn_in_s:g} s of a piece")
+        w, smoothed = w.take(keep), smoothed.take(keep)  # the same windows: only x0 differs
+    else:
+        w = smoothed
+    preds = _predictions(model, w, ds.ts, gray_box, truth_params)
     by_h = {k: mse_by_horizon(v, w, exclude_locked=True) for k, v in preds.items()}  # (n, 2)
     mse = {k: {"psi": float(v[-1, 0]), "phi": float(v[-1, 1])} for k, v in by_h.items()}
     ratio = {a: mse["gray_box"][a] / mse["black_box"][a] for a in _ANGLES}
@@ -82,12 +112,14 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
         "mse_by_horizon": {k: {"psi": v[:, 0].tolist(), "phi": v[:, 1].tolist()} for k, v in by_h.items()},
         "by_experiment": by_experiment, "windows_by_experiment": windows,
         "samples": len(w), "family": model.family, "source": p.source, "split": p.split, "stride": p.stride,
-        "start": "smoother", "locked_axes": "excluded",
+        "start": p.start, "burn_in_s": p.burn_in_s if p.start == "filter" else 0.0, "locked_axes": "excluded",
         "gray_box_source": "identified" if gray_box is not None else "datasheet",
         "ratio_gray_to_black": ratio, "seed_ratio_gray_to_black": seed_ratio,
         "beats_seed_ratios": {a: ratio[a] >= seed_ratio[a] for a in _ANGLES},
         "seed_table_2": SEED_TABLE_2, "seconds": round(time.perf_counter() - t0, 2),
     }
+    if p.start == "filter":  # the second, labelled column: the same windows from the RTS-smoothed state
+        metrics["mse_smoother_start"] = _at_n(_predictions(model, smoothed, ds.ts, gray_box, truth_params), smoothed)
     if gray_box is not None:
         metrics["gray_box_datasheet"] = mse["gray_box_datasheet"]  # CONTRACTS: also at the top level
         metrics["ratio_gray_datasheet_to_black"] = {a: mse["gray_box_datasheet"][a] / mse["black_box"][a]

@@ -57,7 +57,8 @@ class NStepWindows:
     (oldest first); ``t`` (W, n) times of the predicted samples; ``run`` (W,) the piece ids;
     ``locked`` (W, 2): psi / phi axis mechanically locked over the whole window (the
     single-axis experiments) — every predictor holds a locked axis at its start angle;
-    ``experiment`` (W,) the experiment name of each window (when the data has the column)."""
+    ``experiment`` (W,) the experiment name of each window (when the data has the column);
+    ``k0_row`` (W,) the dataset row of each window's start ``k0``."""
 
     x0: np.ndarray
     u: np.ndarray
@@ -71,13 +72,14 @@ class NStepWindows:
     history: int
     locked: np.ndarray | None = None
     experiment: np.ndarray | None = None
+    k0_row: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.x0.shape[0])
 
     def take(self, rows: np.ndarray) -> NStepWindows:
         """The windows ``rows`` (an index or boolean array), in that order."""
-        per_window = ("x0", "u", "y", "u_prev", "past_y", "past_u", "t", "run", "locked", "experiment")
+        per_window = ("x0", "u", "y", "u_prev", "past_y", "past_u", "t", "run", "locked", "experiment", "k0_row")
         return dataclasses.replace(self, **{name: None if getattr(self, name) is None else getattr(self, name)[rows]
                                             for name in per_window})
 
@@ -109,7 +111,7 @@ class NStepWindows:
         return cls(x0=d[:, h, xi].copy(), u=d[:, h:h + n, ui].copy(), y=d[:, h + 1:, yi].copy(),
                    u_prev=d[:, h - 1, ui].copy(), past_y=d[:, :h + 1, yi].copy(), past_u=d[:, :h, ui].copy(),
                    t=d[:, h + 1:, ti].copy(), run=dataset.piece_ids()[win.start],  # type: ignore[attr-defined]
-                   n=n, history=h, locked=locked, experiment=experiment)
+                   n=n, history=h, locked=locked, experiment=experiment, k0_row=win.start + h)
 
 
 def history_needed(model: object) -> int:

@@ -6,6 +6,7 @@ Contract: the dataclass's fields are the section's keys, checked on construction
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
@@ -29,9 +30,13 @@ class ValidateParams:
     source: Literal["rig", "generated"] = "rig"
     split: Literal["train", "val", "test"] = "test"
     truth: bool = True          # also the virtual rig's truth (the best achievable), rig source only
+    start: Literal["filter", "smoother"] = "filter"  # every predictor's start state: causal EKF of the gray box, or the RTS smoother's
+    burn_in_s: float = 2.0      # start = filter: no prediction starts in a piece's first 2 s (the filter settles)
 
     def __post_init__(self) -> None:
         check_choices(self, "validate")
+        if not (math.isfinite(self.burn_in_s) and 0 <= self.burn_in_s <= 600):
+            raise ConfigError(f"validate.burn_in_s: expected seconds in [0, 600], got {self.burn_in_s}")
         for name in ("n_step", "stride"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"validate.{name}: expected an int >= 1, got {getattr(self, name)}")
