@@ -101,6 +101,7 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
   init: params             # params: the seed's structure above (won on the rig val split); tuned: start from models/tuned.json (docs/training.md)
   threads: 1
   prior_std: null          # seed 002 eq. 9: prior on rnn_ff's physics gains (null: off)
+  loss_weights: none       # none | inverse_variance (seed 000 C1: MSE over each state's variance; worse on the rig val split, docs/training.md)
   structure:               # the other families (train.family), constructor arguments
     narx:   {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid}   # seed 001 N1/N2
     mnn:    {hidden: 10, n_out_memory: 2, activation: sigmoid}             # seed 001 3-10-2

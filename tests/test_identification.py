@@ -188,6 +188,10 @@ def test_filter_start_drops_the_burn_in_and_keeps_the_smoother_column(moved_data
     # per run the starts k0 in [h, 40) are dropped: 2 s = 40 samples, h the model's history
     assert m["samples"] == smooth.metrics["samples"] - 3 * (40 - history_needed(model))
     assert set(m["mse_smoother_start"]) == set(m["mse"])
+    # free run over each 23 s piece from the same start: open loop the elevation drifts off even for
+    # the exact model (small start errors grow), but less than for the datasheet one
+    assert m["free_run_pieces"] == 3 and m["free_run_diverged"]["gray_box"] == 0
+    assert 0 < m["free_run"]["gray_box"]["psi"] < m["free_run"]["gray_box_datasheet"]["psi"]
     # the smoother has seen the future: from its state the exact model errs less than from the filter's
     assert m["mse_smoother_start"]["gray_box"]["psi"] < m["mse"]["gray_box"]["psi"]
     with pytest.raises(RigtwinError, match="validate.start 'filter' needs the filter's settings"):

@@ -58,11 +58,13 @@ def validation_metrics(scale: float = 1.0) -> dict:
     mse = {m: {a: v[-1] for a, v in axes.items()} for m, axes in horizon.items()}
     return {"n_step": N_STEP, "units": "rad^2", "samples": 2000, "family": "nnss", "start": "filter",
             "mse": mse, "mse_by_horizon": horizon,
-            "mse_smoother_start": {m: {a: v / 7.0 for a, v in axes.items()} for m, axes in mse.items()}}
+            "mse_smoother_start": {m: {a: v / 7.0 for a, v in axes.items()} for m, axes in mse.items()},
+            "free_run": {m: {"psi": 0.123456, "phi": None} for m in mse}}
 
 
 def train_metrics(val_loss: float = 7.2e-5) -> dict:
-    return {"family": "nnss", "epochs_pretrain": 30, "epochs_finetune": 20, "stopped_early": True,
+    return {"family": "nnss", "epochs_pretrain": 30, "epochs_finetune": 20, "stopped_early": True, "init": "params",
+            "structure": {"hidden": [132], "activation": "sigmoid", "names": {"inputs": ["u_m"]}},
             "val_loss": val_loss, "seconds": 12.5, "parameters": {"trainable": 1853},
             "pretrain": {"best_epoch": 25, "best_val_loss": 3e-5}, "finetune": {"best_epoch": 15, "best_val_loss": val_loss}}
 
@@ -251,6 +253,7 @@ def test_table2_has_the_seed_numbers_and_ratios(full):
     # the causal start is said, and the smoother-start figures are a second, labelled column
     assert "causal EKF estimate" in val and "MSE psi (smoother start)" in val
     assert f"{ours['gray_box']['phi'] / 7.0:.6f}" in val
+    assert "Free-run simulation error" in val and "0.123456" in val
     assert f">{0.03 / 0.004:.3g}<" in val  # our gray/black ratio on psi
 
 
@@ -556,3 +559,9 @@ def test_page_in_headless_chromium(kind, full, history, tmp_path):
     assert f'data-images="{n_images}:0"' in dom  # every image decoded in the browser
     assert shot.shape[0] > 100 and shot.shape[1] > 100
     assert len(np.unique(shot.reshape(-1, 3), axis=0)) > 10  # not blank
+
+
+def test_training_section_shows_the_trained_structure(full):
+    _, _, html = full
+    train = section_html(html, "training")
+    assert "hidden [132], activation sigmoid, init params" in train and "u_m" not in train

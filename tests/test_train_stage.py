@@ -146,6 +146,23 @@ def test_memory_families_refuse_the_one_step_loss(tmp_path, splits, capsys) -> N
     assert not (out / "model").exists() and not (out / "train.json").exists()
 
 
+def test_inverse_variance_loss_weights(tmp_path, splits, capsys) -> None:
+    """Seed 000's C1 weighted MSE: another loss (its weighted validation loss differs from the
+    unweighted run's), and a family whose view weights its loss itself refuses it."""
+    (tmp_path / "w").mkdir()
+    (tmp_path / "u").mkdir()
+    rc_w, out_w = _run(tmp_path / "w", splits, family="nnss", loss="one_step", loss_weights="inverse_variance")
+    rc_u, out_u = _run(tmp_path / "u", splits, family="nnss", loss="one_step")
+    assert rc_w == rc_u == 0
+    weighted, plain = (json.loads((o / "train.json").read_text()) for o in (out_w, out_u))
+    assert weighted["train_params"]["loss_weights"] == "inverse_variance"
+    assert weighted["pretrain"]["initial_val_loss"] != pytest.approx(plain["pretrain"]["initial_val_loss"], rel=1e-3)
+    (tmp_path / "n").mkdir()
+    rc, out = _run(tmp_path / "n", splits, family="narx", loss="one_step", loss_weights="inverse_variance")
+    assert rc == 1 and not (out / "model").exists()
+    assert "train.loss_weights: family 'narx' weights its loss itself" in capsys.readouterr().err
+
+
 def test_unknown_family_names_the_choices(tmp_path, splits, capsys) -> None:
     rc, _ = _run(tmp_path, splits, family="lstm")
     assert rc == 1

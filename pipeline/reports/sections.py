@@ -224,7 +224,8 @@ def training_section(src: Sources) -> Section:
     if isinstance(tr, Missing):
         sec.parts.append(tr)
     else:
-        rows = [("family", tr.family), ("trainable parameters", tr.trainable), ("epochs pretrain", tr.epochs_pretrain),
+        rows = [("family", tr.family), ("structure", tr.structure), ("trainable parameters", tr.trainable),
+                ("epochs pretrain", tr.epochs_pretrain),
                 ("epochs finetune", tr.epochs_finetune), ("stopped early", tr.stopped_early),
                 ("final validation loss", tr.val_loss), ("seconds", tr.seconds)]
         for phase, d in tr.phases.items():
@@ -275,6 +276,12 @@ def validation_section(src: Sources) -> Section:
                    [(a, fmt(o, 3), fmt(s, 3)) for a, o, s in ratios],
                    caption="How much better the black-box model predicts than the gray-box model")
         sec.parts.append(_h3("Table 2") + t2 + t3)
+        if val.free_run:
+            sec.parts.append(table(["model", "free-run MSE psi", "free-run MSE phi"],
+                                   [(model_label(m), fmt_mse(val.free_run[m]["psi"]), fmt_mse(val.free_run[m]["phi"]))
+                                    for m in ordered_models(val.free_run)],
+                                   caption=f"Free-run simulation error [{val.units}]: each model from the same start "
+                                           "state to the end of each test piece on the measured inputs"))
     ident = src.identify()
     if isinstance(ident, Missing):
         sec.parts.append(ident)

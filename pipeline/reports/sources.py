@@ -147,6 +147,7 @@ class TrainMetrics:
     phases: dict[str, dict[str, Any]]
     trainable: int | None
     seconds: float | None
+    structure: str | None = None  # e.g. "hidden [132], sigmoid, init params"
 
 
 @dataclass(frozen=True)
@@ -173,6 +174,7 @@ class ValidationMetrics:
     family: str | None
     start: str | None = None  # "filter" (causal) or "smoother"
     mse_smoother_start: dict[str, dict[str, float]] | None = None  # with start "filter": the same windows
+    free_run: dict[str, dict[str, float | None]] | None = None  # model -> axis -> free-run MSE over each piece
 
 
 @dataclass(frozen=True)
@@ -269,7 +271,18 @@ def parse_train(obj: Any, where: str) -> TrainMetrics:
         phases=phases,
         trainable=_field(obj, "parameters.trainable", where, "int", optional=True),
         seconds=_field(obj, "seconds", where, "number", optional=True),
+        structure=_structure(obj),
     )
+
+
+def _structure(obj: dict) -> str | None:
+    """The trained network's structure as one line (``structure`` and ``init`` of train.json)."""
+    st = obj.get("structure")
+    if not isinstance(st, dict):
+        return None
+    parts = [f"{k} {v}" for k, v in st.items() if isinstance(v, (int, float, str, list)) and k != "names"]
+    init = obj.get("init")
+    return ", ".join(parts + ([f"init {init}"] if isinstance(init, str) else [])) or None
 
 
 def parse_tuning(obj: Any, where: str) -> TuningMetrics:
@@ -314,6 +327,8 @@ def parse_validation(obj: Any, where: str) -> ValidationMetrics:
         mse_smoother_start=({m: {a: _field(obj, ("mse_smoother_start", m, a), where, "number") for a in AXES}
                              for m in _field(obj, "mse_smoother_start", where, "dict")}
                             if obj.get("mse_smoother_start") is not None else None),
+        free_run=({m: {a: _field(obj, ("free_run", m, a), where, "number", optional=True) for a in AXES}
+                   for m in _field(obj, "free_run", where, "dict")} if obj.get("free_run") is not None else None),
     )
 
 

@@ -73,6 +73,7 @@ class TrainParams:
     init: Literal["params", "tuned"] = "params"  # params: build from hidden/activation; tuned: start from models/tuned.json (nnss)
     threads: int = 1  # tiny networks: more threads are slower (docs/training.md, Threads)
     prior_std: float | None = None  # seed 002 eq. 9 prior on rnn_ff's physics gains (None: off)
+    loss_weights: Literal["none", "inverse_variance"] = "none"  # seed 000 C1: MSE weighted by 1/var of each state
     structure: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DEFAULT_STRUCTURES))
     sizes: dict[str, TrainSizes] = field(default_factory=lambda: {
         "quick": TrainSizes(20, 20), "standard": TrainSizes(200, 200), "paper": TrainSizes(800, 800)})

@@ -99,8 +99,14 @@ def train_twin(p: TrainParams, sizes: TrainSizes, splits: Path, *, tuned_path: P
         if views[0].needs_multi_step and value != "multi_step":
             raise ConfigError(f"{params_path}: train.{key}: family {p.family!r} has unmeasured memory states and "
                               f"trains only with 'multi_step' (truncated simulation), got {value!r}")
+    weights: Any = views[0].weights
+    if p.loss_weights == "inverse_variance":  # seed 000 C1: 1/var of each target state, per phase's data
+        if weights is not None:
+            raise ConfigError(f"{params_path}: train.loss_weights: family {p.family!r} weights its loss itself "
+                              f"(its training view keeps only the newest outputs); expected 'none', got 'inverse_variance'")
+        weights = "inverse_variance"
     common = dict(batch_size=p.batch_size, loss=loss, horizon=p.horizon, patience=p.patience, seed=p.seed,
-                  device=p.device, threads=p.threads, weights=views[0].weights, prior_std=p.prior_std)
+                  device=p.device, threads=p.threads, weights=weights, prior_std=p.prior_std)
     cfg_pre = TrainConfig(epochs=sizes.epochs_pretrain, lr=p.lr_pretrain, **common)
     cfg_fine = TrainConfig(epochs=sizes.epochs_finetune, lr=p.lr_finetune, **(common | {"loss": fine_loss}))
     t0 = time.perf_counter()

@@ -8,7 +8,9 @@ rig's truth predict ``n_step`` steps on the measured inputs (:mod:`pipeline.vali
 from one start state: with ``validate.start: filter`` (the default) the **causal** forward-EKF
 estimate of the gray box (:mod:`pipeline.validation.causal`; no start in a piece's first
 ``burn_in_s``), with the same windows from the RTS-smoothed reconstruction as a second, labelled
-result (``mse_smoother_start``); with ``smoother`` the reconstructed ``x_*`` only. An axis that is mechanically
+result (``mse_smoother_start``); with ``smoother`` the reconstructed ``x_*`` only. Beside the
+n-step error, :func:`free_run` gives the field's free-run simulation error over each piece
+(``free_run``: from the same start state at the end of the burn-in to the piece's end). An axis that is mechanically
 locked over a window (the single-axis experiments) does not count for that axis's MSE
 (``locked_axes: excluded``): a held axis has no error to speak of. Returns an
 :class:`Evaluation`: the metrics (docs/reference.md, ``reports/metrics/validation.json``: ``mse``
@@ -69,6 +71,44 @@ def _at_n(preds: dict[str, np.ndarray], w: NStepWindows) -> dict[str, dict[str, 
     return {k: dict(zip(_ANGLES, map(float, mse_by_horizon(v, w, exclude_locked=True)[-1]))) for k, v in preds.items()}
 
 
+def free_run(model: Any, ds: Any, burn: int, gray_box: Any | None, truth_params: Any | None) -> dict[str, Any]:
+    """The free-run simulation error of every model over each contiguous piece of ``ds``: from the
+    state at the piece's sample ``burn`` (``x_*``), each model runs on the measured inputs to the
+    piece's end; the MSE [rad^2] over all those samples of all pieces, a locked axis's pieces
+    excluded for that axis. A prediction that is not finite is a diverged piece (counted, left
+    out of that model's MSE)."""
+    from pipeline.datasets.dataset import Dataset
+
+    ids = ds.piece_ids()
+    firsts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if len(ids) else np.zeros(0, dtype=np.int64)
+    sums: dict[str, np.ndarray] = {}
+    counts: dict[str, np.ndarray] = {}
+    diverged: dict[str, int] = {}
+    pieces = 0
+    for a, b in zip(firsts.tolist(), np.r_[firsts[1:], len(ids)].astype(int).tolist()):
+        hist = max(burn, history_needed(model))
+        n = (b - a) - hist - 1
+        if n < 1:
+            continue
+        piece = Dataset(ds.frame.slice(a, b - a), ds.ts, ds.units, ds.inputs, ds.outputs, ds.provenance)
+        w = NStepWindows.from_dataset(piece, n, b - a, hist, where="free run")
+        pieces += 1
+        for k, v in _predictions(model, w, ds.ts, gray_box, truth_params).items():
+            sums.setdefault(k, np.zeros(2))
+            counts.setdefault(k, np.zeros(2))
+            diverged.setdefault(k, 0)
+            err = (v - w.y) ** 2  # (1, n, 2)
+            if not np.isfinite(err).all():
+                diverged[k] += 1
+                continue
+            free = ~w.locked[0] if w.locked is not None else np.ones(2, dtype=bool)
+            sums[k] += np.where(free, err[0].sum(axis=0), 0.0)
+            counts[k] += np.where(free, n, 0)
+    mse = {k: {a: (float(sums[k][j] / counts[k][j]) if counts[k][j] else None) for j, a in enumerate(_ANGLES)}
+           for k in sums}
+    return {"free_run": mse, "free_run_pieces": pieces, "free_run_diverged": diverged}
+
+
 def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = None, where: str = "validate",
              gray_box: Any | None = None, filter_params: Any | None = None) -> Evaluation:
     """Predict ``p.n_step`` steps from every start of ``ds`` with ``model``, the gray box
@@ -91,8 +131,9 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
         if not keep.any():
             raise ValidationError(f"{where}: no start after the first validate.burn_in_s = {p.burn_in_s:g} s of a piece")
         w, smoothed = w.take(keep), smoothed.take(keep)  # the same windows: only x0 differs
+        start_data, burn = filtered, int(round(p.burn_in_s / ds.ts))
     else:
-        w = smoothed
+        w, start_data, burn = smoothed, ds, 0
     preds = _predictions(model, w, ds.ts, gray_box, truth_params)
     by_h = {k: mse_by_horizon(v, w, exclude_locked=True) for k, v in preds.items()}  # (n, 2)
     mse = {k: {"psi": float(v[-1, 0]), "phi": float(v[-1, 1])} for k, v in by_h.items()}
@@ -118,6 +159,7 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
         "beats_seed_ratios": {a: ratio[a] >= seed_ratio[a] for a in _ANGLES},
         "seed_table_2": SEED_TABLE_2, "seconds": round(time.perf_counter() - t0, 2),
     }
+    metrics |= free_run(model, start_data, burn, gray_box, truth_params)
     if p.start == "filter":  # the second, labelled column: the same windows from the RTS-smoothed state
         metrics["mse_smoother_start"] = _at_n(_predictions(model, smoothed, ds.ts, gray_box, truth_params), smoothed)
     if gray_box is not None:
