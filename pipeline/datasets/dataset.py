@@ -296,15 +296,19 @@ class Dataset:
             new[1:] |= np.diff(k) != 1
         return np.cumsum(new) - 1
 
-    def pieces(self) -> list[Dataset]:
-        """The contiguous pieces, one dataset each (e.g. to run a filter over each run)."""
+    def piece_bounds(self) -> list[tuple[int, int]]:
+        """``(start, stop)`` row range of each contiguous piece, in order."""
         ids = self.piece_ids()
         if len(ids) == 0:
             return []
         bounds = np.flatnonzero(np.diff(ids)) + 1
         starts = np.concatenate([[0], bounds])
         stops = np.concatenate([bounds, [len(ids)]])
-        return [self.derive(self.frame.slice(int(a), int(b - a)), f"piece({a}, {b - a})") for a, b in zip(starts, stops)]
+        return [(int(a), int(b)) for a, b in zip(starts, stops)]
+
+    def pieces(self) -> list[Dataset]:
+        """The contiguous pieces, one dataset each (e.g. to run a filter over each run)."""
+        return [self.derive(self.frame.slice(a, b - a), f"piece({a}, {b - a})") for a, b in self.piece_bounds()]
 
     def windows(self, n: int, columns: Sequence[str] | None = None, stride: int = 1) -> Windows:
         """Every ``n``-step window (start every ``stride`` rows) inside one piece — never across a

@@ -82,12 +82,13 @@ def output_error(w: NStepWindows, params: CE150Params, ts: float) -> dict[str, A
     """Multi-step output error of ``params`` on ``w``: per angle the MSE over all horizons [rad^2],
     over the windows where that axis is free; overall and per experiment."""
     pred = predict_gray_box(w, CE150Nominal(params), ts=ts)
-    err = (pred - w.y) ** 2 * _mask(w)
+    mask = _mask(w)
+    err = (pred - w.y) ** 2 * mask
 
     def mse(rows: np.ndarray) -> dict[str, float | None]:
         out: dict[str, float | None] = {}
         for j, angle in enumerate(("psi", "phi")):
-            n = float(_mask(w)[rows, 0, j].sum()) * w.n
+            n = float(mask[rows, 0, j].sum()) * w.n
             out[angle] = float(err[rows, :, j].sum() / n) if n else None
         return out
 

@@ -52,7 +52,7 @@ from pipeline.logs.conventions import (
     library_string,
 )
 
-__all__ = ["LogWriter", "provenance_metadata", "Compression"]
+__all__ = ["LogWriter", "provenance_metadata", "Compression", "STALE_PART"]
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +92,11 @@ def provenance_metadata(cwd: Path | None = None, *, reproducible: bool = False) 
         "created_ns": str(time.time_ns()),
     }
 
+
+#: Why an existing ``NAME.mcap.part`` is not replaced (``exclusive=True``; the logger checks it
+#: before it opens the port, too).
+STALE_PART = ("exists: the recording of another logger, running or stopped (`rigtwin logs recover` salvages it); "
+              "remove it or pass --force")
 
 class LogWriter:
     """Write one MCAP log; see the module docstring for the crash-safety contract.
@@ -134,8 +139,7 @@ class LogWriter:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.part_path, "xb" if exclusive else "wb")
         except FileExistsError:
-            raise LogWriteError(self.part_path, "exists: the recording of another logger, running or stopped "
-                                "(`rigtwin logs recover` salvages it); remove it or pass --force") from None
+            raise LogWriteError(self.part_path, STALE_PART) from None
         except OSError as exc:
             raise LogWriteError(self.part_path, f"cannot create: {exc.strerror or exc}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression])

@@ -50,6 +50,10 @@ class PortInUseError(LinkError):
     """Another process holds the port's lock."""
 
 
+#: pyserial URL schemes: ports that are no device file (no existence check, no lock)
+_URL_SCHEMES = ("socket://", "loop://", "rfc2217://")
+
+
 def lock_dir() -> Path:
     """Where port locks live: ``$RIGTWIN_LOCK_DIR``, else ``$XDG_RUNTIME_DIR/rigtwin``, else the
     temp folder's ``rigtwin-locks``."""
@@ -94,10 +98,10 @@ class SerialLink:
         self.baud = baud
         self.timeout_s = timeout_s
         self._ser: serial.Serial | None = None
-        local = not port.startswith(("socket://", "loop://", "rfc2217://"))
-        if local and not os.path.exists(port):
+        self.local = not port.startswith(_URL_SCHEMES)  # a device path (not a pyserial URL): locked
+        if self.local and not os.path.exists(port):
             raise LinkError(f"{port}: no such serial port")
-        self._lock = _PortLock(port) if local else None
+        self._lock = _PortLock(port) if self.local else None
         try:
             self.open()
         except BaseException:
@@ -105,12 +109,11 @@ class SerialLink:
             raise
 
     def open(self) -> None:
-        if not os.path.exists(self.port) and not self.port.startswith(("socket://", "loop://", "rfc2217://")):
+        if self.local and not os.path.exists(self.port):
             raise LinkError(f"{self.port}: no such serial port")
-        local = not self.port.startswith(("socket://", "loop://", "rfc2217://"))
         try:
             self._ser = serial.serial_for_url(self.port, baudrate=self.baud, timeout=self.timeout_s,
-                                              write_timeout=2.0, exclusive=True if local else None)
+                                              write_timeout=2.0, exclusive=True if self.local else None)
         except (serial.SerialException, OSError, ValueError) as exc:
             if "exclusively lock" in str(exc):
                 raise PortInUseError(f"{self.port}: the port is in use by another process; one logger per port") from None

@@ -48,7 +48,7 @@ from pipeline.logs.params import LogsParams
 from pipeline.atomic import check_output
 from pipeline.errors import OutputExistsError, RigtwinError
 from pipeline.experiments.designs import Design, Segment, design_yaml, plan
-from pipeline.logs.writer import LogWriter
+from pipeline.logs.writer import STALE_PART, LogWriter
 from pipeline.rig import protocol as p
 from pipeline.rig import streams as s
 from pipeline.rig.link import LinkError, LinkInterrupted, LinkLost, SerialLink
@@ -92,13 +92,14 @@ class _Stop(Exception):
 class _Session:
     def __init__(self, port: str, baud: int, design: Design, design_text: str, out: Path,
                  duration_s: float | None, logs: LogsParams,
-                 status: Callable[[dict], None] | None, hover_u_m: Callable[[float], float] | None) -> None:
+                 status: Callable[[dict], None] | None, hover_u_m: Callable[[float], float] | None,
+                 force: bool = False) -> None:
         self.port, self.baud = port, baud
         if duration_s is not None:  # the user's duration replaces the design's, per segment
             design = dataclasses.replace(design, duration_s=float(duration_s))
         self.design, self.design_text = design, design_text
         self.out = out
-        self.force = False  # replace an existing OUT.part (record's force)
+        self.force = force  # replace an existing OUT.part (record's force)
         self.logs = logs
         self.status = status
         self.segments = plan(design, hover_u_m)
@@ -449,8 +450,7 @@ def record(port: str, design: Design, design_text: str, out: str | Path, *, baud
     if baud <= 0:
         raise LoggerError(f"baud: expected a baud rate > 0, got {baud}")
     session = _Session(port, baud, design, design_text, out, duration_s, logs or LogsParams(), status,
-                       CE150Nominal().u_m_star)
-    session.force = force
+                       CE150Nominal().u_m_star, force)
     previous = None
     if install_signals and threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, lambda *_: session.stop_requested.set())
@@ -498,5 +498,4 @@ def _check_out(out: Path, force: bool) -> None:
     check_output(out, force=force)
     part = out.with_name(out.name + ".part")
     if not force and (part.exists() or part.is_symlink()):
-        raise OutputExistsError(f"{part}: exists: the recording of another logger, running or stopped "
-                                "(`rigtwin logs recover` salvages it); remove it or pass --force")
+        raise OutputExistsError(f"{part}: {STALE_PART}")

@@ -32,10 +32,8 @@ def causal_states(ds: Any, plant: Any, params: Any) -> Any:
     from pipeline.estimation.tables import lock_angles
 
     frame = ds.frame
-    ids = ds.piece_ids()
-    n = len(ids)
-    firsts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if n else np.zeros(0, dtype=np.int64)
-    bounds = list(zip(firsts.tolist(), np.r_[firsts[1:], n].astype(int).tolist()))
+    n = frame.height
+    bounds = ds.piece_bounds()
     y, u = frame[["psi", "phi"]].to_numpy(), frame[["u_m", "u_t"]].to_numpy()
     rig = frame["source"].to_numpy() == "rig" if "source" in frame.columns else np.zeros(n, dtype=bool)
     ys, us, locks, r_stds = [], [], [], []

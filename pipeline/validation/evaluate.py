@@ -67,8 +67,14 @@ def _predictions(model: Any, w: NStepWindows, ts: float, gray_box: Any | None, t
     return preds
 
 
-def _at_n(preds: dict[str, np.ndarray], w: NStepWindows) -> dict[str, dict[str, float]]:
-    return {k: dict(zip(_ANGLES, map(float, mse_by_horizon(v, w, exclude_locked=True)[-1]))) for k, v in preds.items()}
+def _by_horizon(preds: dict[str, np.ndarray], w: NStepWindows) -> dict[str, np.ndarray]:
+    """Per model the (n, 2) MSE by horizon, a locked axis's windows excluded."""
+    return {k: mse_by_horizon(v, w, exclude_locked=True) for k, v in preds.items()}
+
+
+def _at_n(by_h: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Per model and angle the MSE at the last horizon (Table 2)."""
+    return {k: {"psi": float(v[-1, 0]), "phi": float(v[-1, 1])} for k, v in by_h.items()}
 
 
 def free_run(model: Any, ds: Any, burn: int, gray_box: Any | None, truth_params: Any | None) -> dict[str, Any]:
@@ -77,21 +83,16 @@ def free_run(model: Any, ds: Any, burn: int, gray_box: Any | None, truth_params:
     piece's end; the MSE [rad^2] over all those samples of all pieces, a locked axis's pieces
     excluded for that axis. A prediction that is not finite is a diverged piece (counted, left
     out of that model's MSE)."""
-    from pipeline.datasets.dataset import Dataset
-
-    ids = ds.piece_ids()
-    firsts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]]) if len(ids) else np.zeros(0, dtype=np.int64)
     sums: dict[str, np.ndarray] = {}
     counts: dict[str, np.ndarray] = {}
     diverged: dict[str, int] = {}
     pieces = 0
-    for a, b in zip(firsts.tolist(), np.r_[firsts[1:], len(ids)].astype(int).tolist()):
-        hist = max(burn, history_needed(model))
-        n = (b - a) - hist - 1
+    hist = max(burn, history_needed(model))
+    for piece in ds.pieces():
+        n = len(piece) - hist - 1
         if n < 1:
             continue
-        piece = Dataset(ds.frame.slice(a, b - a), ds.ts, ds.units, ds.inputs, ds.outputs, ds.provenance)
-        w = NStepWindows.from_dataset(piece, n, b - a, hist, where="free run")
+        w = NStepWindows.from_dataset(piece, n, len(piece), hist, where="free run")
         pieces += 1
         for k, v in _predictions(model, w, ds.ts, gray_box, truth_params).items():
             sums.setdefault(k, np.zeros(2))
@@ -135,8 +136,8 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
     else:
         w, start_data, burn = smoothed, ds, 0
     preds = _predictions(model, w, ds.ts, gray_box, truth_params)
-    by_h = {k: mse_by_horizon(v, w, exclude_locked=True) for k, v in preds.items()}  # (n, 2)
-    mse = {k: {"psi": float(v[-1, 0]), "phi": float(v[-1, 1])} for k, v in by_h.items()}
+    by_h = _by_horizon(preds, w)  # (n, 2)
+    mse = _at_n(by_h)
     ratio = {a: mse["gray_box"][a] / mse["black_box"][a] for a in _ANGLES}
     seed_ratio = {a: SEED_TABLE_2["gray_box"][a] / SEED_TABLE_2["black_box"][a] for a in _ANGLES}
     by_experiment: dict[str, Any] = {}
@@ -161,7 +162,8 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
     }
     metrics |= free_run(model, start_data, burn, gray_box, truth_params)
     if p.start == "filter":  # the second, labelled column: the same windows from the RTS-smoothed state
-        metrics["mse_smoother_start"] = _at_n(_predictions(model, smoothed, ds.ts, gray_box, truth_params), smoothed)
+        metrics["mse_smoother_start"] = _at_n(_by_horizon(_predictions(model, smoothed, ds.ts, gray_box, truth_params),
+                                                          smoothed))
     if gray_box is not None:
         metrics["gray_box_datasheet"] = mse["gray_box_datasheet"]  # CONTRACTS: also at the top level
         metrics["ratio_gray_datasheet_to_black"] = {a: mse["gray_box_datasheet"][a] / mse["black_box"][a]
