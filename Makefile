@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 PROFILE ?=
 CASE    ?= ce150
 
-.PHONY: repro test venv clean-venv bench
+.PHONY: repro test venv clean-venv bench study
 
 venv: $(STAMP)
 
@@ -27,6 +27,13 @@ repro: $(STAMP)
 	@case " $(CASES) " in *" $(CASE) "*) ;; *) echo "make repro: CASE=$(CASE): expected one of $(CASES) (the other cases arrive with later issues)"; exit 2;; esac
 	$(if $(PROFILE),$(BIN)/python -m pipeline.profile params.yaml $(PROFILE))
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro
+
+# The validation study (docs/validation.md): record -> validate for every truth x seed of
+# studies/ce150.yaml (work in studies/work/, resumable), then reports/metrics/study.json and the report.
+study: $(STAMP)
+	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro tune
+	PATH="$(abspath $(BIN)):$$PATH" $(BIN)/python -m pipeline.stages.study params.yaml studies/ce150.yaml studies/work reports/metrics/study.json --tuned models/tuned.json
+	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro report
 
 test: $(STAMP)
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/python -m pytest -q

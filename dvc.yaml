@@ -422,11 +422,96 @@ stages:
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/validate.py
-      - pipeline/validation
+      - pipeline/validation/__init__.py
+      - pipeline/validation/causal.py
+      - pipeline/validation/evaluate.py
+      - pipeline/validation/nstep.py
+      - pipeline/validation/params.py
     outs:
       - reports/validation
     metrics:
       - reports/metrics/validation.json:
+          cache: false
+
+  design:
+    # seed 000 section 4: polynomial, LQI and MPC from the black box (shipped) and the gray box (compared)
+    cmd: python -m pipeline.stages.design params.yaml models/${train.family} models/graybox models/controllers reports/metrics/design.json
+    params:
+      - design.grid
+      - design.zero_states
+      - design.q_op
+      - design.u_low
+      - design.u_high
+      - design.polynomial
+      - design.lqi
+      - design.ekf
+      - design.mpc
+    deps:
+      - models/${train.family}
+      - models/graybox
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/config.py
+      - pipeline/control/__init__.py
+      - pipeline/control/design.py
+      - pipeline/control/lqi.py
+      - pipeline/control/model.py
+      - pipeline/control/operating.py
+      - pipeline/control/params.py
+      - pipeline/control/polynomial.py
+      - pipeline/errors.py
+      - pipeline/identification
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/design.py
+      - pipeline/validation/__init__.py
+      - pipeline/validation/nstep.py
+    outs:
+      - models/controllers
+    metrics:
+      - reports/metrics/design.json:
+          cache: false
+
+  evaluate:
+    # each accepted design in closed loop with the identified gray box (seed 000 Tables 3-5, "simulation")
+    cmd: python -m pipeline.stages.evaluate params.yaml models/controllers models/${train.family} models/graybox reports/metrics/control.json reports/control
+    params:
+      - profile
+      - design.evaluate
+      - design.u_low
+      - design.u_high
+    deps:
+      - models/controllers
+      - models/${train.family}
+      - models/graybox
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/config.py
+      - pipeline/control/__init__.py
+      - pipeline/control/closed_loop.py
+      - pipeline/control/lqi.py
+      - pipeline/control/model.py
+      - pipeline/control/mpc.py
+      - pipeline/control/params.py
+      - pipeline/control/polynomial.py
+      - pipeline/errors.py
+      - pipeline/experiments/__init__.py
+      - pipeline/experiments/designs
+      - pipeline/experiments/excitation.py
+      - pipeline/identification
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/evaluate.py
+      - pipeline/validation/__init__.py
+      - pipeline/validation/nstep.py
+    outs:
+      - reports/control
+    metrics:
+      - reports/metrics/control.json:
           cache: false
 
   report:
@@ -440,6 +525,12 @@ stages:
       - reports/metrics/tuning.json
       - reports/metrics/train.json
       - reports/metrics/validation.json
+      - reports/metrics/identify.json
+      - reports/metrics/study.json      # make study's (committed; the report says when it is stale)
+      - reports/metrics/design.json
+      - reports/metrics/control.json
+      - reports/control
+      - studies/ce150.yaml
       - reports/tuning
       - reports/validation
       - reports/train
@@ -447,6 +538,7 @@ stages:
       - datasets/states
       - pipeline/__init__.py
       - pipeline/atomic.py
+      - pipeline/codedeps.py
       - pipeline/config.py
       - pipeline/errors.py
       - pipeline/plants
@@ -454,6 +546,9 @@ stages:
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/report.py
+      - pipeline/validation/__init__.py
+      - pipeline/validation/nstep.py
+      - pipeline/validation/study.py
     outs:
       - reports/index.html
 

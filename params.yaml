@@ -94,7 +94,7 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
   lr_pretrain: 0.001
   lr_finetune: 0.0003
   batch_size: 256
-  patience: 10             # seed 000 stops after 5 epochs without improvement; 10 measured better here (docs/training.md)
+  patience: 5              # seed 000: 5; compared with 10 and 20 on the rig val split over 3 seeds (docs/training.md)
   window: 50
   seed: 0
   device: auto             # cuda when present
@@ -134,3 +134,37 @@ validate:                  # seed paper 000, section 3.4: n-step-ahead predictio
   truth: true              # also the virtual rig's truth (rig.truth) as a reference
   start: filter            # every predictor starts from the forward EKF of the identified gray box (causal); smoother: the RTS states
   burn_in_s: 2.0           # start = filter: no prediction starts in a test piece's first 2 s
+
+design:                    # seed paper 000, section 4: controllers from the trained model (docs/control.md)
+  grid: [-0.5, -0.3, -0.1, 0.1, 0.3, 0.5]   # operating points: elevation psi [rad] (the rig data's range)
+  zero_states: [dpsi, dphi, phi]           # held at 0 at an operating point (eq. 2); the rotor speeds and inputs are free
+  q_op: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]     # eq. 2's residual weights per state
+  u_low: [-1.0, -1.0]                      # input bounds u_m, u_t [MU]
+  u_high: [1.0, 1.0]
+  polynomial:              # eqs. 5-13: closed-loop poles per loop: a pair (omega_n [rad/s], zeta) and the rest at extra
+    psi: {omega_n: 1.0, zeta: 0.9, extra: 0.7}
+    phi: {omega_n: 0.75, zeta: 0.9, extra: 0.7}
+    cancel_tol: 0.05       # pole-zero pairs of the loop's transfer function closer than this cancel
+  lqi:                     # eqs. 15-16: Q on (omega_m, psi, dpsi, omega_t, dphi, phi, int e_psi, int e_phi), R on (u_m, u_t)
+    q: [0.1, 100.0, 1.0, 0.1, 1.0, 100.0, 200.0, 200.0]
+    r: [1.0, 1.0]
+  ekf:                     # the EKF on the model for LQI and MPC (per state; measurement per angle)
+    q_std: [0.02, 0.001, 0.04, 0.02, 0.04, 0.001]
+    r_std: [0.000886, 0.000886]
+    p0_std: [0.3, 0.02, 0.1, 0.3, 0.1, 0.02]
+  mpc:                     # eqs. 17-20, box-DDP: horizon n_p, Q on (psi, phi) errors, R on u - u_ff, R_du on increments
+    horizon: 10
+    q: [100.0, 100.0]
+    r: [1.0, 1.0]
+    r_du: [1.0, 1.0]
+    max_iter: 20
+
+  evaluate:                # seed paper 000, Tables 3-5: each accepted design in closed loop (the evaluate stage)
+    seed: 0                # the reference trajectory's and the measurement noise's seed
+    psi_range: [-0.4, 0.4] # random trapezoids: elevation levels [rad]
+    phi_range: [-1.0, 1.0] # azimuth levels [rad]
+    noise_std: [0.000886, 0.000886]   # measurement noise psi, phi [rad] (as reconstruct.r_std_rig)
+    sizes:
+      quick:    {duration_s: 30}
+      standard: {duration_s: 60}
+      paper:    {duration_s: 300}

@@ -56,7 +56,7 @@ LAYERS = [
     {"logs", "plants"},
     {"rig", "experiments", "datasets", "estimation"},
     {"models", "training"},
-    {"validation", "tuning", "identification"},
+    {"validation", "tuning", "identification", "control"},
     {"reports"},
     {"stages", "cli", "profile", "__main__"},
 ]

@@ -54,6 +54,9 @@ def dvc_repo(tmp_path) -> Path:
     params["tune"]["window"] = 10
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("work"))
+    (root / "reports" / "metrics").mkdir(parents=True)  # make study's committed result: a dep of the report
+    shutil.copy(REPO / "reports" / "metrics" / "study.json", root / "reports" / "metrics" / "study.json")
     (root / "datasets" / "raw").mkdir(parents=True)
     run("git", "init", "-q", cwd=root)
     run("dvc", "init", "-q", cwd=root)
@@ -109,8 +112,18 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert ident["selected_on"] == "val" and set(ident["parameters"]) >= {"a1", "tau_g", "k_c"}
     assert (dvc_repo / "models" / "graybox" / "graybox.json").is_file()
     assert val["samples"] > 0 and len(val["mse_by_horizon"]["gray_box"]["psi"]) == 10
+    design = _metrics(dvc_repo, "design")
+    assert set(design) == {"polynomial", "lqi", "mpc"}
+    for name, by in design.items():
+        assert set(by) == {"black_box", "gray_box"}
+        assert all(m["status"] in ("accepted", "refused") and (m["status"] == "accepted") == (m["reason"] is None)
+                   for m in by.values()), by
+        assert (dvc_repo / "models" / "controllers" / f"{name}.json").is_file()
+        assert (dvc_repo / "models" / "controllers" / "graybox" / f"{name}.json").is_file()
     page = (dvc_repo / "reports" / "index.html").read_text()
     assert 'id="validation"' in page and 'id="tuning"' in page
+    assert "Spread over truths and seeds" in page and "Stale" in page  # the project's study, not this repo's params
+    assert "designed from" in page
     info = json.loads(run(sys.executable, "-m", "pipeline.cli", "model", "info", "models/nnss", "--json",
                           cwd=dvc_repo).stdout)
     assert info["family"] == "nnss" and info["ts"] == 0.05 and info["parameters"] == 8 * 16 + 16 + 16 * 5 + 5

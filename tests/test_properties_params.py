@@ -39,7 +39,14 @@ CLASSES = _section_classes()
 #: Numbers for which zero is a good value (a seed, a noise-free generator, no interpolation, ...).
 ZERO_OK = {"generate.seed", "generate.noise_std_deg[*]", "record.seed", "ingest.max_interp_samples",
            "ingest.encoder_tol_counts", "split.seed", "split.guard_s", "tune.seed", "tune.error_weight",
-           "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread", "validate.burn_in_s"}
+           "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread", "validate.burn_in_s",
+           "design.grid[*]", "design.u_low[*]", "design.u_high[*]", "design.polynomial.*.extra",
+           "design.polynomial.cancel_tol", "design.lqi.q[*]", "design.mpc.q[*]", "design.mpc.r[*]",
+           "design.mpc.r_du[*]", "design.evaluate.seed", "design.evaluate.psi_range[*]",
+           "design.evaluate.phi_range[*]", "design.evaluate.noise_std[*]"}
+#: Numbers that may be negative (an elevation, an input bound): only a huge negative must be refused.
+NEGATIVE_OK = {"design.grid[*]", "design.u_low[*]", "design.u_high[*]", "design.evaluate.psi_range[*]",
+               "design.evaluate.phi_range[*]"}
 #: Numbers without an upper bound (a huge value is odd, but nothing breaks on it).
 HUGE_OK = {"logs.flush_interval_s", "logs.fsync_interval_s", "ingest.max_interp_samples", "ingest.encoder_tol_counts",
            "reconstruct.q_std[*]", "reconstruct.r_std[*]", "reconstruct.p0_std[*]", "reconstruct.r_std_rig[*]",
@@ -124,7 +131,8 @@ def _wrong_types(tp: Any) -> list[Any]:
 
 def _bad_numbers(node: Node) -> dict[str, list[Any]]:
     """The number kinds that must be refused at ``node``, with a representative of each."""
-    bad = {"nan": [math.nan], "inf": [math.inf, -math.inf], "negative": [-1, -0.5, -1e300]}
+    bad = {"nan": [math.nan], "inf": [math.inf, -math.inf],
+           "negative": [-1e300] if node.matches(NEGATIVE_OK) else [-1, -0.5, -1e300]}
     if not node.matches(ZERO_OK):
         bad["zero"] = [0]
     if not node.matches(HUGE_OK):
@@ -185,7 +193,7 @@ def test_every_number_out_of_range_names_its_key(tmp_path):
             for value in values:
                 _check_refused(tmp_path, node, value)
                 tried += 1
-    assert tried >= 6 * len(NUMERIC)  # nan, +-inf and three negatives at least, everywhere
+    assert tried >= 4 * len(NUMERIC)  # nan, +-inf and a negative at least, everywhere
 
 
 def test_every_wrong_type_names_its_key(tmp_path):

@@ -40,7 +40,7 @@ STATES = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
 TS = 0.05
 N_STEP = 10
 #: Figures the full fake root yields: coverage, states, tuning, training curves, traces, horizon.
-FIGURES = 6
+FIGURES = 7
 
 
 # ----------------------------------------------------------------------------- the fake ROOT
@@ -119,6 +119,27 @@ def make_root(root: Path, seed: int = 0) -> Path:
                         "identified": {"all": {"psi": 0.0032, "phi": 0.00025}}}}})
     _json(m / "control.json", {c: {e: {"mse_psi": 0.001, "mse_phi": 0.002, "ve_um": 0.3, "ve_ut": 0.2, "step_ms": 0.4}
                                    for e in ("simulation", "rig")} for c in ("polynomial", "lqi", "mpc")})
+    spread = {"mean": 0.4, "min": 0.3, "max": 0.5}
+    _json(m / "study.json", {"seeds": 3, "seed_ratios": {"psi": 8.76, "phi": 1.46}, "profile": "standard",
+                             "split": "test", "start": "filter", "git_rev": "abc1234", "cpu": "test CPU",
+                             "fingerprint": "0" * 64, "seconds": 1200.0, "truths": {
+                                 "default": {"description": "the default", "worst_seed_reaches_seed_ratios": False,
+                                             "ratio_psi": spread, "ratio_phi": spread,
+                                             "ratio_datasheet_psi": spread, "ratio_datasheet_phi": spread,
+                                             "by_experiment": {"interactions": {"ratio_psi": spread,
+                                                                                "ratio_phi": spread},
+                                                               "elevation": {"ratio_psi": spread,
+                                                                             "ratio_phi": None}}}}})
+    (root / "reports" / "control").mkdir(parents=True)
+    tt = np.arange(200) * TS
+    pl.concat([pl.DataFrame({"controller": c, "env": "simulation", "t": tt, "psi_ref": np.sign(np.sin(tt)) * 0.2,
+                             "psi": np.sin(tt) * 0.2, "phi_ref": np.zeros(200), "phi": 0.01 * np.cos(tt),
+                             "u_m": 0.55 + 0.01 * np.sin(tt), "u_t": 0.02 * np.cos(tt)})
+               for c in ("lqi", "mpc")]).write_parquet(root / "reports" / "control" / "traces.parquet")
+    _json(m / "design.json", {c: {"black_box": {"status": "refused", "reason": f"{c}: operating point psi = -0.5: x",
+                                                 "max_abs_pole": 1.004, "points": 6, "max_residual": 7e-4},
+                                   "gray_box": {"status": "accepted", "reason": None, "max_abs_pole": 0.97, "points": 6,
+                                                "max_residual": 1e-16}} for c in ("polynomial", "lqi", "mpc")})
     _json(m / "deploy.json", {"bundle_sha256": "ab" * 32, "c_max_rel_error": 1e-6,
                               "c_step_us": {"ekf_lqi": 80.0, "ekf_mpc": 950.0}, "flash_bytes": 120_000, "ram_bytes": 9000})
     _json(root / "datasets" / "manifest.json", {"version": 1, "splits": {
@@ -325,9 +346,12 @@ def test_missing_upstream_marks_only_its_part(tmp_path):
     (root / "reports/metrics/control.json").unlink()
     html = build_report(root, tmp_path / "r.html").path.read_text()
     st = section_status(html)
-    assert st["validation"] == "partial" and st["control"] == "not-run" and st["data"] == "ok"
+    assert st["validation"] == "partial" and st["control"] == "partial" and st["data"] == "ok"  # the design is there
     assert "not run: reports/validation/traces.parquet is missing" in section_html(html, "validation")
     assert "0.097460" in section_html(html, "validation")  # Table 2 still there
+    control = section_html(html, "control")
+    assert "designed from" in control and "polynomial: operating point psi = -0.5" in control
+    assert "Closed loop (Figures 17, 19, 21)" in control
 
 
 def test_state_tables_of_other_plants_are_skipped(tmp_path):
@@ -355,6 +379,7 @@ def _set(obj: dict, dotted: str, value) -> None:
     ("reports/metrics/train.json", ("epochs_pretrain", 2.5), r"train.json: field epochs_pretrain: expected int"),
     ("reports/metrics/tuning.json", ("best", None), r"tuning.json: field best: expected dict, got null"),
     ("reports/metrics/control.json", ("lqi.rig.mse_psi", "x"), r"control.json: field lqi.rig.mse_psi: expected number"),
+    ("reports/metrics/design.json", ("mpc.black_box.status", 1), r"design.json: field mpc.black_box.status: expected str"),
     ("reports/metrics/ingest.json", ("raw.virtual.interactions", {"samples": 1}),
      r"ingest.json: field raw.virtual.interactions.gaps: missing"),
     ("reports/train/plots/metrics/pretrain/val_loss.tsv", b"step\tval_loss\n0\t0.1\n1\tnan?\n",

@@ -175,6 +175,27 @@ def prediction_traces(t: np.ndarray, measured: Mapping[str, np.ndarray],
     return _png(fig)
 
 
+def closed_loop(runs: Mapping[str, Mapping[str, np.ndarray]]) -> bytes:
+    """Figures 17/19/21 style: per run (label -> columns t, psi_ref, psi, phi_ref, phi, u_m, u_t), the
+    references and angles of both axes and the two inputs, one column of panels per run."""
+    names = list(runs)
+    fig = Figure(figsize=(4.2 * len(names) + 0.6, 8.0), layout="constrained")
+    axes = fig.subplots(4, len(names), squeeze=False, sharex=True)
+    for j, name in enumerate(names):
+        r = runs[name]
+        for i, (a, unit) in enumerate((("psi", "rad"), ("phi", "rad"))):
+            axes[i, j].plot(r["t"], r[f"{a}_ref"], color="0.5", lw=1.0, ls="--", label="reference")
+            axes[i, j].plot(r["t"], r[a], color="k", lw=1.1, label=a)
+            axes[i, j].set_ylabel(f"{a} [{unit}]")
+        for i, u in ((2, "u_m"), (3, "u_t")):
+            axes[i, j].plot(r["t"], r[u], color="C0", lw=0.8)
+            axes[i, j].set_ylabel(f"{u} [MU]")
+        axes[0, j].set_title(name, fontsize=9)
+        axes[0, j].legend(loc="upper right", fontsize=7)
+        axes[3, j].set_xlabel("t [s]")
+    return _png(fig)
+
+
 def error_vs_horizon(series: Sequence[tuple[str, str, Mapping[str, Sequence[float]]]],
                      axes_names: Sequence[str] = ("psi", "phi")) -> bytes:
     """MSE against the prediction horizon (1..n steps), one panel per axis, log scale.

@@ -300,6 +300,7 @@ def validation_section(src: Sources) -> Section:
                     for label, m in (("datasheet", "datasheet"), ("identified", "identified"))],
                    caption=f"Output error on the rig's val split [rad^2], MSE over horizons 1 … {ident['horizon']}")
         sec.parts.append(_h3("Gray box: identified parameters") + t4 + t5)
+    sec.parts.append(study_part(src))
     traces = src.traces()
     if isinstance(traces, Missing):
         sec.parts.append(traces)
@@ -326,12 +327,69 @@ def validation_section(src: Sources) -> Section:
     return sec
 
 
+def _spread_cell(s: dict[str, float] | None) -> str:
+    return "–" if s is None else f"{fmt(s['mean'], 3)} [{fmt(s['min'], 3)}, {fmt(s['max'], 3)}]"
+
+
+def study_stale(root, study: dict) -> str | None:
+    """Why ``study.json`` no longer describes this project (params, study file, tuned choice or
+    the code it ran have changed since ``make study``), or None when it still does."""
+    from pipeline.validation.study import fingerprint
+
+    try:
+        texts = [(root / rel).read_text(encoding="utf-8") if (root / rel).is_file() else ""
+                 for rel in ("params.yaml", study.get("study_file") or "studies/ce150.yaml", "models/tuned.json")]
+    except OSError as exc:
+        return f"cannot check: {exc}"
+    if study.get("fingerprint") and fingerprint(*texts) == study["fingerprint"]:
+        return None
+    return "params.yaml, the study file, models/tuned.json or the pipeline's code changed since; rerun make study"
+
+
+def study_part(src: Sources) -> str | Missing:
+    """The validation study (``make study``): the ratios' spread over truths and seeds."""
+    st = src.study()
+    if isinstance(st, Missing):
+        return st
+    seed = st["seed_ratios"]
+    rows = [(name, t["description"], _spread_cell(t["ratio_psi"]), _spread_cell(t["ratio_phi"]),
+             _spread_cell(t["ratio_datasheet_psi"]), _spread_cell(t["ratio_datasheet_phi"]),
+             "yes" if t["reaches"] else "no") for name, t in st["truths"].items()]
+    head = ["truth", "perturbation", "gray / black psi", "gray / black phi", "datasheet gray / black psi",
+            "datasheet gray / black phi", f"worst seed >= seed paper ({fmt(seed['psi'], 3)}x, {fmt(seed['phi'], 3)}x)"]
+    minutes = f", {st['seconds'] / 60:.0f} min" if st["seconds"] is not None else ""
+    t1 = table(head, rows, caption=f"10-step MSE ratio gray box / black box (above 1: the black box predicts "
+                                   f"better), mean [min, max] over {st['seeds']} training seeds, on each truth's own "
+                                   f"{st['split'] or 'test'} split, {st['start'] or '?'} start, gray box identified on "
+                                   f"that truth's data. make study, profile {st['profile']}, git {st['git_rev']}, "
+                                   f"{st['cpu']}{minutes}")
+    exps = sorted({e for t in st["truths"].values() for e in t["by_experiment"]})
+    t2 = table(["truth", *[f"{e} {a}" for e in exps for a in AXES]],
+               [(name, *[_spread_cell(t["by_experiment"].get(e, {}).get(a)) for e in exps for a in AXES])
+                for name, t in st["truths"].items()],
+               caption="The same ratio per experiment (– : the axis is locked in that experiment)")
+    stale = study_stale(src.root, st)
+    warn = paragraph(f"Stale: {stale}.") if stale else ""
+    return _h3("Spread over truths and seeds") + warn + t1 + t2
+
+
 # ----------------------------------------------------------------------------- later stages
 
 
 def control_section(src: Sources) -> Section:
-    sec = Section("control", "Control", "Closed-loop tracking of the controllers in simulation, on the rig and "
-                  "deployed.")
+    sec = Section("control", "Control", "The controllers designed from the model (seed 000 section 4), and their "
+                  "closed-loop tracking in simulation, on the rig and deployed.")
+    des = src.design()
+    if isinstance(des, Missing):
+        sec.parts.append(des)
+    else:
+        rows = [(c, model_label(m), d["status"], fmt(d["max_abs_pole"], 5), d["points"], fmt(d["max_residual"], 2),
+                 d["reason"] or "") for c, by in des.items() for m, d in by.items()]
+        sec.parts.append(_h3("Design") + table(
+            ["controller", "designed from", "status", "max |pole| (full linearised loop)", "operating points",
+             "max steady-state residual", "why refused"], rows,
+            caption=f"{PATHS['design']}: a design with a closed-loop pole on or outside the unit circle at any "
+                    "operating point is refused and never shipped (docs/control.md)"))
     ctrl = src.control()
     if isinstance(ctrl, Missing):
         sec.parts.append(ctrl)
@@ -340,6 +398,15 @@ def control_section(src: Sources) -> Section:
         keys += sorted({k for e in ctrl.values() for m in e.values() for k in m} - set(keys))
         rows = [(c, env, *(m.get(k) for k in keys)) for c, envs in ctrl.items() for env, m in envs.items()]
         sec.parts.append(table(["controller", "environment", *keys], rows, caption=PATHS["control"]))
+    traces = src.control_traces()
+    if not isinstance(traces, Missing) and traces.height:
+        runs = {}
+        for (ctrl_name, env), g in traces.group_by(["controller", "env"], maintain_order=True):
+            g = g.sort("t")[decimate(g.height, TRACE_POINTS)]
+            runs[f"{ctrl_name} ({env})"] = {c: g[c].to_numpy() for c in g.columns if c not in ("controller", "env")}
+        sec.parts.append(_h3("Closed loop (Figures 17, 19, 21)") + figure(
+            figures.closed_loop(runs), "references, angles and inputs of each closed-loop run",
+            f"{PATHS['control_traces']}: each accepted design on the identified gray box"))
     return sec
 
 

@@ -48,6 +48,8 @@ __all__ = [
     "parse_control",
     "parse_deploy",
     "parse_identify",
+    "parse_study",
+    "parse_design",
     "parse_json",
     "parse_params",
     "parse_reconstruct",
@@ -70,6 +72,8 @@ PATHS = {
     "tuning": "reports/metrics/tuning.json",
     "validation": "reports/metrics/validation.json",
     "identify": "reports/metrics/identify.json",
+    "study": "reports/metrics/study.json",
+    "design": "reports/metrics/design.json",
     "control": "reports/metrics/control.json",
     "deploy": "reports/metrics/deploy.json",
     "manifest": "datasets/manifest.json",
@@ -77,6 +81,7 @@ PATHS = {
     "curves": "reports/train/plots/metrics",
     "tuning_results": "reports/tuning/results.parquet",
     "traces": "reports/validation/traces.parquet",
+    "control_traces": "reports/control/traces.parquet",
     "params": "params.yaml",
 }
 
@@ -340,7 +345,24 @@ def parse_control(obj: Any, where: str) -> dict[str, dict[str, dict[str, float |
         out[ctrl] = {}
         for env in _field(obj, (ctrl,), where, "dict"):
             metrics = _field(obj, (ctrl, env), where, "dict")
-            out[ctrl][env] = {k: _field(obj, (ctrl, env, k), where, "number", optional=True) for k in metrics}
+            out[ctrl][env] = {k: _field(obj, (ctrl, env, k), where, "number", optional=True) for k in metrics
+                              if k not in ("status", "reason")}
+    return out
+
+
+def parse_design(obj: Any, where: str) -> dict[str, dict[str, dict[str, Any]]]:
+    """``design.json``: CONTROLLER -> MODEL -> {status, reason, max_abs_pole, points, max_residual}."""
+    obj = _top(obj, where)
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for ctrl in obj:
+        out[ctrl] = {}
+        for model in _field(obj, (ctrl,), where, "dict"):
+            k = (ctrl, model)
+            out[ctrl][model] = {"status": _field(obj, (*k, "status"), where, "str"),
+                                "reason": _field(obj, (*k, "reason"), where, "str", optional=True),
+                                "max_abs_pole": _field(obj, (*k, "max_abs_pole"), where, "number", optional=True),
+                                "points": _field(obj, (*k, "points"), where, "int"),
+                                "max_residual": _field(obj, (*k, "max_residual"), where, "number", optional=True)}
     return out
 
 
@@ -356,6 +378,36 @@ def parse_identify(obj: Any, where: str) -> dict[str, Any]:
            for m in ("datasheet", "identified")}
     return {"parameters": params, "fit_val": fit, "horizon": _field(obj, "horizon", where, "int"),
             "at_bound": [str(v) for v in _field(obj, "at_bound", where, "list")]}
+
+
+def _spread(obj: Any, dotted: tuple[str, ...], where: str, *, optional: bool = False) -> dict[str, float] | None:
+    if _field(obj, dotted, where, "dict", optional=optional) is None:
+        return None
+    return {k: _field(obj, (*dotted, k), where, "number") for k in ("mean", "min", "max")}
+
+
+def parse_study(obj: Any, where: str) -> dict[str, Any]:
+    """``study.json`` (``make study``): per truth the gray/black ratios (mean, min, max over the
+    seeds) overall and per experiment (null: the experiment has no windows of that axis), and how
+    the study was made."""
+    obj = _top(obj, where)
+    truths = {}
+    for name in _field(obj, "truths", where, "dict"):
+        t = ("truths", name)
+        entry: dict[str, Any] = {"description": _field(obj, (*t, "description"), where, "str", optional=True) or "",
+                                 "reaches": _field(obj, (*t, "worst_seed_reaches_seed_ratios"), where, "bool")}
+        for a in AXES:
+            entry[f"ratio_{a}"] = _spread(obj, (*t, f"ratio_{a}"), where)
+            entry[f"ratio_datasheet_{a}"] = _spread(obj, (*t, f"ratio_datasheet_{a}"), where, optional=True)
+        entry["by_experiment"] = {exp: {a: _spread(obj, (*t, "by_experiment", exp, f"ratio_{a}"), where, optional=True)
+                                        for a in AXES}
+                                  for exp in _field(obj, (*t, "by_experiment"), where, "dict")}
+        truths[name] = entry
+    meta = {k: _field(obj, k, where, "str", optional=True)
+            for k in ("profile", "start", "split", "git_rev", "cpu", "fingerprint", "study_file")}
+    return {"seeds": _field(obj, "seeds", where, "int"), "truths": truths,
+            "seed_ratios": {a: _field(obj, ("seed_ratios", a), where, "number") for a in AXES},
+            "seconds": _field(obj, "seconds", where, "number", optional=True), **meta}
 
 
 def parse_deploy(obj: Any, where: str) -> dict[str, Any]:
@@ -432,7 +484,7 @@ class Sources:
         """Read and check every input now (so a malformed one fails before any rendering);
         later calls return the kept results. Returns the absent inputs."""
         loaders = (self.logs, self.ingest, self.manifest, self.states, self.reconstruct, self.tuning,
-                   self.tuning_results, self.train, self.curves, self.validation, self.identify, self.traces, self.control,
+                   self.tuning_results, self.train, self.curves, self.validation, self.identify, self.study, self.traces, self.design, self.control, self.control_traces,
                    self.deploy)
         return [r for r in (f() for f in loaders) if isinstance(r, Missing)]
 
@@ -481,6 +533,14 @@ class Sources:
     @_kept
     def identify(self) -> dict | Missing:
         return self._parsed("identify", parse_identify)
+
+    @_kept
+    def study(self) -> dict | Missing:
+        return self._parsed("study", parse_study)
+
+    @_kept
+    def design(self) -> dict | Missing:
+        return self._parsed("design", parse_design)
 
     @_kept
     def control(self) -> dict | Missing:
@@ -645,6 +705,13 @@ class Sources:
         if frame.height == 0:
             raise ReportInputError(f"{rel}: no rows")
         return frame.with_columns(pl.col("run").cast(pl.String))
+
+    @_kept
+    def control_traces(self) -> pl.DataFrame | Missing:
+        rel = PATHS["control_traces"]
+        if not self._path(rel).is_file():
+            return Missing(rel)
+        return self._parquet(rel, ("controller", "env", "t", "psi_ref", "psi", "phi_ref", "phi", "u_m", "u_t"))
 
     def provenance(self) -> Provenance:
         """Generation time, git revision of ROOT (None outside git) and the params profile."""

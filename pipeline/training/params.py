@@ -66,7 +66,7 @@ class TrainParams:
     lr_pretrain: float = 1e-3
     lr_finetune: float = 3e-4
     batch_size: int = 256
-    patience: int = 10  # epochs without improvement before early stopping (seed 000: 5; docs/training.md)
+    patience: int = 5  # epochs without improvement before early stopping (seed 000: 5; chosen on val, docs/training.md)
     window: int = 50  # samples per training sequence (windows never cross runs or splits)
     seed: int = 0
     device: Literal["cpu", "cuda", "auto"] = "auto"

@@ -1,0 +1,127 @@
+"""Closed-loop evaluation of a designed controller on a plant model (seed 000, Tables 3-5, eq. 14).
+
+Contract:
+
+* :func:`reference` — the seeded reference of an evaluation: random trapezoids (the seed's
+  "trapezoidal signal with random period and amplitude") on both axes, elevation over
+  ``psi_range``, azimuth over ``phi_range``.
+* :func:`make_controller` — the run-time law of a design document of the ``design`` stage
+  (``models/controllers/<name>.json``) as ``step(y, ref) -> u``: ``polynomial`` on the measured
+  angles; ``lqi`` and ``mpc`` on the state of an EKF built on the model the design came from
+  (the seed's structure, Figures 18 and 20). A refused design is a :class:`ControlError`.
+* :func:`run_closed_loop` — the loop: at every sample the plant's angles (plus seeded white
+  noise) go to the controller, its input is applied for one sample. Returns the traces and the
+  seed's figures: ``mse_psi``, ``mse_phi`` (tracking error, rad^2), ``ve_um``, ``ve_ut`` (eq. 14:
+  ``V_E = 1/(N-1) sum (u(k) - u(k-1))^2``), ``step_ms`` (median wall time of one controller step
+  on this machine), ``deadline_misses`` (steps slower than the sample period).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from pipeline.control.lqi import EKF, LQIController
+from pipeline.control.model import ControlError
+from pipeline.control.polynomial import PolynomialController
+
+__all__ = ["reference", "make_controller", "run_closed_loop", "ClosedLoop"]
+
+
+def reference(n: int, ts: float, seed: int, psi_range: tuple[float, float],
+              phi_range: tuple[float, float]) -> np.ndarray:
+    """(n, 2) references for psi and phi [rad]."""
+    from pipeline.experiments.excitation import random_trapezoids
+
+    rng = np.random.default_rng(seed)
+    psi = random_trapezoids(n, ts, rng, *psi_range, start=0.5 * (psi_range[0] + psi_range[1]))
+    phi = random_trapezoids(n, ts, rng, *phi_range, start=0.0)
+    return np.stack([psi, phi], axis=1)
+
+
+def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``step(y, ref) -> u`` for the design ``doc`` (module docstring); ``model`` is the design's."""
+    name = doc.get("controller")
+    if doc.get("status") != "accepted":
+        raise ControlError(f"{name}: the design was refused, it is not run: {doc.get('reason')}")
+    if name == "polynomial":
+        ctrl = PolynomialController.from_design(doc)
+        return ctrl.step
+    e = doc["ekf"]
+    x_start = np.asarray(doc["points"][len(doc["points"]) // 2]["x0"], float)
+    ekf = EKF.create(model, e["q_std"], e["r_std"], x_start, e["p0_std"])
+    state = {"u": None}
+    if name == "lqi":
+        law = LQIController.from_design(doc)
+
+        def step_lqi(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
+            if state["u"] is not None:
+                ekf.predict(state["u"])
+            x = ekf.update(y)
+            state["u"] = law.step(x, ref)
+            return state["u"]
+
+        return step_lqi
+    if name == "mpc":
+        from pipeline.control.mpc import BoxDDP, MPCSettings
+
+        ff = [np.asarray(c, float) for c in doc["feedforward"]]
+        grid = [pt["value"] for pt in doc["points"]]
+        solver = BoxDDP(model, MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
+                                           r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
+                                           u_high=tuple(doc["u_high"]), max_iter=doc["max_iter"]))
+
+        def step_mpc(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
+            if state["u"] is not None:
+                ekf.predict(state["u"])
+            x = ekf.update(y)
+            s = float(np.clip(ref[0], grid[0], grid[-1]))
+            u_ref = np.array([np.polyval(c, s) for c in ff])
+            u_prev = state["u"] if state["u"] is not None else u_ref
+            state["u"] = solver.step(x, ref, u_ref, u_prev)
+            return state["u"]
+
+        return step_mpc
+    raise ControlError(f"make_controller: controller: expected polynomial, lqi or mpc, got {name!r}")
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    t: np.ndarray          # (N,)
+    ref: np.ndarray        # (N, 2)
+    y: np.ndarray          # (N, 2) the plant's true angles
+    u: np.ndarray          # (N, 2) the applied inputs
+    metrics: dict[str, float]
+
+
+def run_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], plant: Any, x0: np.ndarray,
+                    ref: np.ndarray, ts: float, noise_std: tuple[float, float], seed: int,
+                    u_low: np.ndarray, u_high: np.ndarray, output_index: tuple[int, int] = (1, 5)) -> ClosedLoop:
+    """Run the loop over ``ref`` (module docstring); ``plant.f(x, u)`` is one sample of the plant."""
+    rng = np.random.default_rng(seed)
+    n = len(ref)
+    x = np.asarray(x0, float).copy()
+    y, u, times = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+    idx = list(output_index)
+    for k in range(n):
+        y[k] = x[idx]
+        meas = y[k] + rng.normal(0.0, 1.0, 2) * np.asarray(noise_std)
+        t0 = time.perf_counter()
+        uk = np.asarray(step(meas, ref[k]), float)
+        times[k] = time.perf_counter() - t0
+        if not np.all(np.isfinite(uk)):
+            raise ControlError(f"closed loop: step {k}: the controller returned {uk.tolist()}: expected finite inputs")
+        u[k] = np.clip(uk, u_low, u_high)
+        x = plant.f(x, u[k])
+        if not np.all(np.isfinite(x)):
+            raise ControlError(f"closed loop: step {k}: the plant's state is not finite")
+    err = y - ref
+    du = np.diff(u, axis=0)
+    metrics = {"mse_psi": float(np.mean(err[:, 0] ** 2)), "mse_phi": float(np.mean(err[:, 1] ** 2)),
+               "ve_um": float(np.sum(du[:, 0] ** 2) / (n - 1)), "ve_ut": float(np.sum(du[:, 1] ** 2) / (n - 1)),
+               "step_ms": float(np.median(times) * 1e3), "deadline_misses": int(np.sum(times > ts)),
+               "samples": n}
+    return ClosedLoop(np.arange(n) * ts, ref, y, u, metrics)

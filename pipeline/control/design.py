@@ -1,0 +1,194 @@
+"""Design every controller of seed 000 section 4 from one model: the tables the deploy bundle ships.
+
+Contract: :func:`design_controllers` takes a :class:`~pipeline.control.model.ControlModel` (the
+trained black box, as the seed; or the identified gray box, for comparison) and
+:class:`~pipeline.control.params.DesignParams`, and returns one JSON-able document per
+controller — ``polynomial``, ``lqi``, ``mpc`` — each with ``status`` ``"accepted"`` or
+``"refused"`` (and ``reason``, naming the operating point), the operating points (``x0``,
+``u0``, ``A``, ``B``), and per point the controller's coefficients or gains and the poles of the
+**full** linearised model in closed loop with it (``max_abs_pole``). A design with a closed-loop
+pole on or outside the unit circle at any operating point is refused: its tables are kept for
+inspection but the deploy stage never ships it.
+
+* polynomial: per point and loop the transfer function (from ss2tf of the full model, pole-zero
+  pairs within ``cancel_tol`` cancelled), the Diophantine controller for the requested poles,
+  the full-loop poles with both loops closed; the feedforward polynomials of ``u0`` in ``psi``.
+* lqi: per point the gain on the extended state and its closed-loop poles (the extended model's,
+  i.e. the full state); the EKF's covariances.
+* mpc: the settings (horizon, weights, bounds), the feedforward, the EKF's covariances; per point
+  the first-step gain of the unconstrained finite-horizon problem on the linearisation (what the
+  MPC computes when no bound is active) and the closed-loop poles with it.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from pipeline.control.lqi import design_lqi
+from pipeline.control.model import ControlError
+from pipeline.control.operating import OperatingPoint, operating_point, operating_points
+from pipeline.control.params import DesignParams
+from pipeline.control.polynomial import (LoopSpec, closed_loop_poles, design_loop, desired_poles, feedforward,
+                                         siso_plant)
+
+__all__ = ["design_controllers", "FORMAT", "loop_specs", "lq_first_gain"]
+
+FORMAT = "rigtwin-controller/1"
+_GUESS_X = np.array([0.55, 0.0, 0.0, 0.03, 0.0, 0.0])
+_GUESS_U = np.array([0.55, 0.03])
+
+
+def loop_specs(p: DesignParams) -> tuple[LoopSpec, LoopSpec]:
+    e, a = p.polynomial.psi, p.polynomial.phi
+    return (LoopSpec("psi", "u_m", ("omega_m", "psi", "dpsi"), e.omega_n, e.zeta, e.extra),
+            LoopSpec("phi", "u_t", ("omega_t", "dphi", "phi"), a.omega_n, a.zeta, a.extra))
+
+
+def _complex(z: np.ndarray) -> list[list[float]]:
+    return [[float(v.real), float(v.imag)] for v in np.asarray(z, complex)]
+
+
+def _common(model: Any, p: DesignParams, ops: list[OperatingPoint], source: str) -> dict[str, Any]:
+    return {"format": FORMAT, "source": source, "ts": model.ts, "state_names": list(model.state_names),
+            "input_names": list(model.input_names), "output_names": list(model.output_names),
+            "output_index": list(model.output_index), "schedule": "psi",
+            "schedule_index": list(model.state_names).index("psi"), "u_low": list(p.u_low), "u_high": list(p.u_high),
+            "feedforward": feedforward([o.value for o in ops], np.array([o.u0 for o in ops]))}
+
+
+def _verdict(doc: dict[str, Any], name: str) -> dict[str, Any]:
+    bad = [pt for pt in doc["points"] if pt.get("error") or pt["max_abs_pole"] >= 1.0]
+    if bad:
+        pt = bad[0]
+        why = pt.get("error") or (f"closed-loop pole of the linearised model at |z| = {pt['max_abs_pole']:.6f}: "
+                                  f"expected every pole inside the unit circle")
+        doc.update(status="refused", reason=f"{name}: operating point psi = {pt['value']:g}: {why}"
+                                            + (f" (and {len(bad) - 1} more points)" if len(bad) > 1 else ""))
+    else:
+        doc.update(status="accepted", reason=None)
+    doc["max_abs_pole"] = max((pt["max_abs_pole"] for pt in doc["points"] if pt["max_abs_pole"] is not None),
+                              default=None)
+    return doc
+
+
+def _polynomial(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str, Any]) -> dict[str, Any]:
+    loops = loop_specs(p)
+    points = []
+    for op in ops:
+        pt: dict[str, Any] = {"value": op.value, "controllers": [], "plants": [], "max_abs_pole": None}
+        try:
+            for loop in loops:
+                a, b = siso_plant(op.A, op.B, model.state_names, model.input_names, loop, p.polynomial.cancel_tol)
+                n = len(a) - 1
+                ctrl = design_loop(a, b, desired_poles(loop, model.ts, 2 * n), where=f"{loop.output}/{loop.input}")
+                pt["plants"].append({"a": a.tolist(), "b": b.tolist(), "order": n})
+                pt["controllers"].append(ctrl)
+            poles = closed_loop_poles(op.A, op.B, model.state_names, model.input_names, loops, pt["controllers"])
+            pt.update(poles=_complex(poles), max_abs_pole=float(np.max(np.abs(poles))))
+        except ControlError as exc:
+            pt["error"] = str(exc)
+        points.append(pt)
+    doc = base | {"controller": "polynomial", "loops": [l.__dict__ | {"states": list(l.states)} for l in loops],
+                  "points": points}
+    return _verdict(doc, "polynomial")
+
+
+def _lqi(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str, Any]) -> dict[str, Any]:
+    points = []
+    for op in ops:
+        pt: dict[str, Any] = {"value": op.value, "x0": op.x0.tolist(), "u0": op.u0.tolist(), "max_abs_pole": None}
+        try:
+            K, poles = design_lqi(op.A, op.B, model.output_index, model.ts, p.lqi.q, p.lqi.r)
+            pt.update(K=K.tolist(), poles=_complex(poles), max_abs_pole=float(np.max(np.abs(poles))))
+        except ControlError as exc:
+            pt["error"] = str(exc)
+        points.append(pt)
+    doc = base | {"controller": "lqi", "q": list(p.lqi.q), "r": list(p.lqi.r), "points": points,
+                  "ekf": {"q_std": list(p.ekf.q_std), "r_std": list(p.ekf.r_std), "p0_std": list(p.ekf.p0_std)}}
+    return _verdict(doc, "lqi")
+
+
+def lq_first_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int) -> np.ndarray:
+    """The first-step feedback gain of the MPC's problem on a linear model with no bound active.
+
+    State ``[dx; u_prev]`` (for the increment weight), input ``du``-free form: stage cost
+    ``y'Qy`` on the next state's outputs, ``u'Ru`` and ``(u - u_prev)' R_du (u - u_prev)``; returns
+    ``K`` (nu, nx + nu) with ``u = -K [dx; u_prev]``, by the backward Riccati recursion."""
+    nx, nu = B.shape
+    C = np.eye(nx)[list(out_idx)]
+    Q, R, Rd = np.diag(q), np.diag(r), np.diag(r_du)
+    Qx = C.T @ Q @ C
+    # augmented z = [x; u_prev]; z+ = [A x + B u; u]
+    Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
+    Bz = np.vstack([B, np.eye(nu)])
+    Qz = np.zeros((nx + nu, nx + nu))
+    Qz[:nx, :nx] = Qx          # cost on z+ (the next state's outputs)
+    # stage: z+' Qz z+ + u'Ru + (u - Sz)' Rd (u - Sz), S picks u_prev
+    S = np.hstack([np.zeros((nu, nx)), np.eye(nu)])
+    P = np.zeros((nx + nu, nx + nu))
+    K = np.zeros((nu, nx + nu))
+    for _ in range(horizon):
+        W = Qz + P
+        H = R + Rd + Bz.T @ W @ Bz
+        G = Bz.T @ W @ Az - Rd @ S
+        K = np.linalg.solve(H, G)
+        Acl = Az - Bz @ K
+        P = Acl.T @ W @ Acl + K.T @ R @ K + (K + S).T @ Rd @ (K + S)
+        P = 0.5 * (P + P.T)
+    return K
+
+
+def _mpc(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str, Any]) -> dict[str, Any]:
+    m = p.mpc
+    points = []
+    for op in ops:
+        K = lq_first_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon)
+        nx, nu = op.B.shape
+        Az = np.block([[op.A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
+        Bz = np.vstack([op.B, np.eye(nu)])
+        poles = np.linalg.eigvals(Az - Bz @ K)
+        points.append({"value": op.value, "x0": op.x0.tolist(), "u0": op.u0.tolist(), "K_unconstrained": K.tolist(),
+                       "poles": _complex(poles), "max_abs_pole": float(np.max(np.abs(poles)))})
+    doc = base | {"controller": "mpc", "horizon": m.horizon, "q": list(m.q), "r": list(m.r), "r_du": list(m.r_du),
+                  "max_iter": m.max_iter, "solver": "box-DDP (pipeline.control.mpc)", "points": points,
+                  "ekf": {"q_std": list(p.ekf.q_std), "r_std": list(p.ekf.r_std), "p0_std": list(p.ekf.p0_std)}}
+    return _verdict(doc, "mpc")
+
+
+def _points(model: Any, p: DesignParams) -> tuple[list[OperatingPoint], list[str]]:
+    """The operating points that exist, and a line per grid value that has none."""
+    try:
+        return operating_points(model, "psi", p.grid, zero=p.zero_states, q_op=p.q_op, u_low=p.u_low,
+                                u_high=p.u_high, guess_x=_GUESS_X, guess_u=_GUESS_U), []
+    except ControlError:
+        pass
+    ops, errors = [], []  # one by one from the hover guess: say which points fail
+    for v in p.grid:
+        try:
+            ops.append(operating_point(model, "psi", v, zero=p.zero_states, q_op=p.q_op, u_low=p.u_low,
+                                       u_high=p.u_high, guess_x=_GUESS_X, guess_u=_GUESS_U))
+        except ControlError as exc:
+            errors.append(str(exc))
+    return ops, errors
+
+
+def design_controllers(model: Any, p: DesignParams, source: str) -> dict[str, dict[str, Any]]:
+    """``{"polynomial": doc, "lqi": doc, "mpc": doc}`` designed from ``model`` (module docstring)."""
+    t0 = time.perf_counter()
+    ops, errors = _points(model, p)
+    if errors:  # no design without every operating point: each controller is refused, naming the first
+        doc = {"format": FORMAT, "source": source, "status": "refused", "reason": errors[0]
+               + (f" (and {len(errors) - 1} more points)" if len(errors) > 1 else ""),
+               "max_abs_pole": None, "points": [], "operating_points": [op.to_json() for op in ops]}
+        return {name: doc | {"controller": name, "seconds": round(time.perf_counter() - t0, 3)}
+                for name in ("polynomial", "lqi", "mpc")}
+    base = _common(model, p, ops, source)
+    base["operating_points"] = [op.to_json() for op in ops]
+    out = {"polynomial": _polynomial(model, p, ops, base), "lqi": _lqi(model, p, ops, base),
+           "mpc": _mpc(model, p, ops, base)}
+    for doc in out.values():
+        doc["seconds"] = round(time.perf_counter() - t0, 3)
+    return out

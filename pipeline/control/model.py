@@ -1,0 +1,231 @@
+"""The discrete-time model a controller is designed from: ``x(k+1) = f(x(k), u(k))`` in float64 NumPy.
+
+Contract: a :class:`ControlModel` has ``nx``, ``nu``, ``ts``, ``state_names``, ``input_names``,
+``output_names`` and
+
+* ``f(x (nx,), u (nu,)) -> (nx,)``: one step, physical units;
+* ``jacobians(x, u) -> (A (nx, nx), B (nx, nu))``: ``df/dx``, ``df/du`` at ``(x, u)``;
+* ``output_index``: the state index of each output (CE 150: psi, phi).
+
+:class:`MLPControlModel` is the trained ``nnss`` black box (seed 000 eq. 1) read out of its torch
+module into NumPy: the same features (the trigonometric layer), normalisation, MLP and
+integration as :class:`pipeline.models.nnss.NNSSModel`, with **analytic** Jacobians (seed eq. 3
+computes them symbolically; here by the chain rule through the layers). :class:`GrayBoxControlModel`
+is the CE 150 nominal model (datasheet or identified parameters) integrated over one sample by
+RK4, with central-difference Jacobians. Both are plain data once built (no torch at run time), so
+the same numbers go to the C code of the deploy stage.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from pipeline.errors import RigtwinError
+
+__all__ = ["ControlError", "ControlModel", "MLPControlModel", "GrayBoxControlModel", "from_dynamical_model"]
+
+
+class ControlError(RigtwinError, ValueError):
+    """A controller cannot be designed or run: bad settings, no operating point, an unstable design."""
+
+
+class ControlModel(Protocol):
+    nx: int
+    nu: int
+    ts: float
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    output_index: tuple[int, ...]
+
+    def f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray: ...
+
+    def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+_ACT = {
+    "sigmoid": (lambda a: 1.0 / (1.0 + np.exp(-a)), lambda h: h * (1.0 - h)),
+    "tanh": (np.tanh, lambda h: 1.0 - h * h),
+}
+
+
+@dataclass(frozen=True)
+class MLPControlModel:
+    """The ``nnss`` model as arrays (see the module docstring); build with :meth:`from_nnss`."""
+
+    ts: float
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    weights: tuple[np.ndarray, ...]      # per layer (n_out, n_in)
+    biases: tuple[np.ndarray, ...]
+    activation: str
+    mean_in: np.ndarray
+    std_in: np.ndarray
+    mean_out: np.ndarray
+    std_out: np.ndarray
+    net_idx: tuple[int, ...]             # states the net predicts, in its output order
+    trig: tuple[bool, ...]               # per net state: enters as (sin, cos)
+    int_idx: tuple[int, ...]             # integrated states ...
+    vel_idx: tuple[int, ...]             # ... and their velocities
+    increments: bool
+    integration: str                     # mean | explicit
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def output_index(self) -> tuple[int, ...]:
+        return tuple(self.state_names.index(o) for o in self.output_names)
+
+    @classmethod
+    def from_nnss(cls, model: Any) -> "MLPControlModel":
+        import torch
+
+        if getattr(model, "family", None) != "nnss":
+            raise ControlError(f"MLPControlModel: expected an nnss model, got family {getattr(model, 'family', None)!r}")
+        linears = [m for m in model.net if isinstance(m, torch.nn.Linear)]
+        as64 = lambda t: t.detach().cpu().double().numpy().copy()  # noqa: E731
+        return cls(ts=float(model.ts), state_names=tuple(model.state_names), input_names=tuple(model.input_names),
+                   output_names=tuple(model.output_names), weights=tuple(as64(m.weight) for m in linears),
+                   biases=tuple(as64(m.bias) for m in linears), activation=model.activation,
+                   mean_in=as64(model.norm_inputs.mean), std_in=as64(model.norm_inputs.std),
+                   mean_out=as64(model.norm_outputs.mean), std_out=as64(model.norm_outputs.std),
+                   net_idx=tuple(model._net_idx), trig=tuple(model._trig), int_idx=tuple(model._int_idx),
+                   vel_idx=tuple(model._vel_idx), increments=bool(model.increments), integration=model.integration)
+
+    # ------------------------------------------------------------------ evaluation
+
+    def _features(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Net features (nf,) and d features / d [x, u] (nf, nx + nu)."""
+        nx, nu = self.nx, self.nu
+        cols: list[float] = []
+        rows: list[np.ndarray] = []
+        for i, trig in zip(self.net_idx, self.trig):
+            if trig:
+                s, c = np.sin(x[i]), np.cos(x[i])
+                cols += [s, c]
+                r1, r2 = np.zeros(nx + nu), np.zeros(nx + nu)
+                r1[i], r2[i] = c, -s
+                rows += [r1, r2]
+            else:
+                cols.append(x[i])
+                r = np.zeros(nx + nu)
+                r[i] = 1.0
+                rows.append(r)
+        for j in range(nu):
+            cols.append(u[j])
+            r = np.zeros(nx + nu)
+            r[nx + j] = 1.0
+            rows.append(r)
+        return np.asarray(cols), np.asarray(rows)
+
+    def _net(self, feats: np.ndarray, want_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """De-normalised net output (n_out,) and its Jacobian wrt the features (n_out, nf)."""
+        act, dact = _ACT[self.activation]
+        h = (feats - self.mean_in) / self.std_in
+        jac = np.diag(1.0 / self.std_in) if want_jac else None
+        for W, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = act(W @ h + b)
+            if want_jac:
+                jac = (dact(h)[:, None] * W) @ jac
+        out = (self.weights[-1] @ h + self.biases[-1]) * self.std_out + self.mean_out
+        if want_jac:
+            jac = (self.std_out[:, None] * self.weights[-1]) @ jac
+        return out, jac
+
+    def _next(self, x: np.ndarray, out: np.ndarray, d_out: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        nx, nu = self.nx, self.nu
+        xn = np.empty(nx)
+        J = np.zeros((nx, nx + nu)) if d_out is not None else None
+        for j, i in enumerate(self.net_idx):
+            xn[i] = out[j] + (x[i] if self.increments else 0.0)
+            if J is not None:
+                J[i] = d_out[j]
+                if self.increments:
+                    J[i, i] += 1.0
+        for i, iv in zip(self.int_idx, self.vel_idx):
+            if self.integration == "mean":
+                xn[i] = x[i] + self.ts * 0.5 * (x[iv] + xn[iv])
+                if J is not None:
+                    J[i] = self.ts * 0.5 * J[iv]
+                    J[i, iv] += self.ts * 0.5
+            else:
+                xn[i] = x[i] + self.ts * xn[iv]
+                if J is not None:
+                    J[i] = self.ts * J[iv]
+            if J is not None:
+                J[i, i] += 1.0
+        return xn, J
+
+    def f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x, u = np.asarray(x, float), np.asarray(u, float)
+        feats, _ = self._features(x, u)
+        out, _ = self._net(feats, False)
+        return self._next(x, out, None)[0]
+
+    def f_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x, u = np.asarray(x, float), np.asarray(u, float)
+        feats, dfeat = self._features(x, u)
+        out, dnet = self._net(feats, True)
+        xn, J = self._next(x, out, dnet @ dfeat)
+        return xn, J[:, : self.nx], J[:, self.nx:]
+
+    def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, A, B = self.f_and_jacobians(x, u)
+        return A, B
+
+
+@dataclass(frozen=True)
+class GrayBoxControlModel:
+    """The CE 150 nominal model (``params``: datasheet or identified) over one sample, RK4."""
+
+    params: Any = None
+    ts: float = 0.05
+    substeps: int = 10
+    eps: float = 1e-6
+
+    state_names = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
+    input_names = ("u_m", "u_t")
+    output_names = ("psi", "phi")
+    nx, nu = 6, 2
+    output_index = (1, 5)
+
+    def _plant(self) -> Any:
+        from pipeline.plants.ce150 import CE150Nominal, CE150Params
+
+        return CE150Nominal(self.params if self.params is not None else CE150Params())
+
+    def f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.asarray(self._plant().step(np.asarray(x, float), np.asarray(u, float), self.ts, self.substeps),
+                          float)
+
+    def f_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``f`` and both Jacobians from one batched RK4 call (the nominal point and 2 (nx + nu) perturbed)."""
+        plant, x, u = self._plant(), np.asarray(x, float), np.asarray(u, float)
+        z = np.concatenate([x, u])
+        n = len(z)
+        pert = np.repeat(z[None], 2 * n + 1, axis=0)
+        h = self.eps * np.maximum(1.0, np.abs(z))
+        pert[np.arange(n), np.arange(n)] += h
+        pert[n + np.arange(n), np.arange(n)] -= h
+        out = plant.step(pert[:, : self.nx], pert[:, self.nx:], self.ts, self.substeps)
+        J = ((out[:n] - out[n:2 * n]) / (2 * h[:, None])).T
+        return out[2 * n], J[:, : self.nx], J[:, self.nx:]
+
+    def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, A, B = self.f_and_jacobians(x, u)
+        return A, B
+
+
+def from_dynamical_model(model: Any) -> MLPControlModel:
+    """The control view of a trained model (``nnss`` only: the seed's controllers are designed from it)."""
+    return MLPControlModel.from_nnss(model)

@@ -1,0 +1,163 @@
+"""The ``design`` section of params.yaml: :class:`DesignParams`, the controllers designed from a model.
+
+Contract: the fields are the section's keys (:func:`pipeline.config.load_section`); the defaults
+equal params.yaml's (tests/test_config.py). Values are checked on construction: a bad value is a
+:class:`~pipeline.errors.ConfigError` naming ``design.<key>``, the expected and the actual value.
+Weights and noise levels are per state (``omega_m, psi, dpsi, omega_t, dphi, phi``), per output
+(``psi, phi``) or per input (``u_m, u_t``) of the CE 150 model, in that order (docs/control.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import ClassVar
+
+from pipeline.errors import ConfigError
+
+__all__ = ["DesignParams", "LoopParams", "PolynomialParams", "LQIParams", "EKFParams", "MPCParams", "EvaluateParams",
+           "EvaluateSizes"]
+
+NX, NU, NY = 6, 2, 2
+
+
+def _need(ok: bool, key: str, expected: str, got: object) -> None:
+    if not ok:
+        raise ConfigError(f"design.{key}: expected {expected}, got {got!r}")
+
+
+def _vector(values: tuple[float, ...], n: int, key: str, *, low: float = 0.0, positive: bool = False) -> None:
+    _need(len(values) == n, key, f"{n} numbers", list(values))
+    for i, v in enumerate(values):
+        ok = math.isfinite(v) and (v > low if positive else v >= low) and v <= 1e9
+        _need(ok, f"{key}[{i}]", f"a finite number {'>' if positive else '>='} {low:g} and <= 1e9", v)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopParams:
+    """One polynomial loop's closed-loop poles: a dominant pair and the rest at ``extra``."""
+
+    omega_n: float       # rad/s, the dominant pair's natural frequency
+    zeta: float          # its damping
+    extra: float         # z-plane position of the other poles, in [0, 1)
+
+    def check(self, key: str) -> None:
+        _need(math.isfinite(self.omega_n) and 0 < self.omega_n <= 60, f"{key}.omega_n", "a number in (0, 60] rad/s",
+              self.omega_n)
+        _need(math.isfinite(self.zeta) and 0 < self.zeta <= 10, f"{key}.zeta", "a number in (0, 10]", self.zeta)
+        _need(math.isfinite(self.extra) and 0 <= self.extra < 1, f"{key}.extra", "a number in [0, 1)", self.extra)
+
+
+@dataclasses.dataclass(frozen=True)
+class PolynomialParams:
+    psi: LoopParams = LoopParams(1.0, 0.9, 0.7)   # elevation loop: psi by u_m
+    phi: LoopParams = LoopParams(0.75, 0.9, 0.7)  # azimuth loop: phi by u_t
+    cancel_tol: float = 0.05                      # pole-zero pairs closer than this cancel (minreal)
+
+
+@dataclasses.dataclass(frozen=True)
+class LQIParams:
+    q: tuple[float, ...] = (0.1, 100.0, 1.0, 0.1, 1.0, 100.0, 200.0, 200.0)  # 6 states, then 2 error integrals
+    r: tuple[float, ...] = (1.0, 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class EKFParams:
+    q_std: tuple[float, ...] = (0.02, 0.001, 0.04, 0.02, 0.04, 0.001)  # as reconstruct.q_std
+    r_std: tuple[float, ...] = (0.000886, 0.000886)                     # as reconstruct.r_std_rig
+    p0_std: tuple[float, ...] = (0.3, 0.02, 0.1, 0.3, 0.1, 0.02)
+
+
+@dataclasses.dataclass(frozen=True)
+class MPCParams:
+    horizon: int = 10                        # n_p (seed 000: 10)
+    q: tuple[float, ...] = (100.0, 100.0)    # output error weights psi, phi (Q_MPC)
+    r: tuple[float, ...] = (1.0, 1.0)        # input weights on u - u_ff(psi_ref) (R_MPC)
+    r_du: tuple[float, ...] = (1.0, 1.0)     # input-increment weights
+    max_iter: int = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignParams:
+    """The ``design`` section of params.yaml."""
+
+    SECTION: ClassVar[str] = "design"
+
+    grid: tuple[float, ...] = (-0.5, -0.3, -0.1, 0.1, 0.3, 0.5)   # operating points: elevation psi [rad]
+    zero_states: tuple[str, ...] = ("dpsi", "dphi", "phi")       # held at 0 at an operating point
+    q_op: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)     # seed eq. 2's residual weights per state
+    u_low: tuple[float, ...] = (-1.0, -1.0)
+    u_high: tuple[float, ...] = (1.0, 1.0)
+    polynomial: PolynomialParams = PolynomialParams()
+    lqi: LQIParams = LQIParams()
+    ekf: EKFParams = EKFParams()
+    mpc: MPCParams = MPCParams()
+    evaluate: "EvaluateParams" = dataclasses.field(default_factory=lambda: EvaluateParams())
+
+    def __post_init__(self) -> None:
+        g = self.grid
+        _need(1 <= len(g) <= 50 and all(math.isfinite(v) and -1.5 <= v <= 1.5 for v in g)
+              and list(g) == sorted(set(g)), "grid", "1 to 50 ascending distinct angles in [-1.5, 1.5] rad", list(g))
+        names = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
+        for i, s in enumerate(self.zero_states):
+            _need(s in names and s != "psi", f"zero_states[{i}]", f"a state among {list(names[2:])} or omega_*", s)
+        _vector(self.q_op, NX, "q_op", positive=True)
+        _need(len(self.u_low) == NU and len(self.u_high) == NU, "u_low", f"{NU} lower and {NU} upper bounds",
+              [list(self.u_low), list(self.u_high)])
+        for i, (lo, hi) in enumerate(zip(self.u_low, self.u_high)):
+            _need(math.isfinite(hi) and abs(hi) <= 1e3, f"u_high[{i}]", "a finite bound in [-1000, 1000]", hi)
+            _need(math.isfinite(lo) and -1e3 <= lo < hi, f"u_low[{i}]", f"a bound in [-1000, u_high[{i}] = {hi!r})", lo)
+        self.polynomial.psi.check("polynomial.psi")
+        self.polynomial.phi.check("polynomial.phi")
+        _need(math.isfinite(self.polynomial.cancel_tol) and 0 <= self.polynomial.cancel_tol < 0.5,
+              "polynomial.cancel_tol", "a number in [0, 0.5)", self.polynomial.cancel_tol)
+        _vector(self.lqi.q, NX + NY, "lqi.q")
+        _vector(self.lqi.r, NU, "lqi.r", positive=True)
+        _vector(self.ekf.q_std, NX, "ekf.q_std", positive=True)
+        _vector(self.ekf.r_std, NY, "ekf.r_std", positive=True)
+        _vector(self.ekf.p0_std, NX, "ekf.p0_std", positive=True)
+        m = self.mpc
+        _need(isinstance(m.horizon, int) and 1 <= m.horizon <= 200, "mpc.horizon", "an int in [1, 200]", m.horizon)
+        _vector(m.q, NY, "mpc.q")
+        _vector(m.r, NU, "mpc.r")
+        _vector(m.r_du, NU, "mpc.r_du")
+        _need(isinstance(m.max_iter, int) and 1 <= m.max_iter <= 1000, "mpc.max_iter", "an int in [1, 1000]",
+              m.max_iter)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateSizes:
+    duration_s: float    # seconds of reference per controller
+
+    def check(self, where: str) -> None:
+        _need_eval(math.isfinite(self.duration_s) and 1.0 <= self.duration_s <= 3600, f"{where}.duration_s",
+                   "a number of seconds in [1, 3600]", self.duration_s)
+
+
+def _need_eval(ok: bool, key: str, expected: str, got: object) -> None:
+    if not ok:
+        raise ConfigError(f"design.evaluate.{key}: expected {expected}, got {got!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateParams:
+    """``design.evaluate`` in params.yaml: the closed-loop runs of the designed controllers (the
+    ``evaluate`` stage; its sizes per profile)."""
+
+    seed: int = 0                                   # the reference trajectory's and the noise's seed
+    psi_range: tuple[float, float] = (-0.4, 0.4)    # elevation reference levels [rad]
+    phi_range: tuple[float, float] = (-1.0, 1.0)    # azimuth reference levels [rad]
+    noise_std: tuple[float, float] = (0.000886, 0.000886)   # measurement noise on psi, phi [rad]
+    sizes: dict[str, EvaluateSizes] = dataclasses.field(default_factory=lambda: {
+        "quick": EvaluateSizes(30.0), "standard": EvaluateSizes(60.0), "paper": EvaluateSizes(300.0)})
+
+    def __post_init__(self) -> None:
+        _need_eval(isinstance(self.seed, int) and 0 <= self.seed <= 2**32 - 1, "seed", f"an int in [0, {2**32 - 1}]",
+                   self.seed)
+        for key, (lo, hi), lim in (("psi_range", self.psi_range, 1.2), ("phi_range", self.phi_range, 2.5)):
+            _need_eval(math.isfinite(lo) and math.isfinite(hi) and -lim <= lo < hi <= lim, key,
+                       f"two angles low < high within [-{lim}, {lim}] rad", [lo, hi])
+        for i, v in enumerate(self.noise_std):
+            _need_eval(math.isfinite(v) and 0 <= v <= 0.1, f"noise_std[{i}]", "a std in [0, 0.1] rad", v)
+        for profile, sizes in self.sizes.items():
+            sizes.check(f"sizes.{profile}")

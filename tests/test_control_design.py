@@ -1,0 +1,244 @@
+"""Controller design from a model (issue 16, part): the model's Jacobians, operating points, the
+polynomial pole placement, LQI and the EKF.
+
+* The NumPy view of an ``nnss`` model equals the torch model and its autograd Jacobians, and its
+  analytic Jacobians match central finite differences; the gray box's finite differences match too.
+* An operating point is a steady state: ``x0 = f(x0, u0)`` with the scheduling state at its value.
+* The Diophantine design gives exactly the requested characteristic polynomial (1e-8); the
+  full-loop poles of :func:`closed_loop_poles` equal those of the closed loop simulated
+  step by step (its growth rate).
+* The LQI gain equals an independent solution of the discrete Riccati equation (scipy) on the
+  extended system; an unstable or impossible design is refused with the point named.
+* The EKF on the model converges from a wrong start on data simulated by that model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+import torch
+
+from pipeline.control.lqi import EKF, LQIController, augmented, design_lqi
+from pipeline.control.model import ControlError, GrayBoxControlModel, MLPControlModel
+from pipeline.control.operating import operating_point, operating_points
+from pipeline.control.polynomial import (LoopSpec, PolynomialController, closed_loop_poles, design_loop,
+                                         desired_poles, feedforward, siso_plant)
+from pipeline.models.nnss import NNSSModel
+
+HOVER_X = np.array([0.55, 0.0, 0.0, 0.03, 0.0, 0.0])
+HOVER_U = np.array([0.55, 0.03])
+OP_KW = dict(zero=["dpsi", "dphi", "phi"], q_op=[1.0] * 6, u_low=[-1, -1], u_high=[1, 1])
+LOOPS = (LoopSpec("psi", "u_m", ("omega_m", "psi", "dpsi"), 2.0, 0.9, 0.7),
+         LoopSpec("phi", "u_t", ("omega_t", "dphi", "phi"), 1.5, 0.9, 0.7))
+
+
+def _nnss(seed: int = 0, activation: str = "tanh", increments: bool = False) -> NNSSModel:
+    torch.manual_seed(seed)
+    m = NNSSModel(hidden=[12, 8], activation=activation, increments=increments)
+    m.set_normalisation("inputs", [0.5, 0, 0.9, 0, 0.03, 0, 0.5, 0.03], [0.02, 0.3, 0.05, 0.07, 0.05, 0.2, 0.02, 0.05])
+    m.set_normalisation("outputs", [0.5, 0, 0, 0.03, 0], [0.02, 0.3, 0.07, 0.05, 0.2])
+    return m.double()
+
+
+@pytest.mark.parametrize("activation, increments", [("tanh", False), ("sigmoid", True)])
+def test_the_numpy_model_equals_torch_and_its_jacobians(activation, increments):
+    m = _nnss(1, activation, increments)
+    c = MLPControlModel.from_nnss(m)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x, u = HOVER_X + rng.normal(0, 0.1, 6), HOVER_U + rng.normal(0, 0.1, 2)
+        xt, ut = torch.tensor(x[None]), torch.tensor(u[None])
+        np.testing.assert_allclose(c.f(x, u), m.step(xt, ut).detach().numpy()[0], rtol=0, atol=1e-12)
+        A, B = c.jacobians(x, u)
+        At, Bt = m.jacobians(xt, ut)
+        np.testing.assert_allclose(A, At.detach().numpy()[0], atol=1e-12)
+        np.testing.assert_allclose(B, Bt.detach().numpy()[0], atol=1e-12)
+        h = 1e-6  # and central finite differences
+        fd = np.stack([(c.f(x + h * e, u) - c.f(x - h * e, u)) / (2 * h) for e in np.eye(6)], axis=1)
+        np.testing.assert_allclose(A, fd, atol=1e-7)
+
+
+def test_the_gray_box_jacobians_match_a_finer_difference():
+    g = GrayBoxControlModel()
+    x, u = HOVER_X + 0.05, HOVER_U
+    A, B = g.jacobians(x, u)
+    h = 1e-4
+    fd = np.stack([(g.f(x, u + h * e) - g.f(x, u - h * e)) / (2 * h) for e in np.eye(2)], axis=1)
+    np.testing.assert_allclose(B, fd, atol=1e-7)
+    assert abs(A[5, 4]) > 0.04  # phi integrates dphi over Ts = 0.05 s
+
+
+def test_an_operating_point_is_a_steady_state():
+    g = GrayBoxControlModel()
+    ops = operating_points(g, "psi", [-0.4, 0.0, 0.3], guess_x=HOVER_X, guess_u=HOVER_U, **OP_KW)
+    for op in ops:
+        assert op.x0[1] == op.value and op.x0[2] == 0 and op.x0[4] == 0 and op.x0[5] == 0
+        np.testing.assert_allclose(g.f(op.x0, op.u0), op.x0, atol=1e-9)
+        assert np.all(np.abs(op.u0) <= 1)
+    assert ops[0].u0[0] != pytest.approx(ops[1].u0[0], abs=1e-4)  # the hover input depends on the elevation
+
+
+def test_no_operating_point_within_the_bounds_is_named():
+    with pytest.raises(ControlError, match=r"operating point psi = 0.3: no steady state"):
+        operating_point(GrayBoxControlModel(), "psi", 0.3, guess_x=HOVER_X, guess_u=HOVER_U,
+                        **{**OP_KW, "u_high": [0.1, 0.1]})
+
+
+def test_the_diophantine_design_places_exactly_the_requested_poles():
+    rng = np.random.default_rng(3)
+    for n in (2, 3):
+        for _ in range(5):
+            a = np.real(np.poly(rng.uniform(0.5, 1.05, n)))
+            b = np.concatenate([[0.0], rng.normal(0, 1, n)])
+            poles = np.concatenate([[0.9 + 0.05j, 0.9 - 0.05j], rng.uniform(0.2, 0.8, 2 * n - 2)])
+            c = design_loop(a, b, poles)
+            cl = np.polyadd(np.convolve(a, c["p"]), np.convolve(b, c["q"]))
+            np.testing.assert_allclose(cl, np.real(np.poly(poles)), atol=1e-8)
+            assert np.polyval(c["p"], 1.0) == pytest.approx(0.0, abs=1e-12)  # the integrator
+
+
+def test_a_plant_sharing_a_root_is_refused():
+    a = np.real(np.poly([0.9, 0.5]))
+    b = np.concatenate([[0.0], np.real(np.poly([0.9]))])  # B has A's root 0.9
+    with pytest.raises(ControlError, match="singular"):
+        design_loop(a, b, desired_poles(LOOPS[0], 0.05, 4), where="psi = 0.1")
+
+
+def test_full_loop_poles_agree_with_the_simulated_closed_loop():
+    g = GrayBoxControlModel()
+    op = operating_point(g, "psi", 0.1, guess_x=HOVER_X, guess_u=HOVER_U, **OP_KW)
+    ctrls = []
+    for loop in LOOPS:
+        a, b = siso_plant(op.A, op.B, g.state_names, g.input_names, loop)
+        ctrls.append(design_loop(a, b, desired_poles(loop, g.ts, 2 * (len(a) - 1))))
+    rho = np.max(np.abs(closed_loop_poles(op.A, op.B, g.state_names, g.input_names, LOOPS, ctrls)))
+    assert rho < 1
+    # the linear closed loop run step by step with the runtime controller decays at that rate
+    doc = {"loops": [l.__dict__ for l in LOOPS], "points": [{"value": 0.1, "controllers": ctrls}],
+           "feedforward": [[0.0], [0.0]], "input_names": g.input_names, "output_names": g.output_names,
+           "schedule": "psi", "u_low": [-1e9, -1e9], "u_high": [1e9, 1e9]}
+    ctrl = PolynomialController.from_design(doc)
+    dx = np.array([0.0, 0.02, 0.0, 0.0, 0.0, 0.03])
+    norms = []
+    for _ in range(300):
+        u = ctrl.step(dx[[1, 5]] + np.array([0.1, 0.0]), np.array([0.1, 0.0]))  # deviations around the point
+        dx = op.A @ dx + op.B @ u
+        norms.append(np.linalg.norm(dx))
+    rate = (norms[299] / norms[199]) ** (1 / 100)  # the slowest mode dominates (still far above rounding)
+    assert rate == pytest.approx(rho, abs=5e-3)
+
+
+def test_feedforward_fits_the_steady_inputs():
+    v = np.linspace(-0.5, 0.5, 5)
+    u0 = np.stack([0.5 + 0.1 * v - 0.2 * v ** 2, 0.02 + 0.01 * v], axis=1)
+    ff = feedforward(v, u0)
+    np.testing.assert_allclose(np.polyval(ff[0], v), u0[:, 0], atol=1e-12)
+
+
+def test_lqi_equals_the_riccati_solution_of_the_extended_system():
+    g = GrayBoxControlModel()
+    op = operating_point(g, "psi", -0.2, guess_x=HOVER_X, guess_u=HOVER_U, **OP_KW)
+    q, r = [0.1, 100, 1, 0.1, 1, 100, 200, 200], [1.0, 2.0]
+    K, poles = design_lqi(op.A, op.B, (1, 5), g.ts, q, r)
+    Ai, Bi = augmented(op.A, op.B, (1, 5), g.ts)
+    X = scipy.linalg.solve_discrete_are(Ai, Bi, np.diag(q), np.diag(r))
+    K_ref = np.linalg.solve(np.diag(r) + Bi.T @ X @ Bi, Bi.T @ X @ Ai)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(np.sort(np.abs(poles)), np.sort(np.abs(np.linalg.eigvals(Ai - Bi @ K_ref))), atol=1e-9)
+    with pytest.raises(ControlError, match="expected 8 state weights"):
+        design_lqi(op.A, op.B, (1, 5), g.ts, q[:6], r)
+
+
+def test_the_lqi_controller_tracks_a_step_on_the_model_it_was_designed_from():
+    g = GrayBoxControlModel()
+    grid = [-0.3, 0.0, 0.3]
+    ops = operating_points(g, "psi", grid, guess_x=HOVER_X, guess_u=HOVER_U, **OP_KW)
+    Ks = [design_lqi(op.A, op.B, (1, 5), g.ts, [0.1, 100, 1, 0.1, 1, 100, 200, 200], [1, 1])[0] for op in ops]
+    ctrl = LQIController(np.array(grid), np.array(Ks), np.array([o.x0 for o in ops]), np.array([o.u0 for o in ops]),
+                         (1, 5), 1, g.ts, np.array([-1.0, -1.0]), np.array([1.0, 1.0]))
+    x = ops[1].x0.copy()
+    ref = np.array([0.2, 0.5])
+    for _ in range(1200):  # 60 s, full state
+        x = g.f(x, ctrl.step(x, ref))
+    np.testing.assert_allclose(x[[1, 5]], ref, atol=2e-3)
+
+
+def test_the_ekf_converges_on_data_of_its_own_model():
+    g = GrayBoxControlModel()
+    rng = np.random.default_rng(0)
+    x = HOVER_X.copy()
+    ekf = EKF.create(g, q_std=[1e-3] * 6, r_std=[1e-3, 1e-3], x0=HOVER_X + [0.05, 0.1, 0, 0.02, 0, 0.1],
+                     p0_std=[0.1] * 6)
+    u = HOVER_U.copy()
+    errs = []
+    for k in range(400):
+        u = HOVER_U + 0.05 * np.array([np.sin(0.05 * k), np.cos(0.03 * k)])
+        x = g.f(x, u)
+        ekf.predict(u)
+        est = ekf.update(x[[1, 5]] + rng.normal(0, 1e-3, 2))
+        errs.append(np.abs(est - x))
+    assert np.max(errs[0]) > 0.01 and np.max(errs[-1]) < 5e-3
+
+
+# ----------------------------------------------------------------------------- the design as a whole
+
+
+class _Linear:
+    """A 6-state linear model around the hover with ``A``, ``B`` given (CE 150 names)."""
+
+    state_names = GrayBoxControlModel.state_names
+    input_names = GrayBoxControlModel.input_names
+    output_names = GrayBoxControlModel.output_names
+    output_index = (1, 5)
+    nx, nu, ts = 6, 2, 0.05
+
+    def __init__(self, A: np.ndarray, B: np.ndarray) -> None:
+        self.A, self.B = A, B
+
+    def f(self, x, u):
+        return HOVER_X + self.A @ (np.asarray(x) - HOVER_X) + self.B @ (np.asarray(u) - HOVER_U)
+
+    def jacobians(self, x, u):
+        return self.A, self.B
+
+
+def test_the_gray_box_designs_are_accepted_with_every_table():
+    from pipeline.control.design import design_controllers
+    from pipeline.control.params import DesignParams
+
+    out = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
+    assert set(out) == {"polynomial", "lqi", "mpc"}
+    for name, doc in out.items():
+        assert doc["status"] == "accepted" and doc["reason"] is None, (name, doc["reason"])
+        assert len(doc["points"]) == 3 and doc["max_abs_pole"] < 1
+        assert doc["state_names"] == list(GrayBoxControlModel.state_names) and len(doc["feedforward"]) == 2
+    assert all(len(c["q"]) == len(c["p"]) for pt in out["polynomial"]["points"] for c in pt["controllers"])
+    assert np.array(out["lqi"]["points"][0]["K"]).shape == (2, 8) and "ekf" in out["lqi"] and "ekf" in out["mpc"]
+    ctrl = LQIController.from_design(out["lqi"])  # the tables are what the runtime reads
+    assert ctrl.K.shape == (3, 2, 8)
+    PolynomialController.from_design(out["polynomial"])
+
+
+def test_a_design_that_cannot_be_stabilised_is_refused_naming_the_point():
+    from pipeline.control.design import design_controllers
+    from pipeline.control.params import DesignParams
+
+    g = GrayBoxControlModel()
+    A, B = g.jacobians(HOVER_X, HOVER_U)
+    A, B = A.copy(), B.copy()
+    A[0, :], A[:, 0], B[0, :] = 0.0, 0.0, 0.0
+    A[0, 0] = 1.02  # the main rotor speed diverges and no input reaches it
+    out = design_controllers(_Linear(A, B), DesignParams(grid=(-0.1, 0.1)), "black_box")
+    for name in ("polynomial", "lqi", "mpc"):
+        assert out[name]["status"] == "refused", name
+        assert out[name]["reason"].startswith(f"{name}: operating point psi = -0.1: "), out[name]["reason"]
+
+
+def test_no_steady_state_refuses_every_controller():
+    from pipeline.control.design import design_controllers
+    from pipeline.control.params import DesignParams
+
+    out = design_controllers(GrayBoxControlModel(), DesignParams(grid=(0.0, 0.3), u_high=(0.2, 0.2)), "gray_box")
+    assert {d["status"] for d in out.values()} == {"refused"}
+    assert "operating point psi = 0: no steady state" in out["lqi"]["reason"]
