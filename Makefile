@@ -29,10 +29,10 @@ repro: $(STAMP)
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro
 
 # The validation study (docs/validation.md): record -> validate for every truth x seed of
-# studies/ce150.yaml (work in studies/work/, resumable), then reports/metrics/study.json and the report.
+# studies/ce150.yaml (work in studies/runs/, resumable), then reports/metrics/study.json and the report.
 study: $(STAMP)
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro tune
-	PATH="$(abspath $(BIN)):$$PATH" $(BIN)/python -m pipeline.stages.study params.yaml studies/ce150.yaml studies/work reports/metrics/study.json --tuned models/tuned.json
+	PATH="$(abspath $(BIN)):$$PATH" $(BIN)/python -m pipeline.stages.study params.yaml studies/ce150.yaml studies/runs reports/metrics/study.json --tuned models/tuned.json
 	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro report
 
 test: $(STAMP)

@@ -52,9 +52,11 @@ def dvc_repo(tmp_path) -> Path:
     params["tune"]["sizes"]["quick"] = {"networks": 8, "epoch_scale": 0.005}
     params["tune"]["stride"] = 10
     params["tune"]["window"] = 10
+    params["design"]["grid"] = [-0.2, 0.0, 0.2]  # three operating points, a few seconds of closed loop
+    params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 4}
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("work"))
+    shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("runs", "work"))
     (root / "reports" / "metrics").mkdir(parents=True)  # make study's committed result: a dep of the report
     shutil.copy(REPO / "reports" / "metrics" / "study.json", root / "reports" / "metrics" / "study.json")
     (root / "datasets" / "raw").mkdir(parents=True)
@@ -140,10 +142,10 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     out = run("dvc", "repro", cwd=dvc_repo).stdout
     ran = sorted(line.split("'")[1] for line in out.splitlines() if line.startswith("Running stage"))
     # the stages downstream of the reconstruction rerun; nothing before it
-    assert ran == ["identify", "reconstruct", "report", "split", "train", "tune", "validate"], out
+    assert ran == ["design", "evaluate", "identify", "reconstruct", "report", "split", "train", "tune", "validate"], out
     # dvc metrics show lists the metrics files
     shown = run("dvc", "metrics", "show", "--json", cwd=dvc_repo).stdout
-    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "identify", "validation"):
+    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "identify", "validation", "design", "control"):
         assert f"{name}.json" in shown, name
     plots = run("dvc", "plots", "show", "--json", cwd=dvc_repo).stdout  # the training curves are DVC plots
     assert "pretrain/val_loss.tsv" in plots and "finetune/val_loss.tsv" in plots

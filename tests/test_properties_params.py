@@ -208,7 +208,10 @@ def _random_bad_value(node: Node) -> st.SearchStrategy:
     if tp in (int, float):
         bad = _bad_numbers(node)
         ints = tp is int
-        choices.append(st.integers(max_value=-1) if ints else st.floats(max_value=-1e-9, allow_infinity=True))
+        if node.matches(NEGATIVE_OK):  # only a huge negative is out of range there
+            choices.append(st.integers(max_value=-10**10) if ints else st.floats(max_value=-1e10, allow_infinity=True))
+        else:
+            choices.append(st.integers(max_value=-1) if ints else st.floats(max_value=-1e-9, allow_infinity=True))
         choices.append(st.sampled_from([math.nan, math.inf, -math.inf]))
         if "zero" in bad:
             choices.append(st.just(0 if ints else 0.0))
