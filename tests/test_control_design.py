@@ -242,3 +242,34 @@ def test_no_steady_state_refuses_every_controller():
     out = design_controllers(GrayBoxControlModel(), DesignParams(grid=(0.0, 0.3), u_high=(0.2, 0.2)), "gray_box")
     assert {d["status"] for d in out.values()} == {"refused"}
     assert "operating point psi = 0: no steady state" in out["lqi"]["reason"]
+
+
+def test_a_loop_whose_order_changes_between_points_runs_as_one_controller():
+    a2, b2 = np.real(np.poly([0.95, 0.8])), np.array([0.0, 0.01, 0.008])
+    a3, b3 = np.real(np.poly([0.95, 0.8, 0.5])), np.array([0.0, 0.01, 0.008, 0.001])
+    loop = LOOPS[0]
+    c2 = design_loop(a2, b2, desired_poles(loop, 0.05, 4))
+    c3 = design_loop(a3, b3, desired_poles(loop, 0.05, 6))
+    doc = {"loops": [loop.__dict__], "points": [{"value": -0.1, "controllers": [c2]}, {"value": 0.1, "controllers": [c3]}],
+           "feedforward": [[0.5], [0.0]], "input_names": ["u_m", "u_t"], "output_names": ["psi", "phi"],
+           "schedule": "psi", "u_low": [-1, -1], "u_high": [1, 1]}
+    ctrl = PolynomialController.from_design(doc)
+    assert ctrl.q.shape == (1, 2, 4)
+    p, q = ctrl.coefficients(-0.1)  # at the first point: the order-2 controller, padded with a zero
+    np.testing.assert_allclose(q[0], c2["q"] + [0.0])
+    np.testing.assert_allclose(p[0], c2["p"] + [0.0])
+    # the padded order-2 law gives the same inputs as the order-2 law written out
+    ys = 0.02 * np.sin(np.arange(20))
+    e_hist, u_hist, ours = [0.0, 0.0, 0.0], [0.0, 0.0], []
+    for y in ys:
+        u = ctrl.step(np.array([-0.2 + y, 0.0]), np.array([-0.2, 0.0]))  # below the grid: the first point
+        ours.append(u[0] - 0.5)
+    ref_u = []
+    e_hist, u_hist = [0.0, 0.0, 0.0], [0.0, 0.0]
+    for y in ys:
+        e_hist = [-y] + e_hist[:2]
+        u = float(np.dot(c2["q"], e_hist) - np.dot(c2["p"][1:], u_hist))
+        u_hist = [u] + u_hist[:1]
+        ref_u.append(u)
+    assert max(abs(u) for u in ref_u) < 0.5  # no saturation: the comparison is of the law alone
+    np.testing.assert_allclose(ours, ref_u, atol=1e-12)

@@ -161,6 +161,14 @@ def feedforward(values: Sequence[float], u0: np.ndarray, degree: int = 2) -> lis
     return [np.polyfit(v, u0[:, j], deg).tolist() for j in range(u0.shape[1])]
 
 
+def _padded(coeffs: list[list[list[float]]]) -> np.ndarray:
+    """(loops, points, n) with every polynomial padded by trailing zeros to the longest: a loop
+    whose plant order differs between operating points (2 here, 3 there) keeps one history length;
+    a trailing zero coefficient leaves the controller unchanged."""
+    n = max(len(c) for loop in coeffs for c in loop)
+    return np.array([[list(c) + [0.0] * (n - len(c)) for c in loop] for loop in coeffs], float)
+
+
 @dataclass
 class PolynomialController:
     """The scheduled law of eq. 13 (see the module docstring); ``step(y, ref) -> u``."""
@@ -186,15 +194,16 @@ class PolynomialController:
         loops = tuple(LoopSpec(**{**l, "states": tuple(l["states"])}) for l in doc["loops"])
         pts = doc["points"]
         return cls(grid=np.array([pt["value"] for pt in pts]), loops=loops,
-                   p=np.array([[pt["controllers"][i]["p"] for pt in pts] for i in range(len(loops))]),
-                   q=np.array([[pt["controllers"][i]["q"] for pt in pts] for i in range(len(loops))]),
+                   p=_padded([[pt["controllers"][i]["p"] for pt in pts] for i in range(len(loops))]),
+                   q=_padded([[pt["controllers"][i]["q"] for pt in pts] for i in range(len(loops))]),
                    ff=doc["feedforward"], input_names=tuple(doc["input_names"]),
                    output_names=tuple(doc["output_names"]), schedule=doc["schedule"],
                    u_low=np.asarray(doc["u_low"], float), u_high=np.asarray(doc["u_high"], float))
 
     def reset(self) -> None:
-        self._e = np.zeros((len(self.loops), 4))
-        self._ufb = np.zeros((len(self.loops), 4))
+        n = self.q.shape[2]  # coefficients per polynomial: the highest controller order + 1
+        self._e = np.zeros((len(self.loops), n))
+        self._ufb = np.zeros((len(self.loops), n))
 
     def coefficients(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """``(p, q)`` of every loop at scheduling value ``s`` (linear interpolation, clamped)."""
@@ -221,7 +230,7 @@ class PolynomialController:
             o = self.output_names.index(loop.output)
             self._e[li] = np.roll(self._e[li], 1)
             self._e[li, 0] = ref[o] - y[o]
-            fb[li] = q[li] @ self._e[li] - p[li, 1:] @ self._ufb[li, :3]
+            fb[li] = q[li] @ self._e[li] - p[li, 1:] @ self._ufb[li, :-1]
             u[self.input_names.index(loop.input)] += fb[li]
         u_sat = np.clip(u, self.u_low, self.u_high)
         for li, loop in enumerate(self.loops):
