@@ -26,7 +26,7 @@ import numpy as np
 
 from pipeline.control.lqi import EKF, LQIController
 from pipeline.control.model import ControlError
-from pipeline.control.polynomial import PolynomialController
+from pipeline.control.polynomial import PolynomialController, feedforward_at
 
 __all__ = ["reference", "make_controller", "run_closed_loop", "ClosedLoop"]
 
@@ -68,7 +68,6 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
     if name == "mpc":
         from pipeline.control.mpc import BoxDDP, MPCSettings
 
-        ff = [np.asarray(c, float) for c in doc["feedforward"]]
         grid = [pt["value"] for pt in doc["points"]]
         solver = BoxDDP(model, MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
                                            r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
@@ -78,8 +77,7 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
             if state["u"] is not None:
                 ekf.predict(state["u"])
             x = ekf.update(y)
-            s = float(np.clip(ref[0], grid[0], grid[-1]))
-            u_ref = np.array([np.polyval(c, s) for c in ff])
+            u_ref = feedforward_at(doc["feedforward"], grid, ref[0])
             u_prev = state["u"] if state["u"] is not None else u_ref
             state["u"] = solver.step(x, ref, u_ref, u_prev)
             return state["u"]

@@ -27,6 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from pipeline.control.model import ControlError
+from pipeline.control.operating import schedule_weights
 
 __all__ = ["design_lqi", "LQIController", "EKF"]
 
@@ -60,14 +61,6 @@ def design_lqi(A: np.ndarray, B: np.ndarray, out_idx: Sequence[int], ts: float, 
     return K, poles
 
 
-def _interp_index(grid: np.ndarray, s: float) -> tuple[int, float]:
-    if len(grid) == 1:
-        return 0, 0.0
-    s = float(np.clip(s, grid[0], grid[-1]))
-    i = int(np.clip(np.searchsorted(grid, s) - 1, 0, len(grid) - 2))
-    return i, (s - grid[i]) / (grid[i + 1] - grid[i])
-
-
 @dataclass
 class LQIController:
     """The scheduled LQI law (module docstring); ``step(x_hat, ref) -> u``."""
@@ -98,8 +91,7 @@ class LQIController:
         self.z = np.zeros(len(self.out_idx))
 
     def scheduled(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        i, w = _interp_index(self.grid, s)
-        j = min(i + 1, len(self.grid) - 1)
+        i, j, w = schedule_weights(self.grid, s)
         return ((1 - w) * self.K[i] + w * self.K[j], (1 - w) * self.x0[i] + w * self.x0[j],
                 (1 - w) * self.u0[i] + w * self.u0[j])
 

@@ -18,6 +18,7 @@ the same numbers go to the C code of the deploy stage.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -199,18 +200,20 @@ class GrayBoxControlModel:
     nx, nu = 6, 2
     output_index = (1, 5)
 
+    @functools.cached_property
     def _plant(self) -> Any:
+        """The nominal plant, built once (f and the Jacobians run once per MPC stage and EKF step)."""
         from pipeline.plants.ce150 import CE150Nominal, CE150Params
 
         return CE150Nominal(self.params if self.params is not None else CE150Params())
 
     def f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        return np.asarray(self._plant().step(np.asarray(x, float), np.asarray(u, float), self.ts, self.substeps),
+        return np.asarray(self._plant.step(np.asarray(x, float), np.asarray(u, float), self.ts, self.substeps),
                           float)
 
     def f_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``f`` and both Jacobians from one batched RK4 call (the nominal point and 2 (nx + nu) perturbed)."""
-        plant, x, u = self._plant(), np.asarray(x, float), np.asarray(u, float)
+        plant, x, u = self._plant, np.asarray(x, float), np.asarray(u, float)
         z = np.concatenate([x, u])
         n = len(z)
         pert = np.repeat(z[None], 2 * n + 1, axis=0)

@@ -23,7 +23,7 @@ from scipy.optimize import least_squares
 
 from pipeline.control.model import ControlError
 
-__all__ = ["OperatingPoint", "operating_point", "operating_points"]
+__all__ = ["OperatingPoint", "operating_point", "operating_points", "schedule_weights"]
 
 
 @dataclass(frozen=True)
@@ -93,3 +93,13 @@ def operating_points(model: Any, schedule: str, values: Sequence[float], **kw: A
             op = operating_point(model, schedule, values[i], guess_x=gx, guess_u=gu, **kw)
             out[i], gx, gu = op, op.x0, op.u0
     return [out[i] for i in range(len(values))]
+
+
+def schedule_weights(grid: np.ndarray, s: float) -> tuple[int, int, float]:
+    """``(i, j, w)``: a table scheduled on the grid is ``(1 - w) T[i] + w T[j]`` at ``s`` (linear
+    between neighbouring operating points, clamped at the grid's ends; ``j = i`` for one point)."""
+    if len(grid) == 1:
+        return 0, 0, 0.0
+    s = float(np.clip(s, grid[0], grid[-1]))
+    i = int(np.clip(np.searchsorted(grid, s) - 1, 0, len(grid) - 2))
+    return i, i + 1, (s - grid[i]) / (grid[i + 1] - grid[i])

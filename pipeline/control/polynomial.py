@@ -33,8 +33,9 @@ import numpy as np
 from scipy.signal import ss2tf
 
 from pipeline.control.model import ControlError
+from pipeline.control.operating import schedule_weights
 
-__all__ = ["LoopSpec", "siso_plant", "desired_poles", "design_loop", "loop_poles", "closed_loop_poles", "feedforward",
+__all__ = ["LoopSpec", "siso_plant", "desired_poles", "design_loop", "loop_poles", "closed_loop_poles", "feedforward", "feedforward_at",
            "PolynomialController"]
 
 
@@ -169,6 +170,12 @@ def _padded(coeffs: list[list[list[float]]]) -> np.ndarray:
     return np.array([[list(c) + [0.0] * (n - len(c)) for c in loop] for loop in coeffs], float)
 
 
+def feedforward_at(ff: Sequence[Sequence[float]], grid: Sequence[float], s: float) -> np.ndarray:
+    """The inputs of :func:`feedforward`'s polynomials at angle ``s``, clamped to the grid's range."""
+    s = float(np.clip(s, grid[0], grid[-1]))
+    return np.array([np.polyval(c, s) for c in ff])
+
+
 @dataclass
 class PolynomialController:
     """The scheduled law of eq. 13 (see the module docstring); ``step(y, ref) -> u``."""
@@ -207,16 +214,11 @@ class PolynomialController:
 
     def coefficients(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """``(p, q)`` of every loop at scheduling value ``s`` (linear interpolation, clamped)."""
-        s = float(np.clip(s, self.grid[0], self.grid[-1]))
-        i = int(np.clip(np.searchsorted(self.grid, s) - 1, 0, len(self.grid) - 2)) if len(self.grid) > 1 else 0
-        if len(self.grid) == 1:
-            return self.p[:, 0], self.q[:, 0]
-        w = (s - self.grid[i]) / (self.grid[i + 1] - self.grid[i])
-        return (1 - w) * self.p[:, i] + w * self.p[:, i + 1], (1 - w) * self.q[:, i] + w * self.q[:, i + 1]
+        i, j, w = schedule_weights(self.grid, s)
+        return (1 - w) * self.p[:, i] + w * self.p[:, j], (1 - w) * self.q[:, i] + w * self.q[:, j]
 
     def u_ff(self, s: float) -> np.ndarray:
-        s = float(np.clip(s, self.grid[0], self.grid[-1]))
-        return np.array([np.polyval(c, s) for c in self.ff])
+        return feedforward_at(self.ff, self.grid, s)
 
     def step(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """The input for the measured outputs ``y`` and references ``ref`` (both in output order)."""
