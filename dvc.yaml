@@ -494,6 +494,7 @@ stages:
       - pipeline/control/lqi.py
       - pipeline/control/model.py
       - pipeline/control/mpc.py
+      - pipeline/control/operating.py
       - pipeline/control/params.py
       - pipeline/control/polynomial.py
       - pipeline/errors.py
