@@ -346,6 +346,7 @@ stages:
     params:
       - profile
       - identify
+      - reconstruct
     deps:
       - datasets/rig/train.parquet
       - datasets/rig/val.parquet
@@ -354,6 +355,10 @@ stages:
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
+      - pipeline/estimation/__init__.py
+      - pipeline/estimation/ekf.py
+      - pipeline/estimation/runs.py
+      - pipeline/estimation/tables.py
       - pipeline/identification
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
@@ -374,6 +379,7 @@ stages:
       - pipeline/stages/common.py
       - pipeline/stages/identify.py
       - pipeline/validation/__init__.py
+      - pipeline/validation/causal.py
       - pipeline/validation/nstep.py
     outs:
       - models/graybox
@@ -459,14 +465,34 @@ stages:
       - pipeline/control/operating.py
       - pipeline/control/params.py
       - pipeline/control/polynomial.py
+      - pipeline/datasets
       - pipeline/errors.py
+      - pipeline/estimation/__init__.py
+      - pipeline/estimation/ekf.py
+      - pipeline/estimation/runs.py
+      - pipeline/estimation/tables.py
       - pipeline/identification
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
       - pipeline/models
       - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/design.py
       - pipeline/validation/__init__.py
+      - pipeline/validation/causal.py
       - pipeline/validation/nstep.py
     outs:
       - models/controllers
@@ -497,17 +523,37 @@ stages:
       - pipeline/control/operating.py
       - pipeline/control/params.py
       - pipeline/control/polynomial.py
+      - pipeline/datasets
       - pipeline/errors.py
+      - pipeline/estimation/__init__.py
+      - pipeline/estimation/ekf.py
+      - pipeline/estimation/runs.py
+      - pipeline/estimation/tables.py
       - pipeline/experiments/__init__.py
       - pipeline/experiments/designs
       - pipeline/experiments/excitation.py
       - pipeline/identification
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
       - pipeline/models
       - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/evaluate.py
       - pipeline/validation/__init__.py
+      - pipeline/validation/causal.py
       - pipeline/validation/nstep.py
     outs:
       - reports/control

@@ -120,6 +120,9 @@ identify:                  # seed 000's gray box was identified on the rig (its 
   spread: 0.5              # random starts: datasheet x exp(U(-0.5, 0.5))
   bound_factor: 10.0       # each parameter within [datasheet / 10, datasheet x 10]
   substeps: 2              # RK4 steps per sample in the fit (25 ms; validation simulates with 10)
+  start: estimate          # each window's start state fitted with the parameters (first guess: the causal EKF); filter | smoother
+  filter_rounds: 2         # start = filter only: filter with the datasheet model -> fit -> refilter with the fit -> refit
+  burn_in_s: 2.0           # no window starts in a piece's first 2 s (the filter's first guess settles)
   seed: 0
   sizes:
     quick:    {windows: 400, max_nfev: 30}

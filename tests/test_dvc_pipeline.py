@@ -52,6 +52,8 @@ def dvc_repo(tmp_path) -> Path:
     params["tune"]["sizes"]["quick"] = {"networks": 8, "epoch_scale": 0.005}
     params["tune"]["stride"] = 10
     params["tune"]["window"] = 10
+    params["identify"]["starts"] = 1  # one start of the estimated-start-state fit on 100 windows
+    params["identify"]["sizes"]["quick"] = {"windows": 100, "max_nfev": 8}
     params["design"]["grid"] = [-0.2, 0.0, 0.2]  # three operating points, a few seconds of closed loop
     params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 4}
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))

@@ -46,8 +46,10 @@ def moved_data() -> tuple[Dataset, Dataset]:
 
 
 def test_identify_recovers_moved_parameters(moved_data) -> None:
+    """start: smoother takes the x_* columns, here the true states: the fit has only the
+    measurement noise of the angles to contend with."""
     train, val = moved_data
-    p = IdentifyParams(parameters=tuple(MOVED), starts=2, substeps=10, horizon=20, stride=5)
+    p = IdentifyParams(parameters=tuple(MOVED), starts=2, substeps=10, horizon=20, stride=5, start="smoother")
     result = identify(train, val, p, IdentifySizes(windows=300, max_nfev=40))
     for name, true in MOVED.items():
         got = getattr(result.params, name)
@@ -69,7 +71,8 @@ def test_identify_recovers_moved_parameters(moved_data) -> None:
 
 def test_graybox_file_round_trips_and_bad_ones_are_one_line(moved_data, tmp_path) -> None:
     train, val = moved_data
-    result = identify(train, val, IdentifyParams(parameters=("a1",), starts=1), IdentifySizes(windows=50, max_nfev=5))
+    result = identify(train, val, IdentifyParams(parameters=("a1",), starts=1, start="smoother"),
+                      IdentifySizes(windows=50, max_nfev=5))
     path = save_graybox(result, tmp_path / "gb")
     assert load_graybox(tmp_path / "gb") == result.params
     doc = json.loads(path.read_text())
@@ -92,9 +95,82 @@ def test_identify_params_refuse_bad_values() -> None:
     for kwargs, needle in [({"parameters": ("I",)}, "identify.parameters[0]: expected one of"),
                            ({"parameters": ("a1", "a1")}, "identify.parameters: expected distinct names"),
                            ({"spread": 3.0}, "identify.spread: expected a spread inside the bounds"),
-                           ({"bound_factor": 1.0}, "identify.bound_factor: expected a number in (1, 1000]")]:
+                           ({"bound_factor": 1.0}, "identify.bound_factor: expected a number in (1, 1000]"),
+                           ({"start": "smoothed"}, "identify.start: expected one of ['estimate', 'filter', 'smoother']"),
+                           ({"filter_rounds": 0}, "identify.filter_rounds: expected an int in [1, 10]"),
+                           ({"burn_in_s": -1.0}, "identify.burn_in_s: expected seconds in [0, 600]")]:
         with pytest.raises(ConfigError, match=re.escape(needle)):
             IdentifyParams(**kwargs)
+
+
+def test_identify_with_estimated_start_states(moved_data) -> None:
+    """start: estimate — the x_* columns are not used (they hold the true states here and are
+    replaced by the datasheet model's causal filter, then fitted per window with the parameters):
+    the moved parameters come back within 3 standard errors (+1 %), whose size says how much
+    less the angles alone tell when every window's start state is unknown too."""
+    from pipeline.estimation.ekf import ReconstructParams
+
+    train, val = moved_data
+    p = IdentifyParams(parameters=tuple(MOVED), starts=1, substeps=10, horizon=20, stride=5, start="estimate")
+    sizes = IdentifySizes(windows=160, max_nfev=20)
+    with pytest.raises(IdentificationError, match="identify.start 'estimate' needs the filter's settings"):
+        identify(train, val, p, sizes)
+    result = identify(train, val, p, sizes, filter_params=ReconstructParams())
+    for name, true in MOVED.items():
+        got, se = getattr(result.params, name), result.se[name]
+        assert abs(got - true) <= 3 * se + 0.01 * true, (name, got, true, se)
+        assert 0 < se < 0.5 * true, (name, se)
+    m = result.metrics
+    assert m["start"] == "estimate" and m["burn_in_s"] == 2.0 and m["at_bound"] == []
+    assert m["windows"]["train"] <= 160 and len(m["rounds"]) == 1
+    # 2 s of each 25 s run gives no window start: 500 samples, 40 burnt, stride 5, horizon 20
+    fit = m["fit_by_split"]["val"]
+    for angle, noise_deg in (("psi", 0.3), ("phi", 0.6)):  # the fitted start states take up some noise
+        assert fit["identified"]["all"][angle] < 1.2 * np.radians(noise_deg) ** 2
+        assert fit["datasheet"]["all"][angle] > 1.3 * fit["identified"]["all"][angle]
+
+
+def test_fit_states_and_the_projected_covariance_match_linear_least_squares() -> None:
+    """On a separable linear problem r_w = y_w - B_w theta - C_w x_w the batched state fit is the
+    per-window least-squares solution, a component not free keeps its value, the box clips, and
+    the reduced Jacobian's covariance is the parameter block of the full problem's."""
+    from pipeline.identification.joint import fit_projected, fit_states, parameter_covariance
+
+    rng = np.random.default_rng(3)
+    W, R, S, P = 7, 12, 3, 2
+    B, C = rng.standard_normal((W, R, P)), rng.standard_normal((W, R, S))
+    theta_true, x_true = np.array([0.5, -1.0]), rng.standard_normal((W, S))
+    y = np.einsum("wrp,p->wr", B, theta_true) + np.einsum("wrs,ws->wr", C, x_true) + 0.01 * rng.standard_normal((W, R))
+
+    def residuals(theta: np.ndarray, x: np.ndarray) -> np.ndarray:  # x (W, S) or (K, W, S)
+        return y - np.einsum("wrp,p->wr", B, theta) - np.einsum("wrs,...ws->...wr", C, x)
+
+    fit = fit_states(lambda x: residuals(theta_true, x), np.zeros((W, S)))
+    for w in range(W):
+        expected = np.linalg.lstsq(C[w], y[w] - B[w] @ theta_true, rcond=None)[0]
+        np.testing.assert_allclose(fit.x0[w], expected, atol=1e-6)
+    free = np.ones((W, S), dtype=bool)
+    free[0, 1] = False
+    held = fit_states(lambda x: residuals(theta_true, x), np.full((W, S), 0.25), free=free)
+    assert held.x0[0, 1] == 0.25 and abs(held.x0[0, 0] - 0.25) > 1e-3
+    boxed = fit_states(lambda x: residuals(theta_true, x), np.zeros((W, S)),
+                       box=(np.full(S, -0.1), np.full(S, 0.1)))
+    assert np.all(np.abs(boxed.x0) <= 0.1 + 1e-12)
+
+    theta, states, res = fit_projected(residuals, np.zeros(P), np.zeros((W, S)), np.full(P, -5.0), np.full(P, 5.0),
+                                       max_nfev=20)
+    # the full problem: unknowns (theta, x_1..x_W), a block-sparse design matrix
+    A = np.zeros((W * R, P + W * S))
+    for w in range(W):
+        A[w * R:(w + 1) * R, :P] = B[w]
+        A[w * R:(w + 1) * R, P + w * S:P + (w + 1) * S] = C[w]
+    z, *_ = np.linalg.lstsq(A, y.ravel(), rcond=None)
+    np.testing.assert_allclose(theta, z[:P], atol=1e-6)
+    np.testing.assert_allclose(states.x0, z[P:].reshape(W, S), atol=1e-5)
+    r = y.ravel() - A @ z
+    full = float(r @ r) / (W * R - P - W * S) * np.linalg.inv(A.T @ A)[:P, :P]
+    got = parameter_covariance(np.asarray(res.jac), np.asarray(res.fun), W * S, W * R)
+    np.testing.assert_allclose(got, full, rtol=1e-4)
 
 
 # --- the test split is read once ---------------------------------------------------------------

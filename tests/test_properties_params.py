@@ -39,7 +39,7 @@ CLASSES = _section_classes()
 #: Numbers for which zero is a good value (a seed, a noise-free generator, no interpolation, ...).
 ZERO_OK = {"generate.seed", "generate.noise_std_deg[*]", "record.seed", "ingest.max_interp_samples",
            "ingest.encoder_tol_counts", "split.seed", "split.guard_s", "tune.seed", "tune.error_weight",
-           "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread", "validate.burn_in_s",
+           "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread", "identify.burn_in_s", "validate.burn_in_s",
            "design.grid[*]", "design.u_low[*]", "design.u_high[*]", "design.polynomial.*.extra",
            "design.polynomial.cancel_tol", "design.lqi.q[*]", "design.mpc.q[*]", "design.mpc.r[*]",
            "design.mpc.r_du[*]", "design.evaluate.seed", "design.evaluate.psi_range[*]",

@@ -14,7 +14,7 @@ from typing import ClassVar
 
 from pipeline.errors import ConfigError
 
-__all__ = ["IdentifyParams", "IdentifySizes", "FITTABLE", "LINEAR_SCALE"]
+__all__ = ["IdentifyParams", "IdentifySizes", "FITTABLE", "LINEAR_SCALE", "START_STATES"]
 
 #: The parameters of :class:`~pipeline.plants.ce150.CE150Params` that may be fitted: positive
 #: ones (each is fitted as its logarithm) and :data:`LINEAR_SCALE`'s. The inertias ``I`` and ``I_phi`` are not: from the
@@ -25,6 +25,12 @@ FITTABLE = ("a1", "b1", "B_psi", "tau_g", "K_gy", "T_M", "a2", "b2", "B_phi", "K
 #: (``k_c``: the azimuth cable stiffness, none in the Humusoft model; 0.01 N·m/rad is about a
 #: quarter of the gravity torque per radian).
 LINEAR_SCALE = {"k_c": 0.01}
+#: Where each window's start state comes from: fitted with the parameters (``estimate``: from the
+#: forward EKF's state as the first guess), the forward EKF run with the model being fitted
+#: (``filter``: causal, as the validation's predictor starts; biased, docs/identification.md) or
+#: the ``x_*`` columns of the reconstruct stage (``smoother``: the RTS smoother with the
+#: datasheet model, which has seen the window's own samples).
+START_STATES = ("estimate", "filter", "smoother")
 
 
 def _need(ok: bool, key: str, expected: str, got: object) -> None:
@@ -55,6 +61,9 @@ class IdentifyParams:
     spread: float = 0.5          # random starts: datasheet x exp(U(-spread, spread)) per parameter
     bound_factor: float = 10.0   # each parameter within [datasheet / f, datasheet x f]
     substeps: int = 2            # RK4 steps per sample in the fit (validation uses 10; docs/identification.md)
+    start: str = "estimate"      # window start states: fitted with the parameters, "filter" (causal EKF) or "smoother" (x_*)
+    filter_rounds: int = 2       # start = filter: filter with the datasheet model, fit; refilter with the fit, refit; ...
+    burn_in_s: float = 2.0       # estimate / filter: no window starts in a piece's first 2 s (the filter settles)
     seed: int = 0
     sizes: dict[str, IdentifySizes] = dataclasses.field(default_factory=lambda: {
         "quick": IdentifySizes(400, 30), "standard": IdentifySizes(1200, 60), "paper": IdentifySizes(4000, 200)})
@@ -73,6 +82,10 @@ class IdentifyParams:
         _need(self.spread < math.log(self.bound_factor), "spread",
               f"a spread inside the bounds: < ln(bound_factor) = {math.log(self.bound_factor):.3g}", self.spread)
         _need(1 <= self.substeps <= 100, "substeps", "an int in [1, 100]", self.substeps)
+        _need(self.start in START_STATES, "start", f"one of {list(START_STATES)}", self.start)
+        _need(1 <= self.filter_rounds <= 10, "filter_rounds", "an int in [1, 10]", self.filter_rounds)
+        _need(math.isfinite(self.burn_in_s) and 0 <= self.burn_in_s <= 600, "burn_in_s", "seconds in [0, 600]",
+              self.burn_in_s)
         _need(0 <= self.seed <= 2**32 - 1, "seed", f"an int in [0, {2**32 - 1}]", self.seed)
         for profile, sizes in self.sizes.items():
             sizes.check(f"sizes.{profile}")

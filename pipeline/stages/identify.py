@@ -5,7 +5,8 @@
 Reads ``SPLITS_DIR/rig/train.parquet`` (the fit) and ``SPLITS_DIR/rig/val.parquet`` (the choice
 among the starts) — never a test split — and minimises the multi-step output error of
 :class:`~pipeline.plants.ce150.CE150Nominal` over ``identify.parameters``
-(:func:`pipeline.identification.identify`; docs/identification.md). Writes
+(:func:`pipeline.identification.identify`; docs/identification.md), each window starting from the
+forward EKF of the model being fitted (the reconstruct section's noise settings). Writes
 ``GRAYBOX_DIR/graybox.json`` (every parameter; the fitted ones with their standard error, the
 datasheet value and the bounds) and ``METRICS_JSON`` (docs/reference.md: the parameters, the
 output error per split and experiment for the datasheet and the identified model, the starts).
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.atomic import write_json
-from pipeline.config import load_sized
+from pipeline.config import load_section, load_sized
 from pipeline.errors import RigtwinError
 from pipeline.identification.params import IdentifyParams
 from pipeline.stages.common import stage_main
@@ -35,6 +36,7 @@ class Paths:
 
 def run(params: Path, paths: Paths) -> None:
     from pipeline.datasets.dataset import Dataset
+    from pipeline.estimation.ekf import ReconstructParams
     from pipeline.identification import identify, save_graybox
 
     p, sizes = load_sized(params, IdentifyParams)
@@ -44,7 +46,7 @@ def run(params: Path, paths: Paths) -> None:
         if not path.is_file():
             raise RigtwinError(f"identify: {path}: no such split (run the split stage first)")
         split[name] = Dataset.read_parquet(path)
-    result = identify(split["train"], split["val"], p, sizes)
+    result = identify(split["train"], split["val"], p, sizes, filter_params=load_section(params, ReconstructParams))
     save_graybox(result, paths.graybox_dir)
     write_json(paths.metrics, result.metrics)
     m = result.metrics
