@@ -502,12 +502,13 @@ stages:
 
   evaluate:
     # each accepted design in closed loop with the identified gray box (seed 000 Tables 3-5, "simulation")
-    cmd: python -m pipeline.stages.evaluate params.yaml models/controllers models/${train.family} models/graybox reports/metrics/control.json reports/control
+    cmd: python -m pipeline.stages.evaluate params.yaml models/controllers models/${train.family} models/graybox reports/metrics/control.json reports/control datasets/closed_loop
     params:
       - profile
       - design.evaluate
       - design.u_low
       - design.u_high
+      - rig
     deps:
       - models/controllers
       - models/${train.family}
@@ -531,6 +532,7 @@ stages:
       - pipeline/estimation/tables.py
       - pipeline/experiments/__init__.py
       - pipeline/experiments/designs
+      - pipeline/experiments/designs.py
       - pipeline/experiments/excitation.py
       - pipeline/identification
       - pipeline/logs/__init__.py
@@ -540,12 +542,18 @@ stages:
       - pipeline/logs/export.py
       - pipeline/logs/fastpath.py
       - pipeline/logs/info.py
+      - pipeline/logs/params.py
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
       - pipeline/plants
       - pipeline/rig/__init__.py
+      - pipeline/rig/hostloop.py
+      - pipeline/rig/link.py
+      - pipeline/rig/logger.py
+      - pipeline/rig/params.py
+      - pipeline/rig/process.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
       - pipeline/signals
@@ -557,6 +565,7 @@ stages:
       - pipeline/validation/nstep.py
     outs:
       - reports/control
+      - datasets/closed_loop
     metrics:
       - reports/metrics/control.json:
           cache: false

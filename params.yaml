@@ -167,6 +167,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     psi_range: [-0.4, 0.4] # random trapezoids: elevation levels [rad]
     phi_range: [-1.0, 1.0] # azimuth levels [rad]
     noise_std: [0.000886, 0.000886]   # measurement noise psi, phi [rad] (as reconstruct.r_std_rig)
+    perturbed_scale: {I: 1.2, I_phi: 1.2, B_psi: 0.8, B_phi: 0.8, a1: 0.8, b1: 0.8, a2: 1.2, b2: 1.2}  # rig column, perturbed truth
     sizes:
       quick:    {duration_s: 30}
       standard: {duration_s: 60}

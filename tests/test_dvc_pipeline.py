@@ -124,6 +124,16 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
                    for m in by.values()), by
         assert (dvc_repo / "models" / "controllers" / f"{name}.json").is_file()
         assert (dvc_repo / "models" / "controllers" / "graybox" / f"{name}.json").is_file()
+    control = _metrics(dvc_repo, "control")
+    for name, envs in control.items():  # every design in simulation and on the virtual rig (host in the loop)
+        rigs = {"rig", "rig_graybox_design", "rig_perturbed", "rig_perturbed_graybox_design"}
+        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs, envs
+        for env in rigs:
+            m = envs[env]
+            assert m["status"] in ("accepted", "refused", "failed"), m
+            if m["status"] == "accepted":
+                assert m["deadline_misses"] == 0 and m["timing"] == "lockstep" and m["frames_lost"] == 0
+                assert (dvc_repo / m["recording"]).is_file() and m["recording"].startswith("datasets/closed_loop/")
     page = (dvc_repo / "reports" / "index.html").read_text()
     assert 'id="validation"' in page and 'id="tuning"' in page
     assert "Spread over truths and seeds" in page and "Stale" in page  # the project's study, not this repo's params

@@ -25,14 +25,18 @@ from pipeline.rig.protocol import (
     MAX_FRAME,
     MESSAGE_TYPES,
     PROTOCOL_VERSION,
+    WATCHDOG_S,
     Ack,
+    Capability,
     DecoderStats,
     DeviceInfo,
     Encoder,
+    ExperimentMode,
     Fault,
     FrameDecoder,
     Heartbeat,
     Hello,
+    Input,
     Lock,
     Nack,
     NackCode,
@@ -96,6 +100,8 @@ REPRESENTATIVE = [
     StopExperiment(42, 0),
     StopExperiment(42, 3),
     Reference(0, 0.3, -1.2),
+    Input(41, 0.55, -0.125),
+    StartExperiment(45, 3, 50000, 1200, 0.0, 0.0),
     Lock(0, 1, -0.5),
     Lock(1, 0, 0.0),
     Sample(0, 5_000_000, 1000, -2048, 0.31, -0.07, 0.3, -1.2, SampleFlags.RUNNING | SampleFlags.SAT_M),
@@ -118,6 +124,8 @@ EXTREME = [
     StartExperiment(1, 2, 1, 1, math.inf, -math.inf),
     StopExperiment(U32, 255),
     Reference(U32, 1e-30, -3.141592653589793),
+    Input(U32, F32_MAX, -F32_TINY),
+    Input(0, -0.0, math.inf),
     Lock(255, 255, 1e30),
     Sample(U32, U64, I32_MIN, I32_MAX, F32_MAX, -F32_MAX, F32_TINY, -0.0, U16),
     Sample(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0),
@@ -149,17 +157,20 @@ def test_type_codes_and_flag_values_are_the_specified_ones():
     codes = {cls.__name__: cls.TYPE for cls in MESSAGE_TYPES.values()}
     assert codes == {
         "Hello": 0x01, "DeviceInfo": 0x02, "StartExperiment": 0x10, "StopExperiment": 0x11,
-        "Reference": 0x12, "Lock": 0x13, "Sample": 0x20, "ParamBegin": 0x30, "ParamChunk": 0x31,
+        "Reference": 0x12, "Input": 0x14, "Lock": 0x13, "Sample": 0x20, "ParamBegin": 0x30, "ParamChunk": 0x31,
         "ParamEnd": 0x32, "Ack": 0x40, "Nack": 0x41, "Fault": 0x50, "Heartbeat": 0x60,
     }
     assert {f.name: f.value for f in SampleFlags} == {
         "RUNNING": 1, "PSI_LOCKED": 2, "PHI_LOCKED": 4, "SAT_M": 8, "SAT_T": 16,
-        "AT_STOP_PSI": 32, "AT_STOP_PHI": 64, "FAULT": 128}
+        "AT_STOP_PSI": 32, "AT_STOP_PHI": 64, "FAULT": 128, "HOST_LATE": 256}
     assert {c.name: c.value for c in NackCode} == {
         "BAD_STATE": 1, "BAD_VALUE": 2, "CRC": 3, "LENGTH": 4, "UNSUPPORTED": 5, "VERSION": 6}
     assert {r.name: r.value for r in StopReason} == {
-        "USER": 0, "COMPLETED": 1, "FAULT": 2, "HOST_LOST": 3, "NEW_SESSION": 4}
-    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK) == (2, 1024, 512)  # 2: the session identity
+        "USER": 0, "COMPLETED": 1, "FAULT": 2, "HOST_LOST": 3, "NEW_SESSION": 4, "WATCHDOG": 5}
+    assert {m.name: m.value for m in ExperimentMode} == {"BOTH": 0, "ELEVATION": 1, "AZIMUTH": 2, "HOST": 3}
+    assert {c.name: c.value for c in Capability}["HOST_INPUT"] == 64
+    # 2: the session identity; 3: host-input mode (Input, mode 3, HOST_LATE, WATCHDOG)
+    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK, WATCHDOG_S) == (3, 1024, 512, 0.25)
 
 
 @pytest.mark.parametrize("msg", ALL_MESSAGES, ids=lambda m: type(m).__name__)
@@ -408,6 +419,7 @@ def _payload(msg, seq=3) -> bytes:
     (StartExperiment(1, 0, 1000, 0, 0.0, 0.0), 21),
     (StopExperiment(1, 0), 5),
     (Reference(0, 0.0, 0.0), 12),
+    (Input(0, 0.0, 0.0), 12),
     (Lock(0, 1, 0.0), 6),
     (ParamBegin(1, 0, 10, 0), 11),
     (ParamEnd(1), 2),

@@ -118,6 +118,7 @@ def make_root(root: Path, seed: int = 0) -> Path:
         "fit_by_split": {"val": {"datasheet": {"all": {"psi": 0.0167, "phi": 0.0345}},
                         "identified": {"all": {"psi": 0.0032, "phi": 0.00025}}}}})
     _json(m / "control.json", {c: {e: {"mse_psi": 0.001, "mse_phi": 0.002, "ve_um": 0.3, "ve_ut": 0.2, "step_ms": 0.4}
+                                   | ({"timing": "lockstep", "recording": f"rig/rig/{c}.mcap"} if e == "rig" else {})
                                    for e in ("simulation", "rig")} for c in ("polynomial", "lqi", "mpc")})
     spread = {"mean": 0.4, "min": 0.3, "max": 0.5}
     _json(m / "study.json", {"seeds": 3, "seed_ratios": {"psi": 8.76, "phi": 1.46}, "profile": "standard",

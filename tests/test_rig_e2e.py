@@ -122,7 +122,7 @@ def test_each_experiment_records_completely(sim, tmp_path, experiment, duration,
     assert data.frame("/rig/reference").height == n * segments
     meta = dict(data.metadata)
     assert meta["experiment"]["name"] == experiment and meta["device"]["firmware"].startswith("rigtwin-virtual/")
-    assert int(meta["device"]["protocol_version"]) == 2 and "host" in meta["host"]
+    assert int(meta["device"]["protocol_version"]) == 3 and "host" in meta["host"]
     assert data.attachment_names == [f"{experiment}.yaml"]
     assert len(_events(data, "start")) == segments and len(_events(data, "stop")) == segments
     assert _events(data, "gap") == [] and _events(data, "crc_error") == []
@@ -344,7 +344,7 @@ def test_protocol_version_mismatch(tmp_path):
             for msg, _ in dec.feed(data):
                 if isinstance(msg, p.Hello):
                     os.write(master, enc.encode(p.DeviceInfo(
-                        protocol_version=3, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
+                        protocol_version=4, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
                         counts_per_rev_phi=4096, psi_zero_count=0, phi_zero_count=0, max_rate_hz=1000, capabilities=0,
                         boot_id=1, experiment_id=0)))
 
@@ -359,7 +359,7 @@ def test_protocol_version_mismatch(tmp_path):
         os.close(master)
         os.close(slave)
     assert r.returncode == 2
-    assert "protocol version mismatch: the device speaks version 3" in r.stderr and "speaks 2" in r.stderr
+    assert "protocol version mismatch: the device speaks version 4" in r.stderr and "speaks 3" in r.stderr
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.mcap.part").exists()
 
 

@@ -14,6 +14,8 @@ Contract:
   seed's figures: ``mse_psi``, ``mse_phi`` (tracking error, rad^2), ``ve_um``, ``ve_ut`` (eq. 14:
   ``V_E = 1/(N-1) sum (u(k) - u(k-1))^2``), ``step_ms`` (median wall time of one controller step
   on this machine), ``deadline_misses`` (steps slower than the sample period).
+* :func:`tracking_metrics` — those figures of any run (the ``rig`` environment's, recorded over
+  the serial protocol); :func:`checked_step` — a law with its input clipped and checked.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from pipeline.control.lqi import EKF, LQIController
 from pipeline.control.model import ControlError
 from pipeline.control.polynomial import PolynomialController, feedforward_at
 
-__all__ = ["reference", "make_controller", "run_closed_loop", "ClosedLoop"]
+__all__ = ["reference", "make_controller", "run_closed_loop", "tracking_metrics", "checked_step", "ClosedLoop"]
 
 
 def reference(n: int, ts: float, seed: int, psi_range: tuple[float, float],
@@ -116,10 +118,33 @@ def run_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], plant:
         x = plant.f(x, u[k])
         if not np.all(np.isfinite(x)):
             raise ControlError(f"closed loop: step {k}: the plant's state is not finite")
+    metrics = tracking_metrics(ref, y, u) | {"step_ms": float(np.median(times) * 1e3),
+                                             "deadline_misses": int(np.sum(times > ts))}
+    return ClosedLoop(np.arange(n) * ts, ref, y, u, metrics)
+
+
+def tracking_metrics(ref: np.ndarray, y: np.ndarray, u: np.ndarray) -> dict[str, float]:
+    """The seed's figures of one run: ``mse_psi``, ``mse_phi`` (tracking error [rad^2]), ``ve_um``,
+    ``ve_ut`` (eq. 14, the inputs' increments), ``samples``."""
+    n = len(ref)
     err = y - ref
     du = np.diff(u, axis=0)
-    metrics = {"mse_psi": float(np.mean(err[:, 0] ** 2)), "mse_phi": float(np.mean(err[:, 1] ** 2)),
-               "ve_um": float(np.sum(du[:, 0] ** 2) / (n - 1)), "ve_ut": float(np.sum(du[:, 1] ** 2) / (n - 1)),
-               "step_ms": float(np.median(times) * 1e3), "deadline_misses": int(np.sum(times > ts)),
-               "samples": n}
-    return ClosedLoop(np.arange(n) * ts, ref, y, u, metrics)
+    return {"mse_psi": float(np.mean(err[:, 0] ** 2)), "mse_phi": float(np.mean(err[:, 1] ** 2)),
+            "ve_um": float(np.sum(du[:, 0] ** 2) / (n - 1)), "ve_ut": float(np.sum(du[:, 1] ** 2) / (n - 1)),
+            "samples": n}
+
+
+def checked_step(step: Callable[[np.ndarray, np.ndarray], np.ndarray], u_low: np.ndarray,
+                 u_high: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``step`` with its input clipped to the bounds; a non-finite input is a :class:`ControlError`."""
+    calls = [0]
+
+    def wrapped(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        uk = np.asarray(step(y, ref), float)
+        if not np.all(np.isfinite(uk)):
+            raise ControlError(f"closed loop: step {calls[0]}: the controller returned {uk.tolist()}: "
+                               "expected finite inputs")
+        calls[0] += 1
+        return np.clip(uk, u_low, u_high)
+
+    return wrapped

@@ -148,6 +148,10 @@ class EvaluateParams:
     psi_range: tuple[float, float] = (-0.4, 0.4)    # elevation reference levels [rad]
     phi_range: tuple[float, float] = (-1.0, 1.0)    # azimuth reference levels [rad]
     noise_std: tuple[float, float] = (0.000886, 0.000886)   # measurement noise on psi, phi [rad]
+    #: the perturbed truth of the rig column: rig.truth's fields multiplied by these factors (the
+    #: validation study's "parametric" truth: inertias +20 %, damping -20 %, main rotor -20 %, tail +20 %)
+    perturbed_scale: dict[str, float] = dataclasses.field(default_factory=lambda: {
+        "I": 1.2, "I_phi": 1.2, "B_psi": 0.8, "B_phi": 0.8, "a1": 0.8, "b1": 0.8, "a2": 1.2, "b2": 1.2})
     sizes: dict[str, EvaluateSizes] = dataclasses.field(default_factory=lambda: {
         "quick": EvaluateSizes(30.0), "standard": EvaluateSizes(60.0), "paper": EvaluateSizes(300.0)})
 
@@ -159,5 +163,12 @@ class EvaluateParams:
                        f"two angles low < high within [-{lim}, {lim}] rad", [lo, hi])
         for i, v in enumerate(self.noise_std):
             _need_eval(math.isfinite(v) and 0 <= v <= 0.1, f"noise_std[{i}]", "a std in [0, 0.1] rad", v)
+        from pipeline.plants.ce150 import CE150TruthParams
+
+        numeric = {f.name for f in dataclasses.fields(CE150TruthParams) if f.type in ("float", float)}
+        for name, factor in self.perturbed_scale.items():
+            _need_eval(name in numeric, f"perturbed_scale.{name}", "a float field of the truth (docs/plants.md)", name)
+            _need_eval(isinstance(factor, (int, float)) and math.isfinite(factor) and 0 < factor <= 10,
+                       f"perturbed_scale.{name}", "a factor in (0, 10]", factor)
         for profile, sizes in self.sizes.items():
             sizes.check(f"sizes.{profile}")

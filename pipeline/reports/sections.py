@@ -406,7 +406,8 @@ def control_section(src: Sources) -> Section:
             runs[f"{ctrl_name} ({env})"] = {c: g[c].to_numpy() for c in g.columns if c not in ("controller", "env")}
         sec.parts.append(_h3("Closed loop (Figures 17, 19, 21)") + figure(
             figures.closed_loop(runs), "references, angles and inputs of each closed-loop run",
-            f"{PATHS['control_traces']}: each accepted design on the identified gray box"))
+            f"{PATHS['control_traces']}: each accepted design in simulation (the identified gray box as the plant) "
+            "and on the virtual rig (host in the loop)"))
     return sec
 
 

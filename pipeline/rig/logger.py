@@ -94,16 +94,21 @@ class _Session:
                  duration_s: float | None, logs: LogsParams,
                  status: Callable[[dict], None] | None, hover_u_m: Callable[[float], float] | None,
                  force: bool = False) -> None:
-        self.port, self.baud = port, baud
         if duration_s is not None:  # the user's duration replaces the design's, per segment
             design = dataclasses.replace(design, duration_s=float(duration_s))
         self.design, self.design_text = design, design_text
+        self.segments = plan(design, hover_u_m)
+        self.n_samples = design.samples_per_segment
+        self._init_link(port, baud, out, logs, status, force)
+
+    def _init_link(self, port: str, baud: int, out: Path, logs: LogsParams,
+                   status: Callable[[dict], None] | None, force: bool) -> None:
+        """The state of one recording's session: link, codec, counters, writer (also the host loop's)."""
+        self.port, self.baud = port, baud
         self.out = out
         self.force = force  # replace an existing OUT.part (record's force)
         self.logs = logs
         self.status = status
-        self.segments = plan(design, hover_u_m)
-        self.n_samples = design.samples_per_segment
         self.stats = LoggerStats(path=str(out))
         self.encoder = p.Encoder()
         self.decoder = p.FrameDecoder()
@@ -211,13 +216,7 @@ class _Session:
     def open_writer(self) -> None:
         """Open ``OUT.part`` with the experiment's metadata (before the handshake: a stop during it
         still leaves a finished file)."""
-        self.writer = LogWriter(self.out, compression=self.logs.compression, chunk_size=self.logs.chunk_size,
-                                flush_interval_s=self.logs.flush_interval_s, fsync_interval_s=self.logs.fsync_interval_s,
-                                exclusive=not self.force)
-        w = self.writer
-        self.ch_sample = w.add_fixed_stream(s.TOPIC_SAMPLE, s.SAMPLE)
-        self.ch_ref = w.add_fixed_stream(s.TOPIC_REFERENCE, s.REFERENCE)
-        self.ch_event = w.add_json_stream(s.TOPIC_EVENT, s.EVENT)
+        w = self._open_streams()
         w.add_metadata("experiment", {
             "name": self.design.name, "mode": self.design.mode, "seed": str(self.design.seed),
             "ts": repr(self.design.ts), "segments": str(len(self.segments)),
@@ -227,6 +226,16 @@ class _Session:
         w.add_metadata("host", {"host": platform.node(), "rigtwin_version": __version__, "baud": str(self.baud),
                                 "session_id": str(self.session_id)})
         w.add_attachment(f"{self.design.name}.yaml", self.design_text.encode(), "application/yaml")
+
+    def _open_streams(self) -> LogWriter:
+        """``OUT.part`` with the sample, reference and event streams (every recording has them)."""
+        self.writer = LogWriter(self.out, compression=self.logs.compression, chunk_size=self.logs.chunk_size,
+                                flush_interval_s=self.logs.flush_interval_s, fsync_interval_s=self.logs.fsync_interval_s,
+                                exclusive=not self.force)
+        self.ch_sample = self.writer.add_fixed_stream(s.TOPIC_SAMPLE, s.SAMPLE)
+        self.ch_ref = self.writer.add_fixed_stream(s.TOPIC_REFERENCE, s.REFERENCE)
+        self.ch_event = self.writer.add_json_stream(s.TOPIC_EVENT, s.EVENT)
+        return self.writer
 
     def write_device(self) -> None:
         self.writer.add_metadata("device", {k: str(v) for k, v in dataclasses.asdict(self.info).items()}
@@ -286,7 +295,8 @@ class _Session:
                     last_k = max(last_k, msg.k)
                     self._write_sample(msg, seg.index)
                 elif isinstance(msg, p.StopExperiment):
-                    reason = {0: "user", 1: "completed", 2: "fault", 3: "host lost"}.get(msg.reason, str(msg.reason))
+                    reason = {0: "user", 1: "completed", 2: "fault", 3: "host lost", 4: "new session",
+                              5: "watchdog"}.get(msg.reason, str(msg.reason))
                     self.event("stop", f"device stopped segment {seg.index}: {reason}", k=last_k, segment=seg.index)
                     if msg.reason != 1:
                         raise LoggerError(f"{self.port}: the device stopped the experiment ({reason})")

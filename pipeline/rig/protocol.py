@@ -47,6 +47,7 @@ __all__ = [
     "LINK_TIMEOUT_S",
     "ACK_TIMEOUT_S",
     "MAX_RETRIES",
+    "WATCHDOG_S",
     "ProtocolError",
     "SampleFlags",
     "Capability",
@@ -60,6 +61,7 @@ __all__ = [
     "StartExperiment",
     "StopExperiment",
     "Reference",
+    "Input",
     "Sample",
     "Lock",
     "ParamBegin",
@@ -83,7 +85,7 @@ __all__ = [
 ]
 
 #: Version of the protocol in docs/protocol.md; both sides must speak the same one.
-PROTOCOL_VERSION: int = 2
+PROTOCOL_VERSION: int = 3
 #: Largest decoded frame (type byte through CRC) in bytes.
 MAX_FRAME: int = 1024
 #: Largest ``ParamChunk.data`` in bytes.
@@ -98,6 +100,9 @@ LINK_TIMEOUT_S: float = 2.0
 ACK_TIMEOUT_S: float = 0.25
 #: Retransmissions of one command before the host gives up (so 1 + MAX_RETRIES transmissions).
 MAX_RETRIES: int = 3
+#: Host-input mode: after this much device time without an on-time Input the device switches the
+#: inputs off and ends the experiment (StopReason.WATCHDOG); in samples: ceil(WATCHDOG_S / ts).
+WATCHDOG_S: float = 0.25
 
 _HEADER = 3  # type:u8 + seq:u16
 _TRAILER = 4  # crc32:u32
@@ -137,6 +142,7 @@ class SampleFlags(enum.IntFlag):
     AT_STOP_PSI = 32  #: elevation axis at its mechanical end stop
     AT_STOP_PHI = 64  #: azimuth axis at its mechanical end stop
     FAULT = 128  #: a fault is active (inputs are off)
+    HOST_LATE = 256  #: host-input mode: no on-time Input for this sample; the previous input is held
 
 
 class Capability(enum.IntFlag):
@@ -148,6 +154,7 @@ class Capability(enum.IntFlag):
     PARAM_BUNDLE = 8  #: accepts parameter uploads of kind 1 (controller bundle)
     PARAM_PLANT = 16  #: accepts parameter uploads of kind 2 (plant/truth; virtual rigs)
     VIRTUAL = 32  #: the device is a simulation, not hardware
+    HOST_INPUT = 64  #: runs experiments in mode 3 (the host computes the inputs: Input messages)
 
 
 class NackCode(enum.IntEnum):
@@ -167,6 +174,7 @@ class ExperimentMode(enum.IntEnum):
     BOTH = 0  #: both axes controlled
     ELEVATION = 1  #: elevation controlled, azimuth locked; tail-rotor input fixed at u_fixed
     AZIMUTH = 2  #: azimuth controlled, elevation locked at lock_angle; main-rotor input u_fixed
+    HOST = 3  #: both axes free, the inputs come from the host (Input messages), the onboard controller is off
 
 
 class StopReason(enum.IntEnum):
@@ -177,6 +185,7 @@ class StopReason(enum.IntEnum):
     FAULT = 2
     HOST_LOST = 3
     NEW_SESSION = 4  #: a Hello of another session ended it (docs/protocol.md 7.1)
+    WATCHDOG = 5  #: host-input mode: no on-time Input for WATCHDOG_S (docs/protocol.md 7.8)
 
 
 class Axis(enum.IntEnum):
@@ -265,6 +274,18 @@ class Reference:
     k: int
     psi_ref: float  #: [rad]
     phi_ref: float  #: [rad]
+
+
+@dataclass(frozen=True, slots=True)
+class Input:
+    """Host -> device, host-input mode: the inputs the host computed from Sample ``k``; the
+    device applies them from sample ``k + 1`` on (docs/protocol.md 7.8)."""
+
+    TYPE: ClassVar[int] = 0x14
+    _LAYOUT: ClassVar[str] = "Iff"
+    k: int  #: the sample these inputs answer
+    u_m: float  #: main-rotor input [MU]
+    u_t: float  #: tail-rotor input [MU]
 
 
 @dataclass(frozen=True, slots=True)
@@ -381,10 +402,10 @@ class Heartbeat:
     time_us: int  #: sender's clock [us]
 
 
-Message = Union[Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Lock, Sample,
+Message = Union[Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Input, Lock, Sample,
                 ParamBegin, ParamChunk, ParamEnd, Ack, Nack, Fault, Heartbeat]
 
-_CLASSES: tuple[type, ...] = (Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Lock,
+_CLASSES: tuple[type, ...] = (Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Input, Lock,
                               Sample, ParamBegin, ParamChunk, ParamEnd, Ack, Nack, Fault, Heartbeat)
 #: Type code -> message class.
 MESSAGE_TYPES: dict[int, type] = {cls.TYPE: cls for cls in _CLASSES}

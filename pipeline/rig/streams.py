@@ -8,13 +8,14 @@ from __future__ import annotations
 
 from pipeline.logs.conventions import fixed_stream, json_stream
 
-__all__ = ["SAMPLE", "REFERENCE", "EVENT", "SIM_STATE", "EVENT_KINDS", "TOPIC_SAMPLE", "TOPIC_REFERENCE",
-           "TOPIC_EVENT", "TOPIC_SIM_STATE"]
+__all__ = ["SAMPLE", "REFERENCE", "EVENT", "SIM_STATE", "INPUT", "EVENT_KINDS", "TOPIC_SAMPLE", "TOPIC_REFERENCE",
+           "TOPIC_EVENT", "TOPIC_SIM_STATE", "TOPIC_INPUT"]
 
 TOPIC_SAMPLE = "/rig/sample"
 TOPIC_REFERENCE = "/rig/reference"
 TOPIC_EVENT = "/rig/event"
 TOPIC_SIM_STATE = "/sim/state"
+TOPIC_INPUT = "/rig/input"
 
 #: One sample of the rig per Ts: what the device measured, applied and aimed at.
 SAMPLE = fixed_stream(
@@ -39,6 +40,14 @@ SAMPLE = fixed_stream(
 REFERENCE = fixed_stream(
     "rigtwin_msgs/msg/RigReference",
     [("k", "uint32", "sample"), ("segment", "uint16", ""), ("psi_ref", "float64", "rad"), ("phi_ref", "float64", "rad")],
+)
+
+#: Host input (mode 3): the inputs the host's controller computed from sample k (applied by the
+#: device from k + 1 on) and the controller's compute time.
+INPUT = fixed_stream(
+    "rigtwin_msgs/msg/HostInput",
+    [("k", "uint32", "sample"), ("segment", "uint16", ""), ("u_m", "float64", "MU"), ("u_t", "float64", "MU"),
+     ("compute_time", "float64", "s")],
 )
 
 #: A simulator's true state (nominal 6-state form) at sample k.

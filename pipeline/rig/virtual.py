@@ -11,6 +11,12 @@ keeps up — a sample k is computed as soon as the host's Reference for k has ar
 sends references ahead) and the outgoing buffer has room, so nothing is dropped and the run is
 deterministic for a seed.
 
+Host input (mode 3, docs/protocol.md 7.8): the onboard controller is off and the inputs come
+from the host's Input messages, ``Input(k)`` applied from sample ``k + 1``; a sample without its
+Input holds the previous input (flag HOST_LATE) and ``ceil(WATCHDOG_S / ts)`` such samples in a
+row switch the inputs off and end the experiment (reason WATCHDOG). At ``speed`` 0 this is
+**lockstep**: sample ``k + 1`` waits for ``Input(k)`` (no misses, faster than real time).
+
 Faults on purpose: ``corrupt_rate`` flips each outgoing byte's random bit with that
 probability; ``drop_after_s`` closes the port that many seconds after the first experiment
 starts and opens a new one after ``drop_pause_s`` (the printed path is a symlink that then
@@ -26,6 +32,7 @@ from __future__ import annotations
 import errno
 import json
 import logging
+import math
 import os
 import select
 import signal
@@ -75,6 +82,11 @@ class _Experiment:
     refs: dict[int, tuple[float, float]] = field(default_factory=dict)
     k: int = 0
     started_wall: float = 0.0
+    #: mode 3: the on-time Input for the next sample, the input applied last, late samples in a row
+    host_input: tuple[float, float] | None = None
+    held: tuple[float, float] = (0.0, 0.0)
+    late_run: int = 0
+    late: int = 0
 
 
 class VirtualRig:
@@ -113,6 +125,8 @@ class VirtualRig:
         self._own_dir = options.link_path is None  # a temporary folder we remove at the end
         self.link = options.link_path or Path(tempfile.mkdtemp(prefix="rigtwin-sim-")) / "rig"
         self.samples_sent = 0
+        #: mode 3: late samples in a row that end the experiment (docs/protocol.md 7.8)
+        self.watchdog_samples = max(1, math.ceil(p.WATCHDOG_S / options.ts - 1e-9))
         self._locks: dict[str, float | None] = {"psi": None, "phi": None}
         #: drawn at every start (not from the seed: a restarted rig must look restarted)
         self.boot_id = int.from_bytes(os.urandom(4), "little") or 1
@@ -157,7 +171,8 @@ class VirtualRig:
             psi_zero_count=self.rig.psi_zero_count,
             phi_zero_count=self.rig.phi_zero_count,
             max_rate_hz=MAX_RATE_HZ,
-            capabilities=0,
+            capabilities=int(p.Capability.LOCK_PSI | p.Capability.LOCK_PHI | p.Capability.PARAM_GAINS
+                             | p.Capability.VIRTUAL | p.Capability.HOST_INPUT),
             boot_id=self.boot_id,
             experiment_id=self.exp.experiment_id if self.exp is not None else 0,
         )
@@ -239,6 +254,8 @@ class VirtualRig:
         elif isinstance(msg, p.Reference):
             if self.exp is not None:
                 self.exp.refs[msg.k] = (msg.psi_ref, msg.phi_ref)
+        elif isinstance(msg, p.Input):
+            self._input(msg, seq)
         elif isinstance(msg, p.Lock):
             if msg.axis not in (0, 1):
                 self._nack(seq, p.NackCode.BAD_VALUE, f"lock axis {msg.axis}: expected 0 (psi) or 1 (phi)")
@@ -272,8 +289,8 @@ class VirtualRig:
         if self.exp is not None and self.exp.experiment_id == msg.experiment_id:
             self._ack(seq)  # a resent start (its Ack was lost): already running
             return
-        if msg.mode not in (0, 1, 2):
-            self._nack(seq, p.NackCode.BAD_VALUE, f"mode {msg.mode}: expected 0, 1 or 2")
+        if msg.mode not in (0, 1, 2, 3):
+            self._nack(seq, p.NackCode.UNSUPPORTED, f"mode {msg.mode}: expected 0, 1, 2 or 3")
             return
         if msg.ts_us != int(round(self.opt.ts * 1e6)):
             self._nack(seq, p.NackCode.BAD_VALUE, f"ts_us {msg.ts_us}: this device runs at {int(round(self.opt.ts * 1e6))}")
@@ -291,6 +308,22 @@ class VirtualRig:
         self.exp = _Experiment(msg.experiment_id, msg.mode, msg.n_samples, msg.u_fixed, msg.lock_angle,
                                started_wall=time.monotonic())
         self._ack(seq)
+
+    def _input(self, msg: p.Input, seq: int) -> None:
+        """Mode 3: keep ``Input(k)`` for sample ``k + 1`` when it answers the last Sample."""
+        exp = self.exp
+        if exp is None or exp.mode != p.ExperimentMode.HOST:
+            self._nack(seq, p.NackCode.BAD_STATE, "Input: no host-input (mode 3) experiment is running")
+            return
+        if not (np.isfinite(msg.u_m) and np.isfinite(msg.u_t)):
+            self._nack(seq, p.NackCode.BAD_VALUE, f"Input({msg.k}): inputs must be finite, got {msg.u_m}, {msg.u_t}")
+            return
+        if msg.k >= exp.k:
+            self._nack(seq, p.NackCode.BAD_VALUE, f"Input({msg.k}): sample {msg.k} was not sent yet (last {exp.k - 1})")
+            return
+        if msg.k == exp.k - 1:
+            exp.host_input = (float(msg.u_m), float(msg.u_t))
+        # an older k is late: discarded (its sample already held the previous input)
 
     def _finish_upload(self, msg: p.ParamEnd, seq: int) -> None:
         up = self.uploads.pop(msg.upload_id, None)
@@ -328,9 +361,25 @@ class VirtualRig:
         psi_ref, phi_ref = self.last_ref
         enc_psi, enc_phi = self.rig.read_encoders()
         psi, phi = self.rig.counts_to_rad(enc_psi, enc_phi)
-        u_m, u_t = self.controller.step(psi, phi, psi_ref, phi_ref, exp.mode, exp.u_fixed)
-        applied = self.rig.apply(np.array([u_m, u_t]))
         flags = p.SampleFlags.RUNNING
+        if exp.mode == p.ExperimentMode.HOST:
+            if k == 0:
+                u_m, u_t = 0.0, 0.0  # the rotors start from rest; Input(0) answers this sample
+            elif exp.host_input is not None:
+                (u_m, u_t), exp.host_input, exp.late_run = exp.host_input, None, 0
+            else:
+                u_m, u_t = exp.held
+                flags |= p.SampleFlags.HOST_LATE
+                exp.late += 1
+                exp.late_run += 1
+                if exp.late_run >= self.watchdog_samples:
+                    log.info("host-input watchdog: %d samples without an Input, inputs off", exp.late_run)
+                    self._end(p.StopReason.WATCHDOG)
+                    return
+            exp.held = (u_m, u_t)
+        else:
+            u_m, u_t = self.controller.step(psi, phi, psi_ref, phi_ref, exp.mode, exp.u_fixed)
+        applied = self.rig.apply(np.array([u_m, u_t]))
         if self._locks["psi"] is not None:
             flags |= p.SampleFlags.PSI_LOCKED
         if self._locks["phi"] is not None:
@@ -363,6 +412,8 @@ class VirtualRig:
             return now >= exp.started_wall + exp.k * self.opt.ts / 20
         if len(self.out) > OUT_HIGH_WATER:
             return False
+        if exp.mode == p.ExperimentMode.HOST:  # lockstep: sample k + 1 waits for Input(k)
+            return exp.k == 0 or exp.host_input is not None
         if exp.k in exp.refs:
             return True
         return now - self._last_heard > 0.05  # no reference coming: hold the last one
@@ -415,7 +466,7 @@ class VirtualRig:
         exp = self.exp
         if exp is not None and self.opt.speed > 0:
             timeout = max(0.0, min(timeout, exp.started_wall + exp.k * self.opt.ts / self.opt.speed - now))
-        elif exp is not None and self.opt.speed == 0 and exp.k in exp.refs and len(self.out) <= OUT_HIGH_WATER:
+        elif exp is not None and self.opt.speed == 0 and self._due(now):
             timeout = 0.0
         wfds = [self.master] if self.out else []
         try:

@@ -1,6 +1,6 @@
 """Stage ``evaluate``: every accepted design in closed loop (seed paper 000, Tables 3-5, Figures 17/19/21).
 
-``python -m pipeline.stages.evaluate PARAMS CONTROLLERS_DIR MODEL_DIR GRAYBOX_DIR METRICS_JSON OUT_DIR``
+``python -m pipeline.stages.evaluate PARAMS CONTROLLERS_DIR MODEL_DIR GRAYBOX_DIR METRICS_JSON OUT_DIR CLOSED_LOOP_DIR``
 
 Each design of ``CONTROLLERS_DIR`` (the ``design`` stage's: from the black box, and in
 ``graybox/`` from the identified gray box) whose status is ``accepted`` runs in closed loop
@@ -12,8 +12,19 @@ designed from. Writes ``METRICS_JSON`` (CONTRACTS ``control.json``: ``{CONTROLLE
 mse_phi, ve_um, ve_ut, step_ms, deadline_misses}}}``, ENV ``simulation`` for the black box's
 designs and ``simulation_graybox_design`` for the gray box's; a refused design appears with
 ``status: refused`` and its reason, no figures) and ``OUT_DIR/traces.parquet`` (time, reference,
-angles and inputs per run). The ``rig`` environment (the virtual rig through the serial
-protocol, host in the loop) is not built yet (docs/control.md).
+angles and inputs per run).
+
+The same designs then run on the **virtual rig** (``rig`` and ``rig_graybox_design``; and
+``rig_perturbed``, ``rig_perturbed_graybox_design`` on that truth with the fields of
+``design.evaluate.perturbed_scale`` scaled, its YAML kept beside the recordings): a
+``rigtwin sim-rig`` process with the ``rig.truth`` plant, seed ``design.evaluate.seed``, in
+lockstep (``--speed 0``), the controller on the host closing the loop over the serial protocol
+(:func:`pipeline.rig.hostloop.run_host_loop`, protocol mode 3: the input computed from sample k
+acts from k + 1), every run recorded to ``CLOSED_LOOP_DIR/<ENV>/<CONTROLLER>.mcap`` (``datasets/closed_loop``); its figures
+come from the measured (encoder) angles, ``deadline_misses`` are the samples the device marked
+late (none in lockstep by construction; ``step_ms`` is the host's compute time per step). A run
+that does not complete (the controller's input not finite, the device's watchdog) is
+``status: failed`` with the reason, no figures.
 """
 
 from __future__ import annotations
@@ -22,6 +33,7 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from pipeline.atomic import atomic_dir, write_json
 from pipeline.config import load_profile, load_section, sizes_for
@@ -38,6 +50,7 @@ class Paths:
     graybox_dir: Path
     metrics: Path
     out_dir: Path
+    closed_loop_dir: Path
 
 
 def run(params: Path, paths: Paths) -> None:
@@ -84,10 +97,83 @@ def run(params: Path, paths: Paths) -> None:
             m = res.metrics
             print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2, V_E(du) "
                   f"{m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.2f} ms per step", flush=True)
-    with atomic_dir(paths.out_dir) as tmp:
-        if frames:
-            pl.concat(frames).write_parquet(tmp / "traces.parquet")
+    with atomic_dir(paths.closed_loop_dir) as recordings:
+        frames += _on_the_rig(params, paths, p, ref, black, gray, metrics, recordings)
+        with atomic_dir(paths.out_dir) as tmp:
+            if frames:
+                pl.concat(frames, how="diagonal_relaxed").write_parquet(tmp / "traces.parquet")
     write_json(paths.metrics, metrics)
+
+
+def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, black: Any, gray: Any, metrics: dict,
+                tmp: Path) -> list:
+    """Every accepted design in closed loop with the virtual rig, host in the loop (module
+    docstring): on ``rig.truth`` and on it perturbed by ``design.evaluate.perturbed_scale``."""
+    import dataclasses
+
+    from pipeline.plants.base import dump_params, load_params
+    from pipeline.plants.ce150 import CE150TruthParams
+    from pipeline.rig.params import RigParams
+
+    rig = load_section(params, RigParams)
+    frames: list = []
+    base = CE150TruthParams() if rig.truth is None else load_params(CE150TruthParams, rig.truth, "rig.truth")
+    perturbed = dataclasses.replace(base, **{k: getattr(base, k) * f for k, f in p.evaluate.perturbed_scale.items()})
+    truth_file = tmp / "perturbed_truth.yaml"
+    truth_file.write_text(dump_params(perturbed), encoding="utf-8")
+    for suffix, truth in (("", rig.truth), ("_perturbed", str(truth_file))):
+        frames += _rig_runs(suffix, truth, paths, p, ref, black, gray, metrics, tmp)
+    return frames
+
+
+def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, black: Any, gray: Any, metrics: dict,
+              tmp: Path) -> list:
+    """Every accepted design on one virtual rig (the truth ``truth``; ENV names end in ``suffix``)."""
+    import numpy as np
+    import polars as pl
+
+    from pipeline.control.closed_loop import checked_step, make_controller, tracking_metrics
+    from pipeline.control.model import ControlError
+    from pipeline.rig.hostloop import run_host_loop
+    from pipeline.rig.logger import LoggerError
+    from pipeline.rig.process import start_sim_rig, stop_sim_rig
+
+    frames = []
+    proc, port = start_sim_rig(p.evaluate.seed, truth, speed=0.0)
+    try:
+        for env, folder, model in ((f"rig{suffix}", paths.controllers, black),
+                                   (f"rig{suffix}_graybox_design", paths.controllers / "graybox", gray)):
+            for name in CONTROLLERS:
+                doc = json.loads((folder / f"{name}.json").read_text(encoding="utf-8"))
+                if doc.get("status") != "accepted":
+                    metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
+                    continue
+                out = tmp / env / f"{name}.mcap"
+                out.parent.mkdir(parents=True, exist_ok=True)
+                step = checked_step(make_controller(doc, model), np.asarray(p.u_low), np.asarray(p.u_high))
+                try:
+                    res = run_host_loop(port, step, ref, out, ts=black.ts, name=f"{name}-{env}", install_signals=False,
+                                        metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
+                except (ControlError, LoggerError) as exc:
+                    metrics.setdefault(name, {})[env] = {"status": "failed", "reason": str(exc)}
+                    print(f"evaluate: {name} ({env}): failed: {exc}", flush=True)
+                    for stale in out.parent.glob(f"{name}.mcap*"):
+                        stale.unlink()
+                    continue
+                m = tracking_metrics(res.ref, res.y, res.u) | {
+                    "step_ms": res.compute_ms, "deadline_misses": res.late, "timing": "lockstep",
+                    "frames_lost": res.stats.frames_lost, "crc_errors": res.stats.crc_errors,
+                    "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
+                metrics.setdefault(name, {})[env] = m | {"status": "accepted"}
+                frames.append(pl.DataFrame({"controller": name, "env": env, "t": np.arange(len(ref)) * black.ts,
+                                            "psi_ref": res.ref[:, 0], "phi_ref": res.ref[:, 1], "psi": res.y[:, 0],
+                                            "phi": res.y[:, 1], "u_m": res.u[:, 0], "u_t": res.u[:, 1]}))
+                print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2 "
+                      f"(measured angles), V_E(du) {m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.2f} ms per "
+                      f"step on the host, {res.late} late", flush=True)
+    finally:
+        stop_sim_rig(proc)
+    return frames
 
 
 def main(argv: list[str] | None = None) -> int:
