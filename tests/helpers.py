@@ -81,5 +81,5 @@ def tiny_params(generate_s: float) -> dict:
     params["split"]["block_s"] = 1.5  # seconds of data: small blocks so that every split gets some
     params["split"]["guard_s"] = 0.2
     params["validate"]["burn_in_s"] = 0.25  # test pieces of ~1.5 s: the causal start's burn-in must leave starts
-    params["identify"]["burn_in_s"] = 0.25  # likewise the identification's windows (1 s each) in its train/val pieces
+    params["identify"]["burn_in_s"] = 0.0  # the identification's 1 s windows need every second of these short pieces
     return params
