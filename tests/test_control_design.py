@@ -14,6 +14,8 @@ polynomial pole placement, LQI and the EKF.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -218,6 +220,9 @@ def test_the_gray_box_designs_are_accepted_with_every_table():
     ctrl = LQIController.from_design(out["lqi"])  # the tables are what the runtime reads
     assert ctrl.K.shape == (3, 2, 8)
     PolynomialController.from_design(out["polynomial"])
+    # reproducible documents (no timing in them): a second design is the same, byte for byte
+    again = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
+    assert json.dumps(again, sort_keys=True) == json.dumps(out, sort_keys=True)
 
 
 def test_a_design_that_cannot_be_stabilised_is_refused_naming_the_point():

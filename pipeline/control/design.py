@@ -22,7 +22,6 @@ inspection but the deploy stage never ships it.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -176,19 +175,15 @@ def _points(model: Any, p: DesignParams) -> tuple[list[OperatingPoint], list[str
 
 
 def design_controllers(model: Any, p: DesignParams, source: str) -> dict[str, dict[str, Any]]:
-    """``{"polynomial": doc, "lqi": doc, "mpc": doc}`` designed from ``model`` (module docstring)."""
-    t0 = time.perf_counter()
+    """``{"polynomial": doc, "lqi": doc, "mpc": doc}`` designed from ``model`` (module docstring);
+    no timing in them: the same model and params give the same documents, byte for byte."""
     ops, errors = _points(model, p)
     if errors:  # no design without every operating point: each controller is refused, naming the first
         doc = {"format": FORMAT, "source": source, "status": "refused", "reason": errors[0]
                + (f" (and {len(errors) - 1} more points)" if len(errors) > 1 else ""),
                "max_abs_pole": None, "points": [], "operating_points": [op.to_json() for op in ops]}
-        return {name: doc | {"controller": name, "seconds": round(time.perf_counter() - t0, 3)}
-                for name in ("polynomial", "lqi", "mpc")}
+        return {name: doc | {"controller": name} for name in ("polynomial", "lqi", "mpc")}
     base = _common(model, p, ops, source)
     base["operating_points"] = [op.to_json() for op in ops]
-    out = {"polynomial": _polynomial(model, p, ops, base), "lqi": _lqi(model, p, ops, base),
-           "mpc": _mpc(model, p, ops, base)}
-    for doc in out.values():
-        doc["seconds"] = round(time.perf_counter() - t0, 3)
-    return out
+    return {"polynomial": _polynomial(model, p, ops, base), "lqi": _lqi(model, p, ops, base),
+            "mpc": _mpc(model, p, ops, base)}

@@ -16,6 +16,7 @@ reason, and the deploy stage never ships it.
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,8 +46,11 @@ def run(params: Path, paths: Paths) -> None:
         raise RigtwinError(f"design: {paths.model_dir}: no trained model (run the train stage first)")
     black = from_dynamical_model(load_model(paths.model_dir))
     gray = GrayBoxControlModel(load_graybox(paths.graybox_dir), ts=black.ts, substeps=2)  # as the identification fits it
-    designs = {"black_box": design_controllers(black, p, "black_box"),
-               "gray_box": design_controllers(gray, p, "gray_box")}
+    designs, seconds = {}, {}
+    for source, model in (("black_box", black), ("gray_box", gray)):
+        t0 = time.perf_counter()
+        designs[source] = design_controllers(model, p, source)
+        seconds[source] = round(time.perf_counter() - t0, 3)
     metrics: dict = {}
     with atomic_dir(paths.out_dir) as tmp:
         (tmp / "graybox").mkdir()
@@ -56,7 +60,8 @@ def run(params: Path, paths: Paths) -> None:
                 metrics.setdefault(name, {})[source] = {
                     "status": doc["status"], "reason": doc["reason"], "max_abs_pole": doc["max_abs_pole"],
                     "points": len(doc["points"]),
-                    "max_residual": max((op["residual"] for op in doc["operating_points"]), default=None)}
+                    "max_residual": max((op["residual"] for op in doc["operating_points"]), default=None),
+                    "seconds": seconds[source]}
     write_json(paths.metrics, metrics)
     for name, by in metrics.items():
         line = ", ".join(f"{s} {m['status']}" + (f" (max |z| {m['max_abs_pole']:.4f})" if m["max_abs_pole"] is not None
