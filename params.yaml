@@ -144,6 +144,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
   q_op: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]     # eq. 2's residual weights per state
   u_low: [-1.0, -1.0]                      # input bounds u_m, u_t [MU]
   u_high: [1.0, 1.0]
+  delay_samples: 2         # the loop's input delay designed for [samples]: 1 host-in-the-loop (protocol 7.8) + 1 rig transport
   polynomial:              # eqs. 5-13: closed-loop poles per loop: a pair (omega_n [rad/s], zeta) and the rest at extra
     psi: {omega_n: 1.0, zeta: 0.9, extra: 0.7}
     phi: {omega_n: 0.75, zeta: 0.9, extra: 0.7}
@@ -167,6 +168,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     psi_range: [-0.4, 0.4] # random trapezoids: elevation levels [rad]
     phi_range: [-1.0, 1.0] # azimuth levels [rad]
     noise_std: [0.000886, 0.000886]   # measurement noise psi, phi [rad] (as reconstruct.r_std_rig)
+    settle_s: 10.0         # the loop holds the reference's first value this long first (lift-off); not scored
     perturbed_scale: {I: 1.2, I_phi: 1.2, B_psi: 0.8, B_phi: 0.8, a1: 0.8, b1: 0.8, a2: 1.2, b2: 1.2}  # rig column, perturbed truth
     sizes:
       quick:    {duration_s: 30}

@@ -209,7 +209,7 @@ def test_the_gray_box_designs_are_accepted_with_every_table():
     from pipeline.control.design import design_controllers
     from pipeline.control.params import DesignParams
 
-    out = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
+    out = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=0), "gray_box")
     assert set(out) == {"polynomial", "lqi", "mpc"}
     for name, doc in out.items():
         assert doc["status"] == "accepted" and doc["reason"] is None, (name, doc["reason"])
@@ -221,8 +221,12 @@ def test_the_gray_box_designs_are_accepted_with_every_table():
     assert ctrl.K.shape == (3, 2, 8)
     PolynomialController.from_design(out["polynomial"])
     # reproducible documents (no timing in them): a second design is the same, byte for byte
-    again = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
+    again = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=0), "gray_box")
     assert json.dumps(again, sort_keys=True) == json.dumps(out, sort_keys=True)
+    # designed for the loop's delay (the default, 2 samples): the gain also acts on the inputs in flight
+    delayed = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
+    assert delayed["lqi"]["delay_samples"] == 2 and np.array(delayed["lqi"]["points"][0]["K"]).shape == (2, 12)
+    assert len(delayed["lqi"]["operating_points"][0]["x0"]) == 6 and len(delayed["lqi"]["points"][0]["x0"]) == 10
 
 
 def test_a_design_that_cannot_be_stabilised_is_refused_naming_the_point():

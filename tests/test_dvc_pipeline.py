@@ -56,6 +56,7 @@ def dvc_repo(tmp_path) -> Path:
     params["identify"]["sizes"]["quick"] = {"windows": 100, "max_nfev": 8}
     params["design"]["grid"] = [-0.2, 0.0, 0.2]  # three operating points, a few seconds of closed loop
     params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 4}
+    params["design"]["evaluate"]["settle_s"] = 1.0  # a second of lift-off before the scored seconds
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("runs", "work"))

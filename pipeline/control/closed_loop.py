@@ -8,10 +8,14 @@ Contract:
 * :func:`make_controller` — the run-time law of a design document of the ``design`` stage
   (``models/controllers/<name>.json``) as ``step(y, ref) -> u``: ``polynomial`` on the measured
   angles; ``lqi`` and ``mpc`` on the state of an EKF built on the model the design came from
-  (the seed's structure, Figures 18 and 20). A refused design is a :class:`ControlError`.
+  (the seed's structure, Figures 18 and 20). A design for a loop delay (``delay_samples``) keeps
+  the inputs it gave: its EKF predicts with the one that acted, its law sees the ones in flight.
+  A refused design is a :class:`ControlError`.
 * :func:`run_closed_loop` — the loop: at every sample the plant's angles (plus seeded white
-  noise) go to the controller, its input is applied for one sample. Returns the traces and the
-  seed's figures: ``mse_psi``, ``mse_phi`` (tracking error, rad^2), ``ve_um``, ``ve_ut`` (eq. 14:
+  noise) go to the controller, its input reaches the plant ``delay_samples`` samples later (the
+  loop's timing; until then the safe input 0) and is held for one sample. Returns the traces and
+  the seed's figures, over the samples from ``score_from`` on (before it the loop settles):
+  ``mse_psi``, ``mse_phi`` (tracking error, rad^2), ``ve_um``, ``ve_ut`` (eq. 14:
   ``V_E = 1/(N-1) sum (u(k) - u(k-1))^2``), ``step_ms`` (median wall time of one controller step
   on this machine), ``deadline_misses`` (steps slower than the sample period).
 * :func:`tracking_metrics` — those figures of any run (the ``rig`` environment's, recorded over
@@ -53,36 +57,48 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
         ctrl = PolynomialController.from_design(doc)
         return ctrl.step
     e = doc["ekf"]
-    x_start = np.asarray(doc["points"][len(doc["points"]) // 2]["x0"], float)
+    d = int(doc.get("delay_samples", 0))
+    x_start = np.asarray(doc["points"][len(doc["points"]) // 2]["x0"], float)[: model.nx]
     ekf = EKF.create(model, e["q_std"], e["r_std"], x_start, e["p0_std"])
+    # the inputs given, newest first: [u(k-1) .. u(k-1-d)]; the oldest is the one that acted over the
+    # last sample (the EKF's), the first d are the delay line's state; none given yet: the safe input 0
+    given = [np.zeros(model.nu) for _ in range(d + 1)]
     state = {"u": None}
+
+    def estimate(y: np.ndarray) -> np.ndarray:
+        if state["u"] is not None:
+            ekf.predict(given[d])
+        x = ekf.update(y)
+        return np.concatenate([x] + given[:d]) if d else x
+
+    def remember(u: np.ndarray) -> np.ndarray:
+        state["u"] = u
+        given.insert(0, np.asarray(u, float).copy())
+        given.pop()
+        return u
+
     if name == "lqi":
         law = LQIController.from_design(doc)
 
         def step_lqi(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
-            if state["u"] is not None:
-                ekf.predict(state["u"])
-            x = ekf.update(y)
-            state["u"] = law.step(x, ref)
-            return state["u"]
+            return remember(law.step(estimate(y), ref))
 
         return step_lqi
     if name == "mpc":
+        from pipeline.control.model import DelayedControlModel
         from pipeline.control.mpc import BoxDDP, MPCSettings
 
         grid = [pt["value"] for pt in doc["points"]]
-        solver = BoxDDP(model, MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
-                                           r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
-                                           u_high=tuple(doc["u_high"]), max_iter=doc["max_iter"]))
+        solver = BoxDDP(DelayedControlModel(model, d) if d else model,
+                        MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
+                                    r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
+                                    u_high=tuple(doc["u_high"]), max_iter=doc["max_iter"]))
 
         def step_mpc(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
-            if state["u"] is not None:
-                ekf.predict(state["u"])
-            x = ekf.update(y)
+            z = estimate(y)
             u_ref = feedforward_at(doc["feedforward"], grid, ref[0])
             u_prev = state["u"] if state["u"] is not None else u_ref
-            state["u"] = solver.step(x, ref, u_ref, u_prev)
-            return state["u"]
+            return remember(solver.step(z, ref, u_ref, u_prev))
 
         return step_mpc
     raise ControlError(f"make_controller: controller: expected polynomial, lqi or mpc, got {name!r}")
@@ -99,13 +115,16 @@ class ClosedLoop:
 
 def run_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], plant: Any, x0: np.ndarray,
                     ref: np.ndarray, ts: float, noise_std: tuple[float, float], seed: int,
-                    u_low: np.ndarray, u_high: np.ndarray, output_index: tuple[int, int] = (1, 5)) -> ClosedLoop:
-    """Run the loop over ``ref`` (module docstring); ``plant.f(x, u)`` is one sample of the plant."""
+                    u_low: np.ndarray, u_high: np.ndarray, output_index: tuple[int, int] = (1, 5), *,
+                    delay_samples: int = 0, score_from: int = 0) -> ClosedLoop:
+    """Run the loop over ``ref`` (module docstring); ``plant.f(x, u)`` is one sample of the plant;
+    ``u`` in the result is each sample's input as given (it acts ``delay_samples`` later)."""
     rng = np.random.default_rng(seed)
     n = len(ref)
     x = np.asarray(x0, float).copy()
     y, u, times = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
     idx = list(output_index)
+    line = [np.zeros(2) for _ in range(delay_samples)]  # given, not yet acting (oldest first)
     for k in range(n):
         y[k] = x[idx]
         meas = y[k] + rng.normal(0.0, 1.0, 2) * np.asarray(noise_std)
@@ -115,10 +134,12 @@ def run_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], plant:
         if not np.all(np.isfinite(uk)):
             raise ControlError(f"closed loop: step {k}: the controller returned {uk.tolist()}: expected finite inputs")
         u[k] = np.clip(uk, u_low, u_high)
-        x = plant.f(x, u[k])
+        line.append(u[k])
+        x = plant.f(x, line.pop(0))
         if not np.all(np.isfinite(x)):
             raise ControlError(f"closed loop: step {k}: the plant's state is not finite")
-    metrics = tracking_metrics(ref, y, u) | {"step_ms": float(np.median(times) * 1e3),
+    s = score_from
+    metrics = tracking_metrics(ref[s:], y[s:], u[s:]) | {"step_ms": float(np.median(times) * 1e3),
                                              "deadline_misses": int(np.sum(times > ts))}
     return ClosedLoop(np.arange(n) * ts, ref, y, u, metrics)
 

@@ -18,6 +18,16 @@ inspection but the deploy stage never ships it.
 * mpc: the settings (horizon, weights, bounds), the feedforward, the EKF's covariances; per point
   the first-step gain of the unconstrained finite-horizon problem on the linearisation (what the
   MPC computes when no bound is active) and the closed-loop poles with it.
+
+**The loop's delay** (``design.delay_samples``, ``d``; docs/control.md): every design is made on
+the model behind ``d`` samples of input delay (:class:`~pipeline.control.model.DelayedControlModel`:
+the operating points are the model's, their linearisations extended by the delay line), so the
+poles checked are those of the loop as it runs. The polynomial loop's transfer function then has
+``d`` more poles at ``z = 0``; its ``2 d`` extra closed-loop poles are placed at ``z = 0`` too (the
+delay is not sped up: placing them at ``extra`` asks for gains that the coupling between the loops
+makes unstable). The LQI weighs the inputs in flight with 0; its gain acts on them (a predictor).
+``operating_points`` stay the model's own (``x0`` without the delay line); a controller's
+``points`` carry the extended ``x0``.
 """
 
 from __future__ import annotations
@@ -27,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.control.lqi import design_lqi
-from pipeline.control.model import ControlError
+from pipeline.control.model import ControlError, DelayedControlModel
 from pipeline.control.operating import OperatingPoint, operating_point, operating_points
 from pipeline.control.params import DesignParams
 from pipeline.control.polynomial import (LoopSpec, closed_loop_poles, design_loop, desired_poles, feedforward,
@@ -55,6 +65,7 @@ def _common(model: Any, p: DesignParams, ops: list[OperatingPoint], source: str)
             "input_names": list(model.input_names), "output_names": list(model.output_names),
             "output_index": list(model.output_index), "schedule": "psi",
             "schedule_index": list(model.state_names).index("psi"), "u_low": list(p.u_low), "u_high": list(p.u_high),
+            "delay_samples": int(getattr(model, "delay", 0)),
             "feedforward": feedforward([o.value for o in ops], np.array([o.u0 for o in ops]))}
 
 
@@ -82,7 +93,9 @@ def _polynomial(model: Any, p: DesignParams, ops: list[OperatingPoint], base: di
             for loop in loops:
                 a, b = siso_plant(op.A, op.B, model.state_names, model.input_names, loop, p.polynomial.cancel_tol)
                 n = len(a) - 1
-                ctrl = design_loop(a, b, desired_poles(loop, model.ts, 2 * n), where=f"{loop.output}/{loop.input}")
+                d = min(int(getattr(model, "delay", 0)), n - 1)  # the delay's poles at z = 0 (module docstring)
+                poles = np.concatenate([desired_poles(loop, model.ts, 2 * (n - d)), np.zeros(2 * d)])
+                ctrl = design_loop(a, b, poles, where=f"{loop.output}/{loop.input}")
                 pt["plants"].append({"a": a.tolist(), "b": b.tolist(), "order": n})
                 pt["controllers"].append(ctrl)
             poles = closed_loop_poles(op.A, op.B, model.state_names, model.input_names, loops, pt["controllers"])
@@ -100,7 +113,9 @@ def _lqi(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
     for op in ops:
         pt: dict[str, Any] = {"value": op.value, "x0": op.x0.tolist(), "u0": op.u0.tolist(), "max_abs_pole": None}
         try:
-            K, poles = design_lqi(op.A, op.B, model.output_index, model.ts, p.lqi.q, p.lqi.r)
+            nx0 = getattr(model, "base", model).nx  # the inputs in flight weigh 0
+            q = list(p.lqi.q[:nx0]) + [0.0] * (model.nx - nx0) + list(p.lqi.q[nx0:])
+            K, poles = design_lqi(op.A, op.B, model.output_index, model.ts, q, p.lqi.r)
             pt.update(K=K.tolist(), poles=_complex(poles), max_abs_pole=float(np.max(np.abs(poles))))
         except ControlError as exc:
             pt["error"] = str(exc)
@@ -174,6 +189,13 @@ def _points(model: Any, p: DesignParams) -> tuple[list[OperatingPoint], list[str
     return ops, errors
 
 
+def _delayed(model: DelayedControlModel, op: OperatingPoint) -> OperatingPoint:
+    """``op`` of the base model as a point of ``model`` (the inputs in flight all ``u0``)."""
+    z0 = model.extend(op.x0, np.tile(op.u0, (model.delay, 1)))
+    _, A, B = model.f_and_jacobians(z0, op.u0)
+    return OperatingPoint(op.value, z0, op.u0, A, B, op.residual)
+
+
 def design_controllers(model: Any, p: DesignParams, source: str) -> dict[str, dict[str, Any]]:
     """``{"polynomial": doc, "lqi": doc, "mpc": doc}`` designed from ``model`` (module docstring);
     no timing in them: the same model and params give the same documents, byte for byte."""
@@ -183,7 +205,11 @@ def design_controllers(model: Any, p: DesignParams, source: str) -> dict[str, di
                + (f" (and {len(errors) - 1} more points)" if len(errors) > 1 else ""),
                "max_abs_pole": None, "points": [], "operating_points": [op.to_json() for op in ops]}
         return {name: doc | {"controller": name} for name in ("polynomial", "lqi", "mpc")}
+    own = [op.to_json() for op in ops]
+    if p.delay_samples:
+        model = DelayedControlModel(model, p.delay_samples)
+        ops = [_delayed(model, op) for op in ops]
     base = _common(model, p, ops, source)
-    base["operating_points"] = [op.to_json() for op in ops]
+    base["operating_points"] = own
     return {"polynomial": _polynomial(model, p, ops, base), "lqi": _lqi(model, p, ops, base),
             "mpc": _mpc(model, p, ops, base)}

@@ -13,7 +13,9 @@ integration as :class:`pipeline.models.nnss.NNSSModel`, with **analytic** Jacobi
 computes them symbolically; here by the chain rule through the layers). :class:`GrayBoxControlModel`
 is the CE 150 nominal model (datasheet or identified parameters) integrated over one sample by
 RK4, with central-difference Jacobians. Both are plain data once built (no torch at run time), so
-the same numbers go to the C code of the deploy stage.
+the same numbers go to the C code of the deploy stage. :class:`DelayedControlModel` is any of them
+behind a line of ``delay`` samples of input delay (the loop's timing: the host-in-the-loop
+protocol's one sample, the rig's transport delay), the state extended by the inputs in flight.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ import numpy as np
 
 from pipeline.errors import RigtwinError
 
-__all__ = ["ControlError", "ControlModel", "MLPControlModel", "GrayBoxControlModel", "from_dynamical_model"]
+__all__ = ["ControlError", "ControlModel", "MLPControlModel", "GrayBoxControlModel", "DelayedControlModel",
+           "from_dynamical_model"]
 
 
 class ControlError(RigtwinError, ValueError):
@@ -226,6 +229,67 @@ class GrayBoxControlModel:
 
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, A, B = self.f_and_jacobians(x, u)
+        return A, B
+
+
+class DelayedControlModel:
+    """``base`` with ``delay`` samples of input delay: an input given at sample k acts from k + delay.
+
+    State ``[x; u(k-1); ...; u(k-delay)]`` (newest first; names ``<input>_d1`` ...), so
+    ``f([x; b], u) = [base.f(x, b_oldest); u; b_1 .. b_(delay-1)]`` and the Jacobians are the base
+    model's placed in the shift structure. ``delay = 0`` is the base model itself (same numbers).
+    The inputs in flight are known to the controller that gave them: its EKF runs on ``base`` with
+    the input that acts, and the delay states are filled from its own history."""
+
+    def __init__(self, base: Any, delay: int) -> None:
+        if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
+            raise ControlError(f"DelayedControlModel: delay: expected an integer >= 0 samples, got {delay!r}")
+        self.base, self.delay = base, int(delay)
+        self.ts, self.nu = base.ts, base.nu
+        self.nx = base.nx + self.delay * base.nu
+        self.state_names = tuple(base.state_names) + tuple(
+            f"{name}_d{i + 1}" for i in range(self.delay) for name in base.input_names)
+        self.input_names, self.output_names = tuple(base.input_names), tuple(base.output_names)
+        self.output_index = tuple(base.output_index)
+
+    def extend(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """The extended state of base state ``x`` and the inputs in flight (delay, nu), newest first."""
+        return np.concatenate([np.asarray(x, float), np.asarray(inputs, float).reshape(-1)])
+
+    def _split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = np.asarray(z, float)
+        return z[: self.base.nx], z[self.base.nx:].reshape(self.delay, self.nu)
+
+    def f(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if not self.delay:
+            return np.asarray(self.base.f(z, u), float)
+        x, buf = self._split(z)
+        u = np.asarray(u, float)
+        return np.concatenate([np.asarray(self.base.f(x, buf[-1]), float), u, buf[:-1].reshape(-1)])
+
+    def f_and_jacobians(self, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        base, d, m = self.base, self.delay, self.nu
+        x, buf = self._split(z)
+        u = np.asarray(u, float)
+        acting = buf[-1] if d else u
+        if hasattr(base, "f_and_jacobians"):
+            xn, A0, B0 = base.f_and_jacobians(x, acting)
+        else:
+            xn = np.asarray(base.f(x, acting), float)
+            A0, B0 = base.jacobians(x, acting)
+        if not d:
+            return np.asarray(xn, float), np.asarray(A0, float), np.asarray(B0, float)
+        n = base.nx
+        A, B = np.zeros((self.nx, self.nx)), np.zeros((self.nx, m))
+        A[:n, :n] = A0
+        A[:n, n + (d - 1) * m:] = B0                       # the oldest input in flight acts now
+        B[n:n + m] = np.eye(m)                             # the new input enters the line
+        for i in range(1, d):
+            A[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
+        return np.concatenate([xn, u, buf[:-1].reshape(-1)]), A, B
+
+    def jacobians(self, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, A, B = self.f_and_jacobians(z, u)
         return A, B
 
 

@@ -88,6 +88,9 @@ class DesignParams:
     q_op: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)     # seed eq. 2's residual weights per state
     u_low: tuple[float, ...] = (-1.0, -1.0)
     u_high: tuple[float, ...] = (1.0, 1.0)
+    #: the loop's input delay in samples beyond the zero-order hold, designed for (docs/control.md):
+    #: the host-in-the-loop protocol's one sample (docs/protocol.md 7.8) + the rig's transport delay
+    delay_samples: int = 2
     polynomial: PolynomialParams = PolynomialParams()
     lqi: LQIParams = LQIParams()
     ekf: EKFParams = EKFParams()
@@ -107,6 +110,9 @@ class DesignParams:
         for i, (lo, hi) in enumerate(zip(self.u_low, self.u_high)):
             _need(math.isfinite(hi) and abs(hi) <= 1e3, f"u_high[{i}]", "a finite bound in [-1000, 1000]", hi)
             _need(math.isfinite(lo) and -1e3 <= lo < hi, f"u_low[{i}]", f"a bound in [-1000, u_high[{i}] = {hi!r})", lo)
+        _need(isinstance(self.delay_samples, int) and not isinstance(self.delay_samples, bool)
+              and 0 <= self.delay_samples <= 10, "delay_samples", "an integer number of samples in [0, 10]",
+              self.delay_samples)
         self.polynomial.psi.check("polynomial.psi")
         self.polynomial.phi.check("polynomial.phi")
         _need(math.isfinite(self.polynomial.cancel_tol) and 0 <= self.polynomial.cancel_tol < 0.5,
@@ -148,6 +154,9 @@ class EvaluateParams:
     psi_range: tuple[float, float] = (-0.4, 0.4)    # elevation reference levels [rad]
     phi_range: tuple[float, float] = (-1.0, 1.0)    # azimuth reference levels [rad]
     noise_std: tuple[float, float] = (0.000886, 0.000886)   # measurement noise on psi, phi [rad]
+    #: seconds the loop runs on the reference's first value before the scored trajectory (lift-off
+    #: from the rig's lower stop, the filter's start); recorded, not in the figures
+    settle_s: float = 10.0
     #: the perturbed truth of the rig column: rig.truth's fields multiplied by these factors (the
     #: validation study's "parametric" truth: inertias +20 %, damping -20 %, main rotor -20 %, tail +20 %)
     perturbed_scale: dict[str, float] = dataclasses.field(default_factory=lambda: {
@@ -161,6 +170,9 @@ class EvaluateParams:
         for key, (lo, hi), lim in (("psi_range", self.psi_range, 1.2), ("phi_range", self.phi_range, 2.5)):
             _need_eval(math.isfinite(lo) and math.isfinite(hi) and -lim <= lo < hi <= lim, key,
                        f"two angles low < high within [-{lim}, {lim}] rad", [lo, hi])
+        _need_eval(isinstance(self.settle_s, (int, float)) and not isinstance(self.settle_s, bool)
+                   and math.isfinite(self.settle_s) and 0 <= self.settle_s <= 600, "settle_s",
+                   "a number of seconds in [0, 600]", self.settle_s)
         for i, v in enumerate(self.noise_std):
             _need_eval(math.isfinite(v) and 0 <= v <= 0.1, f"noise_std[{i}]", "a std in [0, 0.1] rad", v)
         from pipeline.plants.ce150 import CE150TruthParams

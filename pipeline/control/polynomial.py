@@ -61,7 +61,7 @@ def siso_plant(A: np.ndarray, B: np.ndarray, state_names: Sequence[str], input_n
     c = np.zeros((1, A.shape[0]))
     c[0, list(state_names).index(loop.output)] = 1.0
     num, den = ss2tf(A, B[:, j:j + 1], c, np.zeros((1, 1)))
-    num = np.trim_zeros(np.where(np.abs(num.ravel()) < 1e-14 * np.abs(num).max(), 0.0, num.ravel()), "f")
+    num = np.trim_zeros(np.where(np.abs(num.ravel()) < 1e-9 * np.abs(num).max(), 0.0, num.ravel()), "f")
     zeros, poles, gain = list(np.roots(num)), list(np.roots(den)), num[0]
     while zeros and poles:
         d = np.abs(np.subtract.outer(np.asarray(zeros), np.asarray(poles)))

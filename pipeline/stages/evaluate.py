@@ -7,7 +7,9 @@ Each design of ``CONTROLLERS_DIR`` (the ``design`` stage's: from the black box, 
 (:func:`pipeline.control.closed_loop.run_closed_loop`) with the identified gray box of
 ``GRAYBOX_DIR`` as the plant — the seed's "simulation" — on the seeded reference of
 ``design.evaluate`` (random trapezoids on both axes, ``design.evaluate.sizes[profile]``
-seconds), with measurement noise. LQI and MPC run on an EKF built on the model they were
+seconds, after ``design.evaluate.settle_s`` seconds on its first value that the figures leave
+out: the loop lifts off and settles), with measurement noise, each input acting the design's
+``delay_samples`` later (the loop it was designed for). LQI and MPC run on an EKF built on the model they were
 designed from. Writes ``METRICS_JSON`` (CONTRACTS ``control.json``: ``{CONTROLLER: {ENV: {mse_psi,
 mse_phi, ve_um, ve_ut, step_ms, deadline_misses}}}``, ENV ``simulation`` for the black box's
 designs and ``simulation_graybox_design`` for the gray box's; a refused design appears with
@@ -24,7 +26,8 @@ acts from k + 1), every run recorded to ``CLOSED_LOOP_DIR/<ENV>/<CONTROLLER>.mca
 come from the measured (encoder) angles, ``deadline_misses`` are the samples the device marked
 late (none in lockstep by construction; ``step_ms`` is the host's compute time per step). A run
 that does not complete (the controller's input not finite, the device's watchdog) is
-``status: failed`` with the reason, no figures.
+``status: failed`` with the reason, no figures. Traces and recordings hold the settling too
+(``t < 0`` in ``traces.parquet``).
 """
 
 from __future__ import annotations
@@ -71,17 +74,18 @@ def run(params: Path, paths: Paths) -> None:
     plant = GrayBoxControlModel(gray_params, ts=black.ts)  # the plant: RK4 in 10 steps per sample
     gray = GrayBoxControlModel(gray_params, ts=black.ts, substeps=2)  # the gray-box designs' own model, as designed
     n = int(round(sizes.duration_s / black.ts))
-    ref = reference(n, black.ts, ev.seed, ev.psi_range, ev.phi_range)
+    settle = int(round(ev.settle_s / black.ts))
+    scored = reference(n, black.ts, ev.seed, ev.psi_range, ev.phi_range)
+    ref = np.vstack([np.repeat(scored[:1], settle, axis=0), scored])  # settle on the first value, then score
+    t = (np.arange(len(ref)) - settle) * black.ts
+    designs = {folder: {name: _read_design(folder / f"{name}.json") for name in CONTROLLERS}
+               for folder in (paths.controllers, paths.controllers / "graybox")}
     metrics: dict = {}
     frames = []
     for env, folder, model in (("simulation", paths.controllers, black),
                                ("simulation_graybox_design", paths.controllers / "graybox", gray)):
         for name in CONTROLLERS:
-            path = folder / f"{name}.json"
-            try:
-                doc = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, json.JSONDecodeError) as exc:
-                raise RigtwinError(f"evaluate: {path}: cannot read the design: {exc}") from None
+            doc = designs[folder][name]
             if doc.get("status") != "accepted":
                 metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
                 print(f"evaluate: {name} ({env}): not run, the design was refused: {doc.get('reason')}", flush=True)
@@ -89,24 +93,36 @@ def run(params: Path, paths: Paths) -> None:
             x0 = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
             x0[1] = ref[0, 0]
             res = run_closed_loop(make_controller(doc, model), plant, x0, ref, black.ts, ev.noise_std, ev.seed,
-                                  np.asarray(p.u_low), np.asarray(p.u_high))
+                                  np.asarray(p.u_low), np.asarray(p.u_high),
+                                  delay_samples=int(doc.get("delay_samples", 0)), score_from=settle)
             metrics.setdefault(name, {})[env] = res.metrics | {"status": "accepted"}
-            frames.append(pl.DataFrame({"controller": name, "env": env, "t": res.t, "psi_ref": res.ref[:, 0],
+            frames.append(pl.DataFrame({"controller": name, "env": env, "t": t, "psi_ref": res.ref[:, 0],
                                         "phi_ref": res.ref[:, 1], "psi": res.y[:, 0], "phi": res.y[:, 1],
                                         "u_m": res.u[:, 0], "u_t": res.u[:, 1]}))
             m = res.metrics
             print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2, V_E(du) "
                   f"{m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.2f} ms per step", flush=True)
     with atomic_dir(paths.closed_loop_dir) as recordings:
-        frames += _on_the_rig(params, paths, p, ref, black, gray, metrics, recordings)
+        frames += _on_the_rig(params, paths, p, ref, settle, designs, black, gray, metrics, recordings)
         with atomic_dir(paths.out_dir) as tmp:
             if frames:
                 pl.concat(frames, how="diagonal_relaxed").write_parquet(tmp / "traces.parquet")
     write_json(paths.metrics, metrics)
 
 
-def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, black: Any, gray: Any, metrics: dict,
-                tmp: Path) -> list:
+def _read_design(path: Path) -> dict:
+    """A design document of the design stage; unreadable: one line naming the file."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RigtwinError(f"evaluate: {path}: cannot read the design: {exc}") from None
+    if not isinstance(doc, dict):
+        raise RigtwinError(f"evaluate: {path}: expected a design document (a JSON object), got {type(doc).__name__}")
+    return doc
+
+
+def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, settle: int, designs: dict, black: Any, gray: Any,
+                metrics: dict, tmp: Path) -> list:
     """Every accepted design in closed loop with the virtual rig, host in the loop (module
     docstring): on ``rig.truth`` and on it perturbed by ``design.evaluate.perturbed_scale``."""
     import dataclasses
@@ -122,12 +138,12 @@ def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, black: Any, gray: 
     truth_file = tmp / "perturbed_truth.yaml"
     truth_file.write_text(dump_params(perturbed), encoding="utf-8")
     for suffix, truth in (("", rig.truth), ("_perturbed", str(truth_file))):
-        frames += _rig_runs(suffix, truth, paths, p, ref, black, gray, metrics, tmp)
+        frames += _rig_runs(suffix, truth, paths, p, ref, settle, designs, black, gray, metrics, tmp)
     return frames
 
 
-def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, black: Any, gray: Any, metrics: dict,
-              tmp: Path) -> list:
+def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, settle: int, designs: dict, black: Any,
+              gray: Any, metrics: dict, tmp: Path) -> list:
     """Every accepted design on one virtual rig (the truth ``truth``; ENV names end in ``suffix``)."""
     import numpy as np
     import polars as pl
@@ -144,7 +160,7 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, bl
         for env, folder, model in ((f"rig{suffix}", paths.controllers, black),
                                    (f"rig{suffix}_graybox_design", paths.controllers / "graybox", gray)):
             for name in CONTROLLERS:
-                doc = json.loads((folder / f"{name}.json").read_text(encoding="utf-8"))
+                doc = designs[folder][name]
                 if doc.get("status") != "accepted":
                     metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
                     continue
@@ -160,12 +176,12 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, bl
                     for stale in out.parent.glob(f"{name}.mcap*"):
                         stale.unlink()
                     continue
-                m = tracking_metrics(res.ref, res.y, res.u) | {
+                m = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
                     "step_ms": res.compute_ms, "deadline_misses": res.late, "timing": "lockstep",
                     "frames_lost": res.stats.frames_lost, "crc_errors": res.stats.crc_errors,
                     "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
                 metrics.setdefault(name, {})[env] = m | {"status": "accepted"}
-                frames.append(pl.DataFrame({"controller": name, "env": env, "t": np.arange(len(ref)) * black.ts,
+                frames.append(pl.DataFrame({"controller": name, "env": env, "t": (np.arange(len(ref)) - settle) * black.ts,
                                             "psi_ref": res.ref[:, 0], "phi_ref": res.ref[:, 1], "psi": res.y[:, 0],
                                             "phi": res.y[:, 1], "u_m": res.u[:, 0], "u_t": res.u[:, 1]}))
                 print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2 "
