@@ -162,6 +162,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     r: [1.0, 1.0]
     r_du: [1.0, 1.0]
     max_iter: 20
+    terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
 
   evaluate:                # seed paper 000, Tables 3-5: each accepted design in closed loop (the evaluate stage)
     seed: 0                # the reference trajectory's and the measurement noise's seed

@@ -14,6 +14,8 @@ polynomial pole placement, LQI and the EKF.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 
 import numpy as np
@@ -227,6 +229,13 @@ def test_the_gray_box_designs_are_accepted_with_every_table():
     delayed = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
     assert delayed["lqi"]["delay_samples"] == 2 and np.array(delayed["lqi"]["points"][0]["K"]).shape == (2, 12)
     assert len(delayed["lqi"]["operating_points"][0]["x0"]) == 6 and len(delayed["lqi"]["points"][0]["x0"]) == 10
+    # the MPC's terminal cost per point: the Riccati cost-to-go on [x; u_prev] (the delay line included)
+    assert out["mpc"]["terminal"] == "riccati" and np.array(out["mpc"]["points"][0]["P_terminal"]).shape == (8, 8)
+    assert np.array(delayed["mpc"]["points"][0]["P_terminal"]).shape == (12, 12)
+    plain = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=0,
+                                                                   mpc=dataclasses.replace(DesignParams().mpc,
+                                                                                           terminal="none")), "gray_box")
+    assert plain["mpc"]["terminal"] == "none" and "P_terminal" not in plain["mpc"]["points"][0]
 
 
 def test_a_design_that_cannot_be_stabilised_is_refused_naming_the_point():

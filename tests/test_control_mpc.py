@@ -385,3 +385,36 @@ def test_settings_with_the_wrong_number_of_inputs_raise():
 def test_bad_arguments_raise(call, name):
     with pytest.raises(ControlError, match=rf"^BoxDDP: {name}: expected"):
         call(BoxDDP(Pendulum(), MPCSettings(horizon=4)))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_riccati_terminal_cost_makes_the_first_move_the_infinite_horizon_one(seed):
+    """With ``P_T`` of :func:`lq_terminal` the horizon no longer matters on a linear model: the
+    Riccati recursion stands still, the first-step gain is the same for 1 and 12 stages, and the
+    DDP (bounds inactive, reference 0) gives ``u(0) = -K [x0; u_prev]`` with it."""
+    from pipeline.control.design import lq_first_gain, lq_terminal
+
+    rng = np.random.default_rng(seed)
+    nx, nu = 4, 2
+    A, B = np.eye(nx) + 0.15 * rng.standard_normal((nx, nx)), 0.5 * rng.standard_normal((nx, nu))
+    q, r, r_du = (2.0, 0.5), (0.1, 0.3), (0.2, 0.05)
+    P = lq_terminal(A, B, (0, 2), q, r, r_du)
+    K1 = lq_first_gain(A, B, (0, 2), q, r, r_du, 1, terminal=P)
+    K12 = lq_first_gain(A, B, (0, 2), q, r, r_du, 12, terminal=P)
+    np.testing.assert_allclose(K1, K12, rtol=0, atol=1e-8)
+    Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx + nu))]])
+    Bz = np.vstack([B, np.eye(nu)])
+    assert np.max(np.abs(np.linalg.eigvals(Az - Bz @ K1))) < 1.0  # the infinite-horizon LQ loop is stable
+    H = 6
+    s = MPCSettings(horizon=H, q=q, r=r, r_du=r_du, u_low=(-1e6, -1e6), u_high=(1e6, 1e6), max_iter=50)
+    x0, u_prev = rng.standard_normal(nx), rng.standard_normal(nu)
+    ddp = BoxDDP(LinearModel(A, B, (0, 2)), s)
+    sol = ddp.solve(x0, np.zeros(2), np.zeros(nu), u_prev, terminal=(P, np.zeros(nx + nu)))
+    assert sol.converged
+    np.testing.assert_allclose(sol.u[0], -K1 @ np.concatenate([x0, u_prev]), rtol=0, atol=1e-7)
+    plain = ddp.solve(x0, np.zeros(2), np.zeros(nu), u_prev)  # without it the short horizon's move differs
+    assert np.max(np.abs(plain.u[0] - sol.u[0])) > 1e-4
+    with pytest.raises(ControlError, match="terminal: expected a finite"):
+        ddp.solve(x0, np.zeros(2), np.zeros(nu), u_prev, terminal=(np.eye(3), np.zeros(nx + nu)))
+    with pytest.raises(ControlError, match="positive semi-definite"):
+        ddp.solve(x0, np.zeros(2), np.zeros(nu), u_prev, terminal=(-np.eye(nx + nu), np.zeros(nx + nu)))

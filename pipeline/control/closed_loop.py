@@ -10,6 +10,8 @@ Contract:
   angles; ``lqi`` and ``mpc`` on the state of an EKF built on the model the design came from
   (the seed's structure, Figures 18 and 20). A design for a loop delay (``delay_samples``) keeps
   the inputs it gave: its EKF predicts with the one that acted, its law sees the ones in flight.
+  The MPC's terminal cost (``terminal: riccati``) is each point's ``P_terminal`` at the
+  reference's elevation, around that point's state with the outputs at the reference.
   A refused design is a :class:`ControlError`.
 * :func:`run_closed_loop` — the loop: at every sample the plant's angles (plus seeded white
   noise) go to the controller, its input reaches the plant ``delay_samples`` samples later (the
@@ -88,7 +90,13 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
         from pipeline.control.model import DelayedControlModel
         from pipeline.control.mpc import BoxDDP, MPCSettings
 
+        from pipeline.control.operating import schedule_weights
+
         grid = [pt["value"] for pt in doc["points"]]
+        pts = doc["points"]
+        P_T = np.array([pt["P_terminal"] for pt in pts]) if doc.get("terminal", "none") == "riccati" else None
+        X0 = np.array([pt["x0"] for pt in pts], float)
+        out_idx = list(doc["output_index"])
         solver = BoxDDP(DelayedControlModel(model, d) if d else model,
                         MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
                                     r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
@@ -98,7 +106,13 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
             z = estimate(y)
             u_ref = feedforward_at(doc["feedforward"], grid, ref[0])
             u_prev = state["u"] if state["u"] is not None else u_ref
-            return remember(solver.step(z, ref, u_ref, u_prev))
+            terminal = None
+            if P_T is not None:  # the tail's cost-to-go at the reference's point (scheduled as the LQI)
+                i, j, w = schedule_weights(grid, float(ref[0]))
+                x_d = (1 - w) * X0[i] + w * X0[j]
+                x_d[out_idx] = ref
+                terminal = ((1 - w) * P_T[i] + w * P_T[j], np.concatenate([x_d, u_ref]))
+            return remember(solver.step(z, ref, u_ref, u_prev, terminal=terminal))
 
         return step_mpc
     raise ControlError(f"make_controller: controller: expected polynomial, lqi or mpc, got {name!r}")

@@ -15,9 +15,11 @@ inspection but the deploy stage never ships it.
   the full-loop poles with both loops closed; the feedforward polynomials of ``u0`` in ``psi``.
 * lqi: per point the gain on the extended state and its closed-loop poles (the extended model's,
   i.e. the full state); the EKF's covariances.
-* mpc: the settings (horizon, weights, bounds), the feedforward, the EKF's covariances; per point
-  the first-step gain of the unconstrained finite-horizon problem on the linearisation (what the
-  MPC computes when no bound is active) and the closed-loop poles with it.
+* mpc: the settings (horizon, weights, bounds, ``terminal``), the feedforward, the EKF's
+  covariances; per point the terminal cost ``P_terminal`` (``design.mpc.terminal: riccati``: the
+  infinite-horizon cost-to-go on the linearisation, :func:`lq_terminal`), the first-step gain of
+  the unconstrained finite-horizon problem with it (what the MPC computes when no bound is
+  active) and the closed-loop poles with that gain.
 
 **The loop's delay** (``design.delay_samples``, ``d``; docs/control.md): every design is made on
 the model behind ``d`` samples of input delay (:class:`~pipeline.control.model.DelayedControlModel`:
@@ -43,7 +45,7 @@ from pipeline.control.params import DesignParams
 from pipeline.control.polynomial import (LoopSpec, closed_loop_poles, design_loop, desired_poles, feedforward,
                                          siso_plant)
 
-__all__ = ["design_controllers", "FORMAT", "loop_specs", "lq_first_gain"]
+__all__ = ["design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_terminal"]
 
 FORMAT = "rigtwin-controller/1"
 _GUESS_X = np.array([0.55, 0.0, 0.0, 0.03, 0.0, 0.0])
@@ -125,24 +127,53 @@ def _lqi(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
     return _verdict(doc, "lqi")
 
 
-def lq_first_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int) -> np.ndarray:
-    """The first-step feedback gain of the MPC's problem on a linear model with no bound active.
-
-    State ``[dx; u_prev]`` (for the increment weight), input ``du``-free form: stage cost
-    ``y'Qy`` on the next state's outputs, ``u'Ru`` and ``(u - u_prev)' R_du (u - u_prev)``; returns
-    ``K`` (nu, nx + nu) with ``u = -K [dx; u_prev]``, by the backward Riccati recursion."""
+def _lq_problem(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any) -> tuple:
+    """The MPC's problem on a linearisation: ``z = [dx; u_prev]``, ``z+ = Az z + Bz u``; stage cost
+    ``z+' Qz z+ + u'Ru + (u - S z)' R_du (u - S z)`` (outputs of the next state, input, increment)."""
     nx, nu = B.shape
     C = np.eye(nx)[list(out_idx)]
     Q, R, Rd = np.diag(q), np.diag(r), np.diag(r_du)
-    Qx = C.T @ Q @ C
-    # augmented z = [x; u_prev]; z+ = [A x + B u; u]
     Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
     Bz = np.vstack([B, np.eye(nu)])
     Qz = np.zeros((nx + nu, nx + nu))
-    Qz[:nx, :nx] = Qx          # cost on z+ (the next state's outputs)
-    # stage: z+' Qz z+ + u'Ru + (u - Sz)' Rd (u - Sz), S picks u_prev
+    Qz[:nx, :nx] = C.T @ Q @ C
     S = np.hstack([np.zeros((nu, nx)), np.eye(nu)])
-    P = np.zeros((nx + nu, nx + nu))
+    return Az, Bz, Qz, R, Rd, S
+
+
+def lq_terminal(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any,
+                where: str = "mpc") -> np.ndarray:
+    """``P_T`` (nx + nu, nx + nu): the cost-to-go of the MPC's problem over an infinite horizon on a
+    linear model (the stabilising solution of its discrete algebraic Riccati equation, the cross
+    term included); the MPC's terminal cost. No solution is a :class:`ControlError` naming ``where``."""
+    from scipy.linalg import solve_discrete_are
+
+    Az, Bz, Qz, R, Rd, S = _lq_problem(A, B, out_idx, q, r, r_du)
+    # in (z, u): z+'Qz z+ = z'Az'Qz Az z + 2 z'Az'Qz Bz u + u'Bz'Qz Bz u
+    Qt = Az.T @ Qz @ Az + S.T @ Rd @ S
+    Rt = R + Rd + Bz.T @ Qz @ Bz
+    Nt = Az.T @ Qz @ Bz - S.T @ Rd
+    try:
+        P = solve_discrete_are(Az, Bz, Qt, Rt, s=Nt)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ControlError(f"{where}: no terminal cost (the Riccati equation has no stabilising solution): "
+                           f"{str(exc).splitlines()[0]}") from None
+    if not np.all(np.isfinite(P)):
+        raise ControlError(f"{where}: no terminal cost: the Riccati solution is not finite")
+    return 0.5 * (P + P.T)
+
+
+def lq_first_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int,
+                  terminal: np.ndarray | None = None) -> np.ndarray:
+    """The first-step feedback gain of the MPC's problem on a linear model with no bound active.
+
+    State ``[dx; u_prev]`` (for the increment weight), input ``du``-free form: stage cost
+    ``y'Qy`` on the next state's outputs, ``u'Ru`` and ``(u - u_prev)' R_du (u - u_prev)``, and the
+    terminal cost ``terminal`` (``P_T`` of :func:`lq_terminal`, or none); returns ``K``
+    (nu, nx + nu) with ``u = -K [dx; u_prev]``, by the backward Riccati recursion."""
+    nx, nu = B.shape
+    Az, Bz, Qz, R, Rd, S = _lq_problem(A, B, out_idx, q, r, r_du)
+    P = np.zeros((nx + nu, nx + nu)) if terminal is None else np.asarray(terminal, float)
     K = np.zeros((nu, nx + nu))
     for _ in range(horizon):
         W = Qz + P
@@ -159,14 +190,25 @@ def _mpc(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
     m = p.mpc
     points = []
     for op in ops:
-        K = lq_first_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon)
+        pt: dict[str, Any] = {"value": op.value, "x0": op.x0.tolist(), "u0": op.u0.tolist(), "max_abs_pole": None}
+        try:
+            P = (lq_terminal(op.A, op.B, model.output_index, m.q, m.r, m.r_du)
+                 if m.terminal == "riccati" else None)
+        except ControlError as exc:
+            pt["error"] = str(exc)
+            points.append(pt)
+            continue
+        K = lq_first_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon, terminal=P)
         nx, nu = op.B.shape
         Az = np.block([[op.A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
         Bz = np.vstack([op.B, np.eye(nu)])
         poles = np.linalg.eigvals(Az - Bz @ K)
-        points.append({"value": op.value, "x0": op.x0.tolist(), "u0": op.u0.tolist(), "K_unconstrained": K.tolist(),
-                       "poles": _complex(poles), "max_abs_pole": float(np.max(np.abs(poles)))})
+        pt.update(K_unconstrained=K.tolist(), poles=_complex(poles), max_abs_pole=float(np.max(np.abs(poles))))
+        if P is not None:
+            pt["P_terminal"] = P.tolist()
+        points.append(pt)
     doc = base | {"controller": "mpc", "horizon": m.horizon, "q": list(m.q), "r": list(m.r), "r_du": list(m.r_du),
+                  "terminal": m.terminal,
                   "max_iter": m.max_iter, "solver": "box-DDP (pipeline.control.mpc)", "points": points,
                   "ekf": {"q_std": list(p.ekf.q_std), "r_std": list(p.ekf.r_std), "p0_std": list(p.ekf.p0_std)}}
     return _verdict(doc, "mpc")

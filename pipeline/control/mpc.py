@@ -9,8 +9,13 @@ with ``x(0) = x0`` and ``x(i+1) = f(x(i), u(i))``::
       + sum_{i=0..H-1} (u(i) - u_ref(i))^T R    (u(i) - u_ref(i))
       + sum_{i=0..H-1} du(i)^T            R_du  du(i)                   du(i) = u(i) - u(i-1), u(-1) = u_prev
 
+      + (z(H) - z_T)^T P_T (z(H) - z_T)                                z(H) = [x(H); u(H-1)]   (optional)
+
 subject to ``u_low <= u(i) <= u_high`` (``Q``, ``R``, ``R_du`` diagonal: :class:`MPCSettings` ``q``, ``r``,
-``r_du``). Every returned input lies inside the box exactly (inputs are clipped with ``np.clip``, so an
+``r_du``). The terminal cost ``P_T`` (``terminal=(P_T, z_T)`` of :meth:`BoxDDP.solve` / :meth:`BoxDDP.step`)
+is the cost-to-go of the problem's infinite tail on a linearisation (:func:`pipeline.control.design.
+lq_terminal`, the Riccati solution): with it the horizon's first move is the infinite-horizon one where
+no bound is active, so a short horizon does not lose stability. Every returned input lies inside the box exactly (inputs are clipped with ``np.clip``, so an
 active bound is met to the last bit). ``y_ref`` row ``i-1`` is the reference of ``y(i)``; ``u_ref`` row
 ``i`` that of ``u(i)``; a single row is repeated over the horizon. :meth:`BoxDDP.solve` is one open-loop
 solve; :meth:`BoxDDP.step` the receding-horizon law: it solves warm-started from the previous solution
@@ -294,6 +299,7 @@ class BoxDDP:
         self._out = np.asarray(model.output_index, int)
         self._q, self._r, self._rdu = (np.asarray(v, float) for v in (settings.q, settings.r, settings.r_du))
         self._build_constants()
+        self._terminal: tuple[np.ndarray, np.ndarray] | None = None  # (P_T, z_T) of the solve in progress
         self.u_warm: np.ndarray | None = None          # initial guess of the next step(): the shifted solution
         self.last_solution: MPCSolution | None = None  # the latest step()'s solution
 
@@ -303,20 +309,22 @@ class BoxDDP:
         """Forget the warm start: the next :meth:`step` starts cold (``u_ref`` clipped to the box)."""
         self.u_warm, self.last_solution = None, None
 
-    def step(self, x0: Any, y_ref: Any, u_ref: Any, u_prev: Any) -> np.ndarray:
+    def step(self, x0: Any, y_ref: Any, u_ref: Any, u_prev: Any, terminal: Any = None) -> np.ndarray:
         """Receding horizon: solve from ``u_warm`` (the previous solution shifted by one sample, seed 002
         eq. 12; cold after :meth:`reset`), keep the solution, return its first input (nu,)."""
-        sol = self.solve(x0, y_ref, u_ref, u_prev, self.u_warm)
+        sol = self.solve(x0, y_ref, u_ref, u_prev, self.u_warm, terminal=terminal)
         self.last_solution = sol
         self.u_warm = shift(sol.u)
         return sol.u[0].copy()
 
-    def solve(self, x0: Any, y_ref: Any, u_ref: Any, u_prev: Any, u_init: Any = None) -> MPCSolution:
+    def solve(self, x0: Any, y_ref: Any, u_ref: Any, u_prev: Any, u_init: Any = None, *,
+              terminal: Any = None) -> MPCSolution:
         """One open-loop solve from ``x0`` (nx,); ``y_ref`` (H, ny) or (ny,), ``u_ref`` (H, nu) or (nu,),
         ``u_prev`` (nu,) the input applied last, ``u_init`` (H, nu) the initial guess (``None``: ``u_ref``),
-        clipped to the box."""
+        clipped to the box; ``terminal`` ``(P_T (n, n), z_T (n,))``, ``n = nx + nu``, or ``None``."""
         s = self.settings
         x0 = self._vector("x0", x0, self.nx)
+        self._terminal = None if terminal is None else self._terminal_cost(terminal)
         ref = (self._rows("y_ref", y_ref, self.ny), self._rows("u_ref", u_ref, self.nu),
                self._vector("u_prev", u_prev, self.nu))
         guess = ref[1] if u_init is None else self._rows("u_init", u_init, self.nu, repeat=False)
@@ -382,7 +390,12 @@ class BoxDDP:
         y_ref, u_ref, u_prev = ref
         e = x[1:, self._out] - y_ref
         du = np.diff(np.vstack([u_prev, u]), axis=0)
-        return float(np.sum(self._q * e * e) + np.sum(self._r * (u - u_ref) ** 2) + np.sum(self._rdu * du * du))
+        J = float(np.sum(self._q * e * e) + np.sum(self._r * (u - u_ref) ** 2) + np.sum(self._rdu * du * du))
+        if self._terminal is not None:
+            P, zt = self._terminal
+            ez = np.concatenate([x[-1], u[-1]]) - zt
+            J += float(ez @ P @ ez)
+        return J
 
     def _rollout(self, x0: np.ndarray, u: np.ndarray, ref: tuple[np.ndarray, np.ndarray, np.ndarray]
                  ) -> tuple[np.ndarray, float]:
@@ -445,6 +458,10 @@ class BoxDDP:
         Vz[:nx] = self._C.T @ (2.0 * self._q * (x[H, self._out] - y_ref[H - 1]))
         Vzz = np.zeros((n, n))
         Vzz[:nx, :nx] = self._Lxx
+        if self._terminal is not None:
+            P, zt = self._terminal
+            Vz += 2.0 * P @ (np.concatenate([x[H], u[H - 1]]) - zt)
+            Vzz += 2.0 * P
         reg = mu * np.eye(nu)
         lz = np.zeros(n)
         for i in range(H - 1, -1, -1):
@@ -475,6 +492,20 @@ class BoxDDP:
         return k, K, (dV1, dV2)
 
     # ---------------------------------------------------------------- argument checks
+
+    def _terminal_cost(self, terminal: Any) -> tuple[np.ndarray, np.ndarray]:
+        n = self.nx + self.nu
+        try:
+            P, zt = terminal
+        except (TypeError, ValueError):
+            raise ControlError("BoxDDP: terminal: expected a pair (P_T, z_T) or None") from None
+        P = np.asarray(P, float)
+        if P.shape != (n, n) or not np.all(np.isfinite(P)):
+            raise ControlError(f"BoxDDP: terminal: expected a finite ({n}, {n}) P_T, got shape {P.shape}")
+        P = 0.5 * (P + P.T)
+        if np.min(np.linalg.eigvalsh(P)) < -1e-9 * max(1.0, float(np.abs(P).max())):
+            raise ControlError("BoxDDP: terminal: expected a positive semi-definite P_T")
+        return P, self._vector("terminal z_T", zt, n)
 
     def _vector(self, name: str, value: Any, n: int) -> np.ndarray:
         v = np.asarray(value, float)

@@ -75,6 +75,7 @@ class MPCParams:
     r: tuple[float, ...] = (1.0, 1.0)        # input weights on u - u_ff(psi_ref) (R_MPC)
     r_du: tuple[float, ...] = (1.0, 1.0)     # input-increment weights
     max_iter: int = 20
+    terminal: str = "riccati"                # riccati: the infinite-horizon cost-to-go as terminal cost | none
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,6 +130,7 @@ class DesignParams:
         _vector(m.r_du, NU, "mpc.r_du")
         _need(isinstance(m.max_iter, int) and 1 <= m.max_iter <= 1000, "mpc.max_iter", "an int in [1, 1000]",
               m.max_iter)
+        _need(m.terminal in ("riccati", "none"), "mpc.terminal", "riccati or none", m.terminal)
 
 
 @dataclasses.dataclass(frozen=True)
