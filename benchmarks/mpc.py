@@ -27,17 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform
-
-    return platform.processor() or platform.machine()
+from pipeline.machine import cpu_model  # noqa: E402
 
 
 def _stage_cost(s, model, x_next: np.ndarray, u: np.ndarray, u_prev: np.ndarray, y_ref: np.ndarray,
@@ -205,7 +195,7 @@ def main() -> int:
         return warm["u"][0]
 
     theirs = _closed_loop(model, s, ref, u_ref, base_step)
-    print(f"MPC per control step, {name}, horizon {s.horizon}, {steps} closed-loop steps; CPU: {_cpu()}")
+    print(f"MPC per control step, {name}, horizon {s.horizon}, {steps} closed-loop steps; CPU: {cpu_model()}")
     print(f"{'solver':<40} {'median ms':>10} {'p95 ms':>8} {'max ms':>8} {'closed-loop cost':>17}")
     for label, r in (("rigtwin box-DDP (NumPy)", ours), (base_name, theirs)):
         print(f"{label:<40} {r['median_ms']:>10.2f} {r['p95_ms']:>8.2f} {r['max_ms']:>8.2f} {r['cost']:>17.6g}")
@@ -215,7 +205,7 @@ def main() -> int:
                       "ipopt_median_ms": theirs["median_ms"] if ipopt else None,
                       "ratio_vs_ipopt": ratio if ipopt else None, "cost_ratio": ours["cost"] / theirs["cost"],
                       "baseline": base_name, "baseline_median_ms": theirs["median_ms"], "ratio_vs_baseline": ratio,
-                      "model": name, "steps": steps, "cpu": _cpu()}))
+                      "model": name, "steps": steps, "cpu": cpu_model()}))
     return 0
 
 

@@ -37,7 +37,6 @@ import json
 import os
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 import polars as pl
@@ -45,6 +44,7 @@ import torch
 
 from pipeline.datasets.dataset import Dataset
 from pipeline.estimation.synthetic import nominal_run
+from pipeline.machine import cpu_model
 from pipeline.training import kernel_choice, native
 from pipeline.training.population import Population, fit_population, fit_single, resolve_kernel_name
 from pipeline.tuning.search import build_tuning_data, by_cost, plan_chunks, score_table, train_chunk
@@ -92,17 +92,6 @@ def per_network_epoch(nets: int, samples: int, epochs: int, single: int, widths:
                for a, b in zip(net.parameters(), pop.extract(i).parameters()))
     return {"batched_ms": batched * 1e3, "single_ms": one * 1e3, "ratio": one / batched, "max_abs_diff": diff,
             "nets": len(hidden)}
-
-
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo on Linux, else what platform says)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.split(":")[0].strip() in ("model name", "Model", "Hardware"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def isa_level() -> str:

@@ -743,3 +743,11 @@ def test_fuzz_concatenated_streams_with_garbage_between(streams, garbage):
         got.append(dec.feed(garbage + b"\x00" + b"".join(frames)))
         assert got[-1] == [(rounded(m), s) for m, s in sent]
     assert dec.stats.frames == sum(len(s) for s in streams)
+
+
+def test_stop_reasons_have_one_name_table():
+    from pipeline.rig.protocol import StopReason, stop_reason_name
+
+    assert [stop_reason_name(r) for r in StopReason] == ["user", "completed", "fault", "host lost", "new session",
+                                                         "watchdog"]
+    assert stop_reason_name(200) == "200"  # an unknown code (a newer firmware) is reported as its number

@@ -83,11 +83,11 @@ def _windows(ds: Any, p: IdentifyParams, where: str, filter_params: Any,
     components that are estimated: all but a locked axis's angle and rate."""
     if p.start == "smoother":
         return NStepWindows.from_dataset(ds, p.horizon, p.stride, 1, where=where), None
-    from pipeline.validation.causal import SINCE_START, causal_states
+    from pipeline.validation.causal import causal_states, settled
 
     filtered = causal_states(ds, CE150Nominal(params), filter_params)
     w = NStepWindows.from_dataset(filtered, p.horizon, p.stride, 1, where=where)
-    keep = filtered.frame[SINCE_START].to_numpy()[w.k0_row] >= int(round(p.burn_in_s / float(ds.ts)))
+    keep = settled(filtered, w, p.burn_in_s)
     if not keep.any():
         raise IdentificationError(f"{where}: no window starts after the first identify.burn_in_s = {p.burn_in_s:g} s "
                                   "of a piece: expected pieces longer than that")

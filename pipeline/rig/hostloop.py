@@ -120,7 +120,7 @@ class _HostSession(_Session):
                                           s.INPUT.encode_values(msg.k, 0, float(cmd[0]), float(cmd[1]), compute[-1]),
                                           sequence=msg.k)
                 elif isinstance(msg, p.StopExperiment) and msg.experiment_id == eid:
-                    reason = _REASONS.get(msg.reason, str(msg.reason))
+                    reason = p.stop_reason_name(msg.reason)
                     self.event("stop", f"device stopped the host-input run: {reason}", k=last_k)
                     if msg.reason != p.StopReason.COMPLETED or last_k != n - 1:
                         raise LoggerError(f"{self.port}: the device stopped the host-input run after sample "
@@ -155,7 +155,6 @@ class _HostSession(_Session):
             self.writer.write(self.ch_ref, now, s.REFERENCE.encode_values(k, 0, psi_ref, phi_ref), sequence=k)
 
 
-_REASONS = {0: "user", 1: "completed", 2: "fault", 3: "host lost", 4: "new session", 5: "watchdog"}
 
 
 def run_host_loop(port: str, step: Step, ref: np.ndarray, out: str | Path, *, ts: float, name: str = "host-loop",

@@ -295,8 +295,7 @@ class _Session:
                     last_k = max(last_k, msg.k)
                     self._write_sample(msg, seg.index)
                 elif isinstance(msg, p.StopExperiment):
-                    reason = {0: "user", 1: "completed", 2: "fault", 3: "host lost", 4: "new session",
-                              5: "watchdog"}.get(msg.reason, str(msg.reason))
+                    reason = p.stop_reason_name(msg.reason)
                     self.event("stop", f"device stopped segment {seg.index}: {reason}", k=last_k, segment=seg.index)
                     if msg.reason != 1:
                         raise LoggerError(f"{self.port}: the device stopped the experiment ({reason})")

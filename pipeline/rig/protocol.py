@@ -188,6 +188,14 @@ class StopReason(enum.IntEnum):
     WATCHDOG = 5  #: host-input mode: no on-time Input for WATCHDOG_S (docs/protocol.md 7.8)
 
 
+def stop_reason_name(code: int) -> str:
+    """A ``StopExperiment.reason`` in words (``"host lost"``); an unknown code as its number."""
+    try:
+        return StopReason(code).name.lower().replace("_", " ")
+    except ValueError:
+        return str(code)
+
+
 class Axis(enum.IntEnum):
     """``Lock.axis``."""
 

@@ -51,10 +51,14 @@ def run(params: Path, paths: Paths) -> None:
     write_json(paths.metrics, result.metrics)
     m = result.metrics
     fit = m["fit_by_split"]["val"]
+
+    def mse(v: float | None) -> str:  # None: no window of the val split has that axis free
+        return "n/a" if v is None else f"{v:.3e}"
+
     print(f"identify: {len(p.parameters)} parameters from {m['windows']['train']} train windows of {p.horizon} "
           f"samples in {m['seconds']:.1f} s; val output error [rad^2] psi "
-          f"{fit['datasheet']['all']['psi']:.3e} -> {fit['identified']['all']['psi']:.3e}, phi "
-          f"{fit['datasheet']['all']['phi']:.3e} -> {fit['identified']['all']['phi']:.3e} "
+          f"{mse(fit['datasheet']['all']['psi'])} -> {mse(fit['identified']['all']['psi'])}, phi "
+          f"{mse(fit['datasheet']['all']['phi'])} -> {mse(fit['identified']['all']['phi'])} "
           f"(datasheet -> identified){'; at a bound: ' + ', '.join(m['at_bound']) if m['at_bound'] else ''} "
           f"-> {paths.graybox_dir}")
 

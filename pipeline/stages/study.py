@@ -27,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -42,6 +41,7 @@ from pipeline.atomic import write_json, write_text
 from pipeline.codedeps import ROOT
 from pipeline.config import load_profile, load_section
 from pipeline.errors import ConfigError
+from pipeline.machine import cpu_model
 from pipeline.stages.common import stage_main
 
 __all__ = ["Paths", "main", "run"]
@@ -152,16 +152,6 @@ def _git_rev() -> str | None:
     return out.stdout.strip() or None
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 class _Progress:
     def __init__(self, phase: str, total: int, done: int) -> None:
         self.phase, self.total, self.done, self.t0, self.ran = phase, total, done, time.perf_counter(), 0
@@ -227,7 +217,7 @@ def run(params: Path, paths: Paths) -> None:
     first = next(iter(runs.values()))
     extra = {"profile": profile, "start": first.get("start"), "split": first.get("split"), "n_step": first["n_step"],
              "units": first.get("units"), "study_file": str(paths.study), "fingerprint": fp, "git_rev": _git_rev(),
-             "cpu": _cpu(), "executor": study.executor, "workers": ex["workers"],
+             "cpu": cpu_model(), "executor": study.executor, "workers": ex["workers"],
              "seconds": round(time.perf_counter() - t0, 1), "cell_seconds": round(float(rows["seconds"].sum()), 1)}
     out = summarise(study, runs, first["seed_ratio_gray_to_black"], extra)
     write_json(paths.out, out)

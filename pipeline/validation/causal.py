@@ -8,7 +8,8 @@ the rest state at the measured angles, with the reconstruct section's noise sett
 measurement noise for rig data, and the piece's mechanical locks). It returns the dataset with the
 ``x_*`` columns replaced by the filtered states and a column ``since_start``: samples since the
 piece's first sample (the ``validate`` stage starts no prediction in a piece's first
-``validate.burn_in_s`` seconds, while the filter settles). Writes nothing.
+``validate.burn_in_s`` seconds, while the filter settles: :func:`settled` says which windows start
+after it; the identification uses the same for ``identify.burn_in_s``). Writes nothing.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import polars as pl
 
 from pipeline.plants.ce150 import STATE_NAMES
 
-__all__ = ["causal_states", "SINCE_START"]
+__all__ = ["causal_states", "settled", "SINCE_START"]
 
 SINCE_START = "since_start"
 
@@ -52,3 +53,9 @@ def causal_states(ds: Any, plant: Any, params: Any) -> Any:
     cols = [pl.Series(f"x_{s}", x[:, j]) for j, s in enumerate(STATE_NAMES)] + [pl.Series(SINCE_START, since)]
     return Dataset(frame.with_columns(cols), ds.ts, ds.units, ds.inputs, ds.outputs,
                    ds.provenance.with_step("causal_states", params))
+
+
+def settled(filtered: Any, w: Any, burn_in_s: float) -> np.ndarray:
+    """Which windows of ``w`` (n-step windows built on ``filtered``, :func:`causal_states`'s output)
+    start ``burn_in_s`` seconds or more after their piece's first sample: the filter has settled."""
+    return filtered.frame[SINCE_START].to_numpy()[w.k0_row] >= int(round(burn_in_s / float(filtered.ts)))

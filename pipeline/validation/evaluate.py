@@ -117,7 +117,7 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
     given) the truth; ``where`` prefixes errors about the data. ``p.start == "filter"`` needs
     ``filter_params`` (the reconstruct section's :class:`~pipeline.estimation.ekf.ReconstructParams`)."""
     from pipeline.plants.ce150 import CE150Nominal
-    from pipeline.validation.causal import SINCE_START, causal_states
+    from pipeline.validation.causal import causal_states, settled
 
     t0 = time.perf_counter()
     h = history_needed(model)
@@ -128,7 +128,7 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
         plant = CE150Nominal(gray_box) if gray_box is not None else CE150Nominal()
         filtered = causal_states(ds, plant, filter_params)
         w = NStepWindows.from_dataset(filtered, p.n_step, p.stride, h, where=where)
-        keep = filtered.frame[SINCE_START].to_numpy()[w.k0_row] >= int(round(p.burn_in_s / ds.ts))
+        keep = settled(filtered, w, p.burn_in_s)
         if not keep.any():
             raise ValidationError(f"{where}: no start after the first validate.burn_in_s = {p.burn_in_s:g} s of a piece")
         w, smoothed = w.take(keep), smoothed.take(keep)  # the same windows: only x0 differs
