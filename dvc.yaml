@@ -521,6 +521,7 @@ stages:
       - pipeline/control/lqi.py
       - pipeline/control/model.py
       - pipeline/control/mpc.py
+      - pipeline/control/on_rig.py
       - pipeline/control/operating.py
       - pipeline/control/params.py
       - pipeline/control/polynomial.py

@@ -11,8 +11,8 @@ Outputs (``-o``) are checked before any work (:func:`pipeline.atomic.check_outpu
 one is refused unless ``--force``; an input is never an output, not even with ``--force``.
 
 Commands (docs/reference.md): ``logs info``, ``logs export``, ``logs recover``, ``logs import``,
-``sim-rig`` (the virtual rig), ``log`` (record an experiment), ``model info``. Later issues add
-``deploy``, ``simulate``, ``report``.
+``sim-rig`` (the virtual rig), ``log`` (record an experiment), ``control`` (a designed controller
+on the rig, host in the loop), ``model info``, ``report``. Later issues add ``deploy``, ``simulate``.
 """
 
 from __future__ import annotations
@@ -341,6 +341,70 @@ def log_cmd(
         f"recorded {stats.samples} samples to {out} ({how}; {stats.frames_lost} frames lost, "
         f"{stats.crc_errors} CRC errors, {stats.frame_errors} frame errors, {stats.gap_samples} samples in "
         f"{stats.gaps} gaps, {stats.reconnects} reconnects)", highlight=False, markup=False)
+
+
+@app.command("control")
+def control_cmd(
+    port: Annotated[str, typer.Option("--port", "-p", help="Serial port of the rig (or the path sim-rig printed).")],
+    design: Annotated[Path, typer.Option("--design", "-d", help="A design of the design stage (models/controllers/[graybox/]NAME.json).")],
+    model: Annotated[Path, typer.Option("--model", "-m", help="The folder of the model it was designed from: models/<family> (black box) or models/graybox.")],
+    out: Annotated[Path, typer.Option("-o", "--output", help="The MCAP file to record the run to.")],
+    params: Annotated[Optional[Path], typer.Option(help="params.yaml whose design.evaluate section sets the reference (default: its defaults).")] = None,
+    duration: Annotated[Optional[float], typer.Option(help="Seconds of scored reference (default: design.evaluate's standard size).")] = None,
+    settle: Annotated[Optional[float], typer.Option(help="Seconds on the reference's first value before it (default: design.evaluate.settle_s).")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="The reference's seed (default: design.evaluate.seed).")] = None,
+    baud: Annotated[int, typer.Option(help="Baud rate.")] = 921_600,
+    force: Force = False,
+) -> None:
+    """Run a designed controller on the rig, host in the loop (protocol mode 3), and record it to MCAP.
+
+    The reference is the evaluate stage's (seeded random trapezoids after a settling hold); the
+    figures printed are the seed's (MSE psi/phi over the scored part, V_E of the inputs), the
+    host's compute time per step and the samples the device marked late. Ctrl-C stops cleanly."""
+    import math
+
+    from pipeline.config import load_profile, load_section, sizes_for
+    from pipeline.control.on_rig import design_model, evaluation_reference, run_on_rig
+    from pipeline.control.params import DesignParams
+
+    for key, v in (("--duration", duration), ("--settle", settle)):
+        if v is not None and not (math.isfinite(v) and v >= (1.0 if key == "--duration" else 0.0) and v <= 3600):
+            raise OptionError(f"{key}: expected a number of seconds in [{1 if key == '--duration' else 0}, 3600], "
+                              f"got {v}")
+    if seed is not None and not 0 <= seed <= 2**32 - 1:
+        raise OptionError(f"--seed: expected an integer in [0, {2**32 - 1}], got {seed}")
+    if baud <= 0:
+        raise OptionError(f"--baud: expected a baud rate > 0, got {baud}")
+    check_output(out, force=force)
+    try:
+        doc = json.loads(design.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise OptionError(f"{design}: cannot read the design: {exc}") from None
+    if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("rigtwin-controller/"):
+        raise OptionError(f"{design}: format: expected a design of the design stage (rigtwin-controller/1), got "
+                          f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
+    if doc.get("status") != "accepted":
+        raise OptionError(f"{design}: status: expected an accepted design, got {doc.get('status')!r} "
+                          f"({doc.get('reason')})")
+    ev = (load_section(params, DesignParams) if params else DesignParams()).evaluate
+    if duration is None:
+        profile = load_profile(params) if params else "standard"
+        duration = sizes_for(ev.sizes, profile, f"{params or 'defaults'}: design.evaluate").duration_s
+    ts = float(doc["ts"])
+    n = int(round(duration / ts))
+    n_settle = int(round((settle if settle is not None else ev.settle_s) / ts))
+    ref = evaluation_reference(n, n_settle, ts, ev.seed if seed is None else seed, ev.psi_range, ev.phi_range)
+    name = str(doc.get("controller"))
+    control_model = design_model(doc, model)
+    _err.print(f"running {name} (designed from the {str(doc.get('source')).replace('_', ' ')}) on {port}: "
+               f"{n_settle * ts:g} s settling + {n * ts:g} s of reference, recording to {out}", highlight=False,
+               markup=False)
+    figures, res = run_on_rig(doc, control_model, port, out, ref, n_settle, name=f"{name}-host-loop",
+                              metadata={"controller": name, "design": str(design), "source": str(doc.get("source"))},
+                              force=force, baud=baud)
+    typer.echo(f"{name}: MSE psi {figures['mse_psi']:.3e} phi {figures['mse_phi']:.3e} rad^2, V_E(du) "
+               f"{figures['ve_um']:.3g} / {figures['ve_ut']:.3g}, {figures['step_ms']:.2f} ms per step on the host, "
+               f"{figures['deadline_misses']} late samples, {figures['frames_lost']} frames lost -> {res.path}")
 
 
 @app.command("report")

@@ -18,11 +18,13 @@ angles and inputs per run).
 
 The same designs then run on the **virtual rig** (``rig`` and ``rig_graybox_design``; and
 ``rig_perturbed``, ``rig_perturbed_graybox_design`` on that truth with the fields of
-``design.evaluate.perturbed_scale`` scaled, its YAML kept beside the recordings): a
-``rigtwin sim-rig`` process with the ``rig.truth`` plant, seed ``design.evaluate.seed``, in
-lockstep (``--speed 0``), the controller on the host closing the loop over the serial protocol
-(:func:`pipeline.rig.hostloop.run_host_loop`, protocol mode 3: the input computed from sample k
-acts from k + 1), every run recorded to ``CLOSED_LOOP_DIR/<ENV>/<CONTROLLER>.mcap`` (``datasets/closed_loop``); its figures
+``design.evaluate.perturbed_scale`` scaled, its YAML kept beside the recordings): a fresh
+``rigtwin sim-rig`` process per run (from rest on the lower stop, the same noise stream, so a
+run does not depend on the runs before it) with the ``rig.truth`` plant, seed
+``design.evaluate.seed``, in lockstep (``--speed 0``), the controller on the host closing the
+loop over the serial protocol (:func:`pipeline.control.on_rig.run_on_rig`, the code of
+``rigtwin control``; protocol mode 3: the input computed from sample k acts from k + 1), every
+run recorded to ``CLOSED_LOOP_DIR/<ENV>/<CONTROLLER>.mcap`` (``datasets/closed_loop``); its figures
 come from the measured (encoder) angles, ``deadline_misses`` are the samples the device marked
 late (none in lockstep by construction; ``step_ms`` is the host's compute time per step). A run
 that does not complete (the controller's input not finite, the device's watchdog) is
@@ -60,7 +62,8 @@ def run(params: Path, paths: Paths) -> None:
     import numpy as np
     import polars as pl
 
-    from pipeline.control.closed_loop import make_controller, reference, run_closed_loop
+    from pipeline.control.closed_loop import make_controller, run_closed_loop
+    from pipeline.control.on_rig import evaluation_reference
     from pipeline.control.model import GrayBoxControlModel, from_dynamical_model
     from pipeline.control.params import DesignParams
     from pipeline.identification import load_graybox
@@ -75,8 +78,7 @@ def run(params: Path, paths: Paths) -> None:
     gray = GrayBoxControlModel(gray_params, ts=black.ts, substeps=2)  # the gray-box designs' own model, as designed
     n = int(round(sizes.duration_s / black.ts))
     settle = int(round(ev.settle_s / black.ts))
-    scored = reference(n, black.ts, ev.seed, ev.psi_range, ev.phi_range)
-    ref = np.vstack([np.repeat(scored[:1], settle, axis=0), scored])  # settle on the first value, then score
+    ref = evaluation_reference(n, settle, black.ts, ev.seed, ev.psi_range, ev.phi_range)  # settle, then score
     t = (np.arange(len(ref)) - settle) * black.ts
     designs = {folder: {name: _read_design(folder / f"{name}.json") for name in CONTROLLERS}
                for folder in (paths.controllers, paths.controllers / "graybox")}
@@ -148,47 +150,41 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, se
     import numpy as np
     import polars as pl
 
-    from pipeline.control.closed_loop import checked_step, make_controller, tracking_metrics
     from pipeline.control.model import ControlError
-    from pipeline.rig.hostloop import run_host_loop
+    from pipeline.control.on_rig import run_on_rig
     from pipeline.rig.logger import LoggerError
     from pipeline.rig.process import start_sim_rig, stop_sim_rig
 
     frames = []
-    proc, port = start_sim_rig(p.evaluate.seed, truth, speed=0.0)
-    try:
-        for env, folder, model in ((f"rig{suffix}", paths.controllers, black),
-                                   (f"rig{suffix}_graybox_design", paths.controllers / "graybox", gray)):
-            for name in CONTROLLERS:
-                doc = designs[folder][name]
-                if doc.get("status") != "accepted":
-                    metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
-                    continue
-                out = tmp / env / f"{name}.mcap"
-                out.parent.mkdir(parents=True, exist_ok=True)
-                step = checked_step(make_controller(doc, model), np.asarray(p.u_low), np.asarray(p.u_high))
-                try:
-                    res = run_host_loop(port, step, ref, out, ts=black.ts, name=f"{name}-{env}", install_signals=False,
-                                        metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
-                except (ControlError, LoggerError) as exc:
-                    metrics.setdefault(name, {})[env] = {"status": "failed", "reason": str(exc)}
-                    print(f"evaluate: {name} ({env}): failed: {exc}", flush=True)
-                    for stale in out.parent.glob(f"{name}.mcap*"):
-                        stale.unlink()
-                    continue
-                m = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
-                    "step_ms": res.compute_ms, "deadline_misses": res.late, "timing": "lockstep",
-                    "frames_lost": res.stats.frames_lost, "crc_errors": res.stats.crc_errors,
-                    "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
-                metrics.setdefault(name, {})[env] = m | {"status": "accepted"}
-                frames.append(pl.DataFrame({"controller": name, "env": env, "t": (np.arange(len(ref)) - settle) * black.ts,
-                                            "psi_ref": res.ref[:, 0], "phi_ref": res.ref[:, 1], "psi": res.y[:, 0],
-                                            "phi": res.y[:, 1], "u_m": res.u[:, 0], "u_t": res.u[:, 1]}))
-                print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2 "
-                      f"(measured angles), V_E(du) {m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.2f} ms per "
-                      f"step on the host, {res.late} late", flush=True)
-    finally:
-        stop_sim_rig(proc)
+    for env, folder, model in ((f"rig{suffix}", paths.controllers, black),
+                               (f"rig{suffix}_graybox_design", paths.controllers / "graybox", gray)):
+        for name in CONTROLLERS:
+            doc = designs[folder][name]
+            if doc.get("status") != "accepted":
+                metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
+                continue
+            out = tmp / env / f"{name}.mcap"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            proc, port = start_sim_rig(p.evaluate.seed, truth, speed=0.0)  # each run from rest, the same noise
+            try:
+                m, res = run_on_rig(doc, model, port, out, ref, settle, name=f"{name}-{env}", install_signals=False,
+                                    metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
+            except (ControlError, LoggerError) as exc:
+                metrics.setdefault(name, {})[env] = {"status": "failed", "reason": str(exc)}
+                print(f"evaluate: {name} ({env}): failed: {exc}", flush=True)
+                for stale in out.parent.glob(f"{name}.mcap*"):
+                    stale.unlink()
+                continue
+            finally:
+                stop_sim_rig(proc)
+            m = m | {"timing": "lockstep", "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
+            metrics.setdefault(name, {})[env] = m | {"status": "accepted"}
+            frames.append(pl.DataFrame({"controller": name, "env": env, "t": (np.arange(len(ref)) - settle) * black.ts,
+                                        "psi_ref": res.ref[:, 0], "phi_ref": res.ref[:, 1], "psi": res.y[:, 0],
+                                        "phi": res.y[:, 1], "u_m": res.u[:, 0], "u_t": res.u[:, 1]}))
+            print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2 (measured "
+                  f"angles), V_E(du) {m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.2f} ms per step on the "
+                  f"host, {res.late} late", flush=True)
     return frames
 
 

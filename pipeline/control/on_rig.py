@@ -1,0 +1,75 @@
+"""A designed controller on the rig, host in the loop: the ``evaluate`` stage's rig runs and ``rigtwin control``.
+
+Contract:
+
+* :func:`design_model` — the model a design document was made from, read from a folder: a
+  trained model folder for a ``black_box`` design, an identified gray-box folder
+  (``graybox.json``) for a ``gray_box`` one (the gray box as designed: RK4 in 2 steps per sample).
+  A folder of the other kind, or a document of neither source, is a :class:`ControlError`.
+* :func:`evaluation_reference` — the seeded reference of an evaluation with its settling: the
+  first value held ``settle`` samples, then ``n`` samples of random trapezoids
+  (:func:`pipeline.control.closed_loop.reference`).
+* :func:`run_on_rig` — one accepted design in closed loop with the rig at ``port`` over the
+  host-in-the-loop protocol (:func:`pipeline.rig.hostloop.run_host_loop`; docs/protocol.md 7.8),
+  recorded to ``out``; returns the seed's figures over the samples after the settling
+  (:func:`~pipeline.control.closed_loop.tracking_metrics` of the measured angles) with
+  ``step_ms`` (the host's median compute time per step), ``deadline_misses`` (samples the device
+  marked late), the link's lost frames and CRC errors, and the run. A refused design, a
+  non-finite input or a device that stops the run (its watchdog) raise
+  :class:`~pipeline.control.model.ControlError` / :class:`~pipeline.rig.logger.LoggerError` with the
+  reason; the recording of a failed run is not left complete.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.control.closed_loop import checked_step, make_controller, reference, tracking_metrics
+from pipeline.control.model import ControlError, GrayBoxControlModel, from_dynamical_model
+
+__all__ = ["design_model", "evaluation_reference", "run_on_rig"]
+
+
+def design_model(doc: dict[str, Any], folder: str | Path) -> Any:
+    """The control model ``doc`` was designed from, out of ``folder`` (module docstring)."""
+    folder = Path(folder)
+    source = doc.get("source")
+    if source == "gray_box":
+        from pipeline.identification import load_graybox
+
+        return GrayBoxControlModel(load_graybox(folder), ts=float(doc["ts"]), substeps=2)
+    if source == "black_box":
+        from pipeline.models import load_model
+
+        if (folder / "graybox.json").is_file():
+            raise ControlError(f"{folder}: a gray-box folder, but the design was made from the black box: "
+                               "expected the trained model's folder (models/<family>)")
+        return from_dynamical_model(load_model(folder))
+    raise ControlError(f"design source: expected 'black_box' or 'gray_box', got {source!r}")
+
+
+def evaluation_reference(n: int, settle: int, ts: float, seed: int, psi_range: tuple[float, float],
+                         phi_range: tuple[float, float]) -> np.ndarray:
+    """(settle + n, 2): the reference's first value ``settle`` times, then ``n`` scored samples."""
+    scored = reference(n, ts, seed, psi_range, phi_range)
+    return np.vstack([np.repeat(scored[:1], settle, axis=0), scored])
+
+
+def run_on_rig(doc: dict[str, Any], model: Any, port: str, out: str | Path, ref: np.ndarray, settle: int, *,
+               name: str, metadata: dict[str, str] | None = None, force: bool = False,
+               install_signals: bool = True, baud: int = 921_600) -> tuple[dict[str, Any], Any]:
+    """``(figures, HostLoopResult)`` of ``doc`` run on the rig at ``port`` (module docstring)."""
+    from pipeline.rig.hostloop import run_host_loop
+
+    if not 0 <= settle < len(ref) - 1:
+        raise ControlError(f"settle: expected fewer settling samples than the reference's {len(ref)}, got {settle}")
+    step = checked_step(make_controller(doc, model), np.asarray(doc["u_low"], float), np.asarray(doc["u_high"], float))
+    res = run_host_loop(port, step, ref, out, ts=float(doc["ts"]), name=name, metadata=metadata or {}, force=force,
+                        install_signals=install_signals, baud=baud)
+    figures = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
+        "step_ms": res.compute_ms, "deadline_misses": res.late, "frames_lost": res.stats.frames_lost,
+        "crc_errors": res.stats.crc_errors}
+    return figures, res
