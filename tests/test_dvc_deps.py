@@ -51,7 +51,7 @@ def test_code_files_follows_lazy_imports_and_package_data():
 
 #: The layers, bottom first: a module may import its own layer and those below.
 LAYERS = [
-    {"errors", "atomic", "codedeps"},
+    {"errors", "atomic", "codedeps", "machine"},
     {"signals", "config"},
     {"logs", "plants"},
     {"rig", "experiments", "datasets", "estimation"},
