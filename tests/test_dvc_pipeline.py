@@ -55,8 +55,9 @@ def dvc_repo(tmp_path) -> Path:
     params["identify"]["starts"] = 1  # one start of the estimated-start-state fit on 100 windows
     params["identify"]["sizes"]["quick"] = {"windows": 100, "max_nfev": 8}
     params["design"]["grid"] = [-0.2, 0.0, 0.2]  # three operating points, a few seconds of closed loop
-    params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 4}
-    params["design"]["evaluate"]["settle_s"] = 1.0  # a second of lift-off before the scored seconds
+    params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 2}
+    params["design"]["evaluate"]["settle_s"] = 0.5  # half a second of lift-off before the scored seconds
+    params["design"]["mpc"]["max_iter"] = 5  # the MPC runs in NumPy (20-200 ms a step): a few iterations here
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("runs", "work"))
