@@ -459,6 +459,7 @@ stages:
       - pipeline/atomic.py
       - pipeline/config.py
       - pipeline/control/__init__.py
+      - pipeline/control/csrc
       - pipeline/control/design.py
       - pipeline/control/lqi.py
       - pipeline/control/model.py
@@ -515,9 +516,12 @@ stages:
       - models/graybox
       - pipeline/__init__.py
       - pipeline/atomic.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/control/__init__.py
       - pipeline/control/closed_loop.py
+      - pipeline/control/cmpc.py
+      - pipeline/control/csrc
       - pipeline/control/lqi.py
       - pipeline/control/model.py
       - pipeline/control/mpc.py

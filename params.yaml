@@ -163,6 +163,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     r_du: [1.0, 1.0]
     max_iter: 20
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
+    backend: auto          # where the box-DDP runs: auto (C for the nnss black box, NumPy for the gray box) | c | numpy
 
   evaluate:                # seed paper 000, Tables 3-5: each accepted design in closed loop (the evaluate stage)
     seed: 0                # the reference trajectory's and the measurement noise's seed

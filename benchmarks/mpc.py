@@ -8,10 +8,11 @@ is its own plant, no noise) for ``--steps`` samples of a seeded random-trapezoid
 started by shifting. The baseline solves the same problem at every step from the same shifted
 guess: CasADi + IPOPT (multiple shooting on the model rebuilt in CasADi) when ``casadi`` is
 installed (``pip install casadi==3.8.2``; not a project dependency), else scipy's SLSQP (single
-shooting, exact adjoint gradients). Prints the CPU, each solver's median / p95 / max ms per step
-and closed-loop cost (sum of the stage costs along the run), and as the last line the CONTRACTS
+shooting, exact adjoint gradients). The project's solver runs twice, in C
+(:mod:`pipeline.control.cmpc`, where the model has a C form: the nnss network) and in NumPy.
+Prints the CPU, each solver's median / p95 / max ms per step and closed-loop cost (sum of the stage costs along the run), and as the last line the CONTRACTS
 JSON ``{"bench": "mpc", "median_ms", "p95_ms", "ipopt_median_ms", "ratio_vs_ipopt", "cost_ratio",
-...}`` (``ipopt_*`` null when IPOPT did not run; ``baseline`` names what did).
+"solver", "numpy_median_ms", ...}`` (``median_ms``, ``p95_ms``, ``cost_ratio``: the C solver's where it ran) (``ipopt_*`` null when IPOPT did not run; ``baseline`` names what did).
 """
 
 from __future__ import annotations
@@ -156,6 +157,8 @@ def main() -> int:
     ap.add_argument("--graybox", type=Path, default=None, help="use the identified gray box instead")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--quick", action="store_true", help="20 steps")
+    ap.add_argument("--march", default="", help="also time the C solver built for these -march= targets "
+                    "(comma-separated, e.g. x86-64-v2,x86-64-v3; those this CPU cannot run are skipped)")
     args = ap.parse_args()
     from pipeline.config import load_section
     from pipeline.control.closed_loop import reference
@@ -179,8 +182,15 @@ def main() -> int:
     steps = 20 if args.quick else args.steps
     ref = reference(steps, model.ts, 0, (-0.3, 0.3), (-0.5, 0.5))
     u_ref = np.array([0.55, 0.03])
+    from pipeline.control.cmpc import CBoxDDP, c_supported
+
     ddp = BoxDDP(model, s)
-    ours = _closed_loop(model, s, ref, u_ref, lambda x, r, ur, up: ddp.step(x, r, ur, up))
+    numpy_run = _closed_loop(model, s, ref, u_ref, lambda x, r, ur, up: ddp.step(x, r, ur, up))
+    if c_supported(model):
+        cddp = CBoxDDP(model, s)
+        ours, ours_name = _closed_loop(model, s, ref, u_ref, lambda x, r, ur, up: cddp.step(x, r, ur, up)), "C"
+    else:  # the gray box has no C form yet
+        ours, ours_name = numpy_run, "NumPy"
     try:
         base_name, base = _ipopt_solver(model, s)
         ipopt = True
@@ -197,11 +207,25 @@ def main() -> int:
     theirs = _closed_loop(model, s, ref, u_ref, base_step)
     print(f"MPC per control step, {name}, horizon {s.horizon}, {steps} closed-loop steps; CPU: {cpu_model()}")
     print(f"{'solver':<40} {'median ms':>10} {'p95 ms':>8} {'max ms':>8} {'closed-loop cost':>17}")
-    for label, r in (("rigtwin box-DDP (NumPy)", ours), (base_name, theirs)):
-        print(f"{label:<40} {r['median_ms']:>10.2f} {r['p95_ms']:>8.2f} {r['max_ms']:>8.2f} {r['cost']:>17.6g}")
+    rows = [("rigtwin box-DDP (C)", ours)] if ours_name == "C" else []
+    if ours_name == "C":
+        from pipeline.training.native import target_runs_here
+
+        for march in filter(None, args.march.split(",")):
+            if not target_runs_here(march):
+                print(f"-march={march}: skipped, this CPU cannot run it")
+                continue
+            other = CBoxDDP(model, s, march=march)
+            rows.append((f"rigtwin box-DDP (C, -march={march})",
+                         _closed_loop(model, s, ref, u_ref, lambda x, r, ur, up, o=other: o.step(x, r, ur, up))))
+    for label, r in (*rows, ("rigtwin box-DDP (NumPy)", numpy_run), (base_name, theirs)):
+        print(f"{label:<40} {r['median_ms']:>10.3f} {r['p95_ms']:>8.3f} {r['max_ms']:>8.3f} {r['cost']:>17.6g}")
     ratio = theirs["median_ms"] / ours["median_ms"]
-    print(f"box-DDP vs {base_name}: {ratio:.2f}x faster (median), cost ratio {ours['cost'] / theirs['cost']:.4f}")
-    print(json.dumps({"bench": "mpc", "median_ms": ours["median_ms"], "p95_ms": ours["p95_ms"],
+    print(f"box-DDP ({ours_name}) vs {base_name}: {ratio:.2f}x faster (median), cost ratio "
+          f"{ours['cost'] / theirs['cost']:.4f}; C vs NumPy box-DDP: "
+          f"{numpy_run['median_ms'] / ours['median_ms']:.1f}x")
+    print(json.dumps({"bench": "mpc", "median_ms": ours["median_ms"], "p95_ms": ours["p95_ms"], "solver": ours_name,
+                      "numpy_median_ms": numpy_run["median_ms"],
                       "ipopt_median_ms": theirs["median_ms"] if ipopt else None,
                       "ratio_vs_ipopt": ratio if ipopt else None, "cost_ratio": ours["cost"] / theirs["cost"],
                       "baseline": base_name, "baseline_median_ms": theirs["median_ms"], "ratio_vs_baseline": ratio,

@@ -52,7 +52,7 @@ def test_code_files_follows_lazy_imports_and_package_data():
 #: The layers, bottom first: a module may import its own layer and those below.
 LAYERS = [
     {"errors", "atomic", "codedeps", "machine"},
-    {"signals", "config"},
+    {"signals", "config", "cbuild"},
     {"logs", "plants"},
     {"rig", "experiments", "datasets", "estimation"},
     {"models", "training"},

@@ -87,9 +87,9 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
 
         return step_lqi
     if name == "mpc":
+        from pipeline.control.cmpc import mpc_solver
         from pipeline.control.model import DelayedControlModel
-        from pipeline.control.mpc import BoxDDP, MPCSettings
-
+        from pipeline.control.mpc import MPCSettings
         from pipeline.control.operating import schedule_weights
 
         grid = [pt["value"] for pt in doc["points"]]
@@ -97,10 +97,11 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
         P_T = np.array([pt["P_terminal"] for pt in pts]) if doc.get("terminal", "none") == "riccati" else None
         X0 = np.array([pt["x0"] for pt in pts], float)
         out_idx = list(doc["output_index"])
-        solver = BoxDDP(DelayedControlModel(model, d) if d else model,
-                        MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
-                                    r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
-                                    u_high=tuple(doc["u_high"]), max_iter=doc["max_iter"]))
+        solver = mpc_solver(DelayedControlModel(model, d) if d else model,
+                            MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
+                                        r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
+                                        u_high=tuple(doc["u_high"]), max_iter=doc["max_iter"]),
+                            doc.get("backend", "auto"))
 
         def step_mpc(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
             z = estimate(y)

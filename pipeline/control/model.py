@@ -5,7 +5,10 @@ Contract: a :class:`ControlModel` has ``nx``, ``nu``, ``ts``, ``state_names``, `
 
 * ``f(x (nx,), u (nu,)) -> (nx,)``: one step, physical units;
 * ``jacobians(x, u) -> (A (nx, nx), B (nx, nu))``: ``df/dx``, ``df/du`` at ``(x, u)``;
-* ``output_index``: the state index of each output (CE 150: psi, phi).
+* ``output_index``: the state index of each output (CE 150: psi, phi);
+* optionally ``weighted_hessian(x, u, lam) -> (nx + nu, nx + nu)``: ``d^2 (lam . f) / d[x, u]^2``, the
+  dynamics' curvature the MPC's Newton pass uses (:class:`MLPControlModel` has it, analytic; a model
+  without it gets Gauss-Newton passes).
 
 :class:`MLPControlModel` is the trained ``nnss`` black box (seed 000 eq. 1) read out of its torch
 module into NumPy: the same features (the trigonometric layer), normalisation, MLP and
@@ -54,6 +57,8 @@ _ACT = {
     "sigmoid": (lambda a: 1.0 / (1.0 + np.exp(-a)), lambda h: h * (1.0 - h)),
     "tanh": (np.tanh, lambda h: 1.0 - h * h),
 }
+#: the activation's second derivative, in terms of its value h
+_D2ACT = {"sigmoid": lambda h: h * (1.0 - h) * (1.0 - 2.0 * h), "tanh": lambda h: -2.0 * h * (1.0 - h * h)}
 
 
 @dataclass(frozen=True)
@@ -187,6 +192,43 @@ class MLPControlModel:
         _, A, B = self.f_and_jacobians(x, u)
         return A, B
 
+    def weighted_hessian(self, x: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """``d^2 (lam . f(x, u)) / d[x, u]^2`` (nx + nu, nx + nu): the dynamics' second-order term of
+        a DDP step (the ``lam``-weighted curvature of the network, its trigonometric features included;
+        the integration and increments are linear in the net's outputs and add none)."""
+        x, u, lam = np.asarray(x, float), np.asarray(u, float), np.asarray(lam, float)
+        act, dact = _ACT[self.activation]
+        d2act = _D2ACT[self.activation]
+        mu = lam[list(self.net_idx)].copy()           # the weight of each net output in lam . f
+        pos = {i: j for j, i in enumerate(self.net_idx)}
+        for i, iv in zip(self.int_idx, self.vel_idx):
+            mu[pos[iv]] += lam[i] * (0.5 * self.ts if self.integration == "mean" else self.ts)
+        feats, dfeat = self._features(x, u)
+        h = (feats - self.mean_in) / self.std_in       # normalised features
+        Jh = np.eye(len(h))                            # d h / d normalised features
+        layers = []
+        for W, b in zip(self.weights[:-1], self.biases[:-1]):
+            Ja = W @ Jh                                # d pre-activation / d normalised features
+            h = act(W @ h + b)
+            layers.append((W, h, Ja))
+            Jh = dact(h)[:, None] * Ja
+        adj = (mu * self.std_out) @ self.weights[-1]   # d (mu . out) / d the last hidden layer
+        Hn = np.zeros((len(feats), len(feats)))
+        for W, h, Ja in reversed(layers):
+            Hn += Ja.T @ ((adj * d2act(h))[:, None] * Ja)
+            adj = (adj * dact(h)) @ W                  # to the layer's input
+        scale = 1.0 / self.std_in                      # d normalised / d raw feature
+        D = scale[:, None] * dfeat                     # d normalised features / d [x, u]
+        H = D.T @ Hn @ D
+        f = 0
+        for i, trig in zip(self.net_idx, self.trig):  # the features' own curvature: sin'' = -sin, cos'' = -cos
+            if trig:
+                H[i, i] += adj[f] * scale[f] * -np.sin(x[i]) + adj[f + 1] * scale[f + 1] * -np.cos(x[i])
+                f += 2
+            else:
+                f += 1
+        return 0.5 * (H + H.T)
+
 
 @dataclass(frozen=True)
 class GrayBoxControlModel:
@@ -291,6 +333,25 @@ class DelayedControlModel:
     def jacobians(self, z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, A, B = self.f_and_jacobians(z, u)
         return A, B
+
+    @property
+    def has_hessian(self) -> bool:
+        return hasattr(self.base, "weighted_hessian")
+
+    def weighted_hessian(self, z: np.ndarray, u: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """The base model's ``weighted_hessian`` placed on ``[x; acting input]`` (the line is linear)."""
+        base, d, m = self.base, self.delay, self.nu
+        x, buf = self._split(z)
+        u = np.asarray(u, float)
+        lam = np.asarray(lam, float)
+        Hb = base.weighted_hessian(x, buf[-1] if d else u, lam[: base.nx])
+        if not d:
+            return Hb
+        n, N = base.nx, self.nx + m
+        idx = list(range(n)) + list(range(n + (d - 1) * m, n + d * m))
+        H = np.zeros((N, N))
+        H[np.ix_(idx, idx)] = Hb
+        return H
 
 
 def from_dynamical_model(model: Any) -> MLPControlModel:

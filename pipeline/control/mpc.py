@@ -28,14 +28,21 @@ The input-increment term ``R_du`` is handled by **augmenting the state** with th
 cost ``l_i(z, u)`` then depends on ``(z(i), u(i))`` only, and the DDP below is the textbook one on
 ``n = nx + nu`` states (when ``R_du = 0`` the ``p`` rows of the value function stay zero).
 
-Algorithm (Gauss-Newton iLQR: first-order dynamics, exact second derivatives of the quadratic cost)
--------------------------------------------------------------------------------------------------
+Algorithm (DDP: exact second derivatives of the quadratic cost, the dynamics' curvature where the model has it)
+--------------------------------------------------------------------------------------------------------------
 1. **Initial rollout**: ``u = clip(u_init)``; simulate ``x``; cost ``J``.
 2. **Linearise** ``A(i), B(i) = df/dx, df/du`` along ``(x, u)`` (one ``f_and_jacobians`` call a stage when
    the model has it, else ``jacobians``; the rollouts call ``f`` only). ``Fz = [[A, 0], [0, 0]]``,
    ``Fu = [[B], [I]]``. The stage cost's derivatives: ``lz = [2 C^T Q e(i); -2 R_du du(i)]`` (no ``x`` term at
    ``i = 0``), ``lu = 2 R (u(i) - u_ref(i)) + 2 R_du du(i)``, ``lzz = diag(2 C^T Q C, 2 R_du)``,
    ``luz = [0, -2 R_du]``, ``luu = 2 (R + R_du)``; ``C`` selects the outputs, ``e(i) = y(i) - y_ref(i)``.
+   **Newton pass** (``MPCSettings.second_order``, the default, for a model with ``weighted_hessian``: the
+   nnss network, delayed or not): the dynamics' curvature ``H(i) = d^2 (Vx(i+1) . f) / d[x, u]^2`` is
+   added to ``Qxx``, ``Quu`` and ``Qux`` below (the full DDP of Mayne / Tassa; it converges in a few
+   iterations where the Gauss-Newton pass, without it, converges linearly: on the trained model
+   ~3-4 against ~50 for the same solution). Where the Newton pass fails (a free block of ``Quu`` not
+   positive definite, or its line search finds no decrease) the same iteration retries with the
+   Gauss-Newton pass before the regularisation is raised.
 3. **Backward pass** from ``V_H`` (the output cost of ``x(H)``), for ``i = H-1 .. 0``::
 
        Qz  = lz  + Fz^T Vz'            Qu  = lu  + Fu^T Vz'
@@ -65,9 +72,9 @@ Algorithm (Gauss-Newton iLQR: first-order dynamics, exact second derivatives of 
    ``max_iter`` iterations (backward passes; not converged: the best inputs found are returned, inside
    the box, with ``converged = False``).
 
-Gauss-Newton converges linearly where the tracking residuals are large and the model curved (the
-``nnss`` model with small ``r`` and ``r_du = 0`` is such a case: ``max_iter`` then bounds the work, and a
-positive ``r_du`` or larger ``r`` makes it converge in a few iterations).
+Gauss-Newton alone (a model without ``weighted_hessian``, e.g. the gray box, or ``second_order=False``)
+converges linearly where the tracking residuals are large and the model curved; ``max_iter`` then
+bounds the work. :mod:`pipeline.control.cmpc` runs the same iterations in C (``CBoxDDP``).
 """
 
 from __future__ import annotations
@@ -134,6 +141,7 @@ class MPCSettings:
     ls_factor: float = 0.5
     ls_accept: float = 1e-4                    # accept: actual decrease >= ls_accept * predicted
     qp_max_iter: int = 50                      # projected-Newton iterations of one box QP
+    second_order: bool = True                  # the dynamics' curvature in the backward pass, where the model has it
 
     def __post_init__(self) -> None:
         _check_int("horizon", self.horizon, 1)
@@ -154,6 +162,8 @@ class MPCSettings:
         _check_int("max_iter", self.max_iter, 1)
         _check_int("ls_steps", self.ls_steps, 1)
         _check_int("qp_max_iter", self.qp_max_iter, 1)
+        if not isinstance(self.second_order, bool):
+            raise ControlError(f"{_W}.second_order: expected true or false, got {self.second_order!r}")
         _check_float("tol", self.tol, 0.0)
         _check_float("mu0", self.mu0, 0.0)
         _check_float("mu_min", self.mu_min, 0.0, open_low=True)
@@ -285,6 +295,13 @@ def shift(u: np.ndarray) -> np.ndarray:
     return np.vstack([u[1:], u[-1:]])
 
 
+def _hessian_of(model: Any) -> Any:
+    """The model's ``weighted_hessian`` (``None`` when it has none: the backward pass is then Gauss-Newton)."""
+    if not getattr(model, "has_hessian", True):
+        return None
+    return getattr(model, "weighted_hessian", None)
+
+
 class BoxDDP:
     """Box-constrained DDP MPC of ``model`` with ``settings`` (see the module docstring)."""
 
@@ -299,6 +316,7 @@ class BoxDDP:
         self._out = np.asarray(model.output_index, int)
         self._q, self._r, self._rdu = (np.asarray(v, float) for v in (settings.q, settings.r, settings.r_du))
         self._build_constants()
+        self._hessian = _hessian_of(model) if settings.second_order else None
         self._terminal: tuple[np.ndarray, np.ndarray] | None = None  # (P_T, z_T) of the solve in progress
         self.u_warm: np.ndarray | None = None          # initial guess of the next step(): the shifted solution
         self.last_solution: MPCSolution | None = None  # the latest step()'s solution
@@ -322,13 +340,17 @@ class BoxDDP:
         """One open-loop solve from ``x0`` (nx,); ``y_ref`` (H, ny) or (ny,), ``u_ref`` (H, nu) or (nu,),
         ``u_prev`` (nu,) the input applied last, ``u_init`` (H, nu) the initial guess (``None``: ``u_ref``),
         clipped to the box; ``terminal`` ``(P_T (n, n), z_T (n,))``, ``n = nx + nu``, or ``None``."""
-        s = self.settings
         x0 = self._vector("x0", x0, self.nx)
         self._terminal = None if terminal is None else self._terminal_cost(terminal)
         ref = (self._rows("y_ref", y_ref, self.ny), self._rows("u_ref", u_ref, self.nu),
                self._vector("u_prev", u_prev, self.nu))
         guess = ref[1] if u_init is None else self._rows("u_init", u_init, self.nu, repeat=False)
-        u = np.clip(guess, self.u_low, self.u_high)
+        return self._iterate(x0, np.clip(guess, self.u_low, self.u_high), ref)
+
+    def _iterate(self, x0: np.ndarray, u: np.ndarray, ref: tuple[np.ndarray, np.ndarray, np.ndarray]
+                 ) -> MPCSolution:
+        """The DDP iterations from the clipped guess ``u`` (the checked arguments of :meth:`solve`)."""
+        s = self.settings
         x, cost = self._rollout(x0, u, ref)
         if not math.isfinite(cost):
             raise ControlError(f"BoxDDP: the initial guess gives a non-finite cost ({cost}) from x0 "
@@ -336,17 +358,19 @@ class BoxDDP:
         AB = self._linearise(x, u)
         k = np.zeros((self.H, self.nu))
         mu, dmu = s.mu0, 1.0
+        passes = (True, False) if self._hessian is not None else (False,)
         for iterations in range(1, s.max_iter + 1):
-            bw = self._backward(x, u, AB, ref, mu, k)
-            if bw is None:                                # a free block of Quu not positive definite
-                mu, dmu = self._raise(mu, dmu)
-                if mu > s.mu_max:
+            accepted = None
+            for second in passes:                         # Newton first, Gauss-Newton where it fails
+                bw = self._backward(x, u, AB, ref, mu, k, second)
+                if bw is None:                            # a free block of Quu not positive definite
+                    continue
+                k, K, dV = bw
+                if -(dV[0] + dV[1]) <= s.tol * cost:      # the local model sees nothing left to gain
+                    return MPCSolution(u, x, cost, iterations, True)
+                accepted = self._line_search(x0, x, u, k, K, dV, cost, ref)
+                if accepted is not None:
                     break
-                continue
-            k, K, dV = bw
-            if -(dV[0] + dV[1]) <= s.tol * cost:          # the local model sees nothing left to gain
-                return MPCSolution(u, x, cost, iterations, True)
-            accepted = self._line_search(x0, x, u, k, K, dV, cost, ref)
             if accepted is None:
                 mu, dmu = self._raise(mu, dmu)
                 if mu > s.mu_max:
@@ -445,7 +469,8 @@ class BoxDDP:
         return [self.model.jacobians(x[i], u[i]) for i in range(self.H)]
 
     def _backward(self, x: np.ndarray, u: np.ndarray, AB: list, ref: tuple[np.ndarray, np.ndarray, np.ndarray],
-                  mu: float, k_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float]] | None:
+                  mu: float, k_prev: np.ndarray, second: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]] | None:
         """Gains ``k`` (H, nu), ``K`` (H, nu, nx+nu) and the predicted change ``dV = (dV1, dV2)``;
         ``None`` when a free block of ``Quu + mu I`` is not positive definite."""
         H, nx, nu = self.H, self.nx, self.nu
@@ -476,6 +501,11 @@ class BoxDDP:
             Qzz = (self._Lzz if i > 0 else self._Lzz0) + Fz.T @ VzzFz
             Quu = self._Luu + Fu.T @ VzzFu
             Quz = self._Luz + Fu.T @ VzzFz
+            if second:                                    # + the dynamics' curvature, weighted by V_x(i+1)
+                Hs = self._hessian(x[i], u[i], Vz[:nx])
+                Qzz[:nx, :nx] += Hs[:nx, :nx]
+                Quu = Quu + Hs[nx:, nx:]
+                Quz[:, :nx] += Hs[nx:, :nx]
             qp = box_qp(Quu + reg, Qu, self.u_low - u[i], self.u_high - u[i], k_prev[i], self.settings.qp_max_iter)
             if not qp.ok:
                 return None

@@ -76,6 +76,7 @@ class MPCParams:
     r_du: tuple[float, ...] = (1.0, 1.0)     # input-increment weights
     max_iter: int = 20
     terminal: str = "riccati"                # riccati: the infinite-horizon cost-to-go as terminal cost | none
+    backend: str = "auto"                    # auto: C where the model has a C form (nnss), else NumPy | c | numpy
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,6 +132,7 @@ class DesignParams:
         _need(isinstance(m.max_iter, int) and 1 <= m.max_iter <= 1000, "mpc.max_iter", "an int in [1, 1000]",
               m.max_iter)
         _need(m.terminal in ("riccati", "none"), "mpc.terminal", "riccati or none", m.terminal)
+        _need(m.backend in ("auto", "c", "numpy"), "mpc.backend", "auto, c or numpy", m.backend)
 
 
 @dataclasses.dataclass(frozen=True)
