@@ -9,7 +9,7 @@ started by shifting. The baseline solves the same problem at every step from the
 guess: CasADi + IPOPT (multiple shooting on the model rebuilt in CasADi) when ``casadi`` is
 installed (``pip install casadi==3.8.2``; not a project dependency), else scipy's SLSQP (single
 shooting, exact adjoint gradients). The project's solver runs twice, in C
-(:mod:`pipeline.control.cmpc`, where the model has a C form: the nnss network) and in NumPy.
+(:mod:`pipeline.control.cmpc`, where the model has a C form: the nnss network, the gray box) and in NumPy.
 Prints the CPU, each solver's median / p95 / max ms per step and closed-loop cost (sum of the stage costs along the run), and as the last line the CONTRACTS
 JSON ``{"bench": "mpc", "median_ms", "p95_ms", "ipopt_median_ms", "ratio_vs_ipopt", "cost_ratio",
 "solver", "numpy_median_ms", ...}`` (``median_ms``, ``p95_ms``, ``cost_ratio``: the C solver's where it ran) (``ipopt_*`` null when IPOPT did not run; ``baseline`` names what did).
@@ -189,7 +189,7 @@ def main() -> int:
     if c_supported(model):
         cddp = CBoxDDP(model, s)
         ours, ours_name = _closed_loop(model, s, ref, u_ref, lambda x, r, ur, up: cddp.step(x, r, ur, up)), "C"
-    else:  # the gray box has no C form yet
+    else:  # a model without a C form
         ours, ours_name = numpy_run, "NumPy"
     try:
         base_name, base = _ipopt_solver(model, s)

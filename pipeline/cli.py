@@ -364,7 +364,7 @@ def control_cmd(
     import math
 
     from pipeline.config import load_profile, load_section, sizes_for
-    from pipeline.control.on_rig import design_model, evaluation_reference, run_on_rig
+    from pipeline.control.on_rig import design_model, evaluation_reference, read_design, run_on_rig
     from pipeline.control.params import DesignParams
 
     for key, v in (("--duration", duration), ("--settle", settle)):
@@ -376,16 +376,7 @@ def control_cmd(
     if baud <= 0:
         raise OptionError(f"--baud: expected a baud rate > 0, got {baud}")
     check_output(out, force=force)
-    try:
-        doc = json.loads(design.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise OptionError(f"{design}: cannot read the design: {exc}") from None
-    if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("rigtwin-controller/"):
-        raise OptionError(f"{design}: format: expected a design of the design stage (rigtwin-controller/1), got "
-                          f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
-    if doc.get("status") != "accepted":
-        raise OptionError(f"{design}: status: expected an accepted design, got {doc.get('status')!r} "
-                          f"({doc.get('reason')})")
+    doc = read_design(design, accepted=True)
     ev = (load_section(params, DesignParams) if params else DesignParams()).evaluate
     if duration is None:
         profile = load_profile(params) if params else "standard"

@@ -9,6 +9,9 @@
 * :class:`CBoxDDP` takes the same iterations to the same inputs as :class:`BoxDDP` (1e-9) on random
   instances with active bounds, input-increment weights and a terminal cost, Newton and
   Gauss-Newton passes, and over a warm-started closed loop.
+* The C gray box (RK4 with the stops, saturated inputs, central differences) equals the Python one
+  (1e-12), inside the box and at the stops, with and without delay, and its MPC takes the same
+  iterations.
 * The solver choice: ``c`` on a model without a C form is refused naming it, ``auto`` falls back to
   NumPy there; a compiler that does not work is a one-line :class:`ControlError`.
 """
@@ -88,6 +91,32 @@ def test_the_weighted_hessian_is_the_curvature_in_python_and_c(kw, delay):
     np.testing.assert_allclose(CModel(model).weighted_hessian(x, u, lam), H, rtol=0, atol=1e-12)
 
 
+GRAY = dict(T_M=0.69, T_T=3.0, tau_g=0.026, K_r=0.00016)     # about the identified gray box
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_the_c_gray_box_equals_the_python_gray_box(delay):
+    from pipeline.plants.ce150 import CE150Params
+
+    base = GrayBoxControlModel(CE150Params(**GRAY), substeps=2)
+    model = DelayedControlModel(base, delay) if delay else base
+    c = CModel(model)
+    rng = np.random.default_rng(delay)
+    states = [HOVER_X + rng.normal(0, 0.2, 6) for _ in range(4)]
+    states.append(np.array([0.1, -0.785, -0.5, 0.0, 0.3, 2.25]))     # at the stops, moving outward
+    for x in states:
+        z = np.concatenate([x, np.tile(HOVER_U, delay) + rng.normal(0, 0.1, 2 * delay)])
+        u = HOVER_U + rng.normal(0, 0.5, 2)                         # sometimes outside [-1, 1]: saturated
+        for got, want in zip(c.step(z, u, jacobians=True), model.f_and_jacobians(z, u)):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    s = MPCSettings(horizon=10, q=(100.0, 100.0), r=(1.0, 1.0), r_du=(1.0, 1.0), max_iter=15)
+    z = np.concatenate([HOVER_X, np.tile(HOVER_U, delay)])
+    py = BoxDDP(model, s).solve(z, [0.3, -0.5], HOVER_U, HOVER_U)
+    cc = CBoxDDP(model, s).solve(z, [0.3, -0.5], HOVER_U, HOVER_U)
+    assert cc.iterations == py.iterations > 1 and cc.converged == py.converged
+    np.testing.assert_allclose(cc.u, py.u, rtol=0, atol=1e-9)
+
+
 def _instance(rng, model, nx_base: int = 6):
     delay = (model.nx - nx_base) // 2
     x0 = np.concatenate([HOVER_X + rng.normal(0, 0.1, 6), np.tile(HOVER_U, delay)])
@@ -135,16 +164,34 @@ def test_a_warm_started_closed_loop_is_the_same_in_c():
     assert np.abs(x[[1, 5]] - [-0.1, 0.4]).max() < np.abs(HOVER_X[[1, 5]] - [-0.1, 0.4]).max()
 
 
+class _Linear:
+    """A model without a C form."""
+
+    nx, nu, ts = 6, 2, 0.05
+    state_names = ("a", "b", "c", "d", "e", "f")
+    input_names, output_names, output_index = ("u1", "u2"), ("b", "f"), (1, 5)
+
+    def f(self, x, u):
+        return 0.9 * np.asarray(x) + np.concatenate([np.asarray(u), np.zeros(4)])
+
+    def jacobians(self, x, u):
+        return 0.9 * np.eye(6), np.vstack([np.eye(2), np.zeros((4, 2))])
+
+
 def test_the_solver_choice():
     gray = GrayBoxControlModel()
     mlp = _mlp(0)
     s = MPCSettings()
-    assert c_supported(mlp) and c_supported(DelayedControlModel(mlp, 1)) and not c_supported(gray)
+    assert c_supported(mlp) and c_supported(DelayedControlModel(mlp, 1)) and c_supported(gray)
+    assert not c_supported(_Linear())
     assert type(mpc_solver(mlp, s, "auto")) is CBoxDDP
+    assert type(mpc_solver(gray, s, "auto")) is CBoxDDP
     assert type(mpc_solver(mlp, s, "numpy")) is BoxDDP
-    assert type(mpc_solver(gray, s, "auto")) is BoxDDP
-    with pytest.raises(ControlError, match="GrayBoxControlModel"):
-        mpc_solver(gray, s, "c")
+    assert type(mpc_solver(_Linear(), s, "auto")) is BoxDDP
+    with pytest.raises(ControlError, match="_Linear"):
+        mpc_solver(_Linear(), s, "c")
+    with pytest.raises(ControlError, match="gray box has no curvature"):
+        CModel(gray).weighted_hessian(HOVER_X, HOVER_U, np.ones(6))
     with pytest.raises(ControlError, match="solver: expected one of auto, c, numpy, got 'fast'"):
         mpc_solver(mlp, s, "fast")
 

@@ -129,12 +129,16 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     control = _metrics(dvc_repo, "control")
     for name, envs in control.items():  # every design in simulation and on the virtual rig (host in the loop)
         rigs = {"rig", "rig_graybox_design", "rig_perturbed", "rig_perturbed_graybox_design"}
-        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs, envs
-        for env in rigs:
+        realtime = {"rig_realtime", "rig_realtime_graybox_design"} if name == "mpc" else set()  # design.evaluate.realtime
+        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs | realtime, envs
+        for env in rigs | realtime:
             m = envs[env]
             assert m["status"] in ("accepted", "refused", "failed"), m
             if m["status"] == "accepted":
-                assert m["deadline_misses"] == 0 and m["timing"] == "lockstep" and m["frames_lost"] == 0
+                assert m["frames_lost"] == 0
+                assert m["timing"] == ("real time" if env in realtime else "lockstep")
+                assert env in realtime or m["deadline_misses"] == 0           # lockstep: none by construction
+                assert 0 <= m["deadline_misses"] <= m["samples"]
                 assert (dvc_repo / m["recording"]).is_file() and m["recording"].startswith("datasets/closed_loop/")
     page = (dvc_repo / "reports" / "index.html").read_text()
     assert 'id="validation"' in page and 'id="tuning"' in page

@@ -90,7 +90,7 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
         from pipeline.control.cmpc import mpc_solver
         from pipeline.control.model import DelayedControlModel
         from pipeline.control.mpc import MPCSettings
-        from pipeline.control.operating import schedule_weights
+        from pipeline.control.operating import scheduled
 
         grid = [pt["value"] for pt in doc["points"]]
         pts = doc["points"]
@@ -109,10 +109,9 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
             u_prev = state["u"] if state["u"] is not None else u_ref
             terminal = None
             if P_T is not None:  # the tail's cost-to-go at the reference's point (scheduled as the LQI)
-                i, j, w = schedule_weights(grid, float(ref[0]))
-                x_d = (1 - w) * X0[i] + w * X0[j]
+                P, x_d = scheduled(grid, float(ref[0]), P_T, X0)
                 x_d[out_idx] = ref
-                terminal = ((1 - w) * P_T[i] + w * P_T[j], np.concatenate([x_d, u_ref]))
+                terminal = (P, np.concatenate([x_d, u_ref]))
             return remember(solver.step(z, ref, u_ref, u_prev, terminal=terminal))
 
         return step_mpc

@@ -5,12 +5,13 @@ Contract
 :class:`CBoxDDP` is a :class:`~pipeline.control.mpc.BoxDDP` (same settings, arguments, checks,
 warm start and :class:`~pipeline.control.mpc.MPCSolution`) whose iterations run in C
 (``csrc/rt_ddp.c``: the algorithm of :mod:`pipeline.control.mpc`'s docstring, step for step, in
-double precision) on the model in C (``csrc/rt_mlp.c``: :class:`~pipeline.control.model.MLPControlModel`
-with its analytic Jacobians, optionally behind a :class:`~pipeline.control.model.DelayedControlModel`).
+double precision) on the model in C (``csrc/rt_mlp.c``: :class:`~pipeline.control.model.MLPControlModel` with its analytic Jacobians and
+curvature; ``csrc/rt_ce150.c``: :class:`~pipeline.control.model.GrayBoxControlModel`, RK4 with the
+stops and central-difference Jacobians; either behind a :class:`~pipeline.control.model.DelayedControlModel`,
+``csrc/rt_model.c``).
 The two agree to rounding (tests/test_control_cmpc.py: the same iterations and inputs to 1e-9 on
 the trained model); they differ in speed (benchmarks/mpc.py). :func:`c_supported` says whether a
-model has a C form (the nnss black box, delayed or not; the gray box has none yet: its MPC runs
-in NumPy). :class:`CModel` is that C form on its own (one step, optionally with the Jacobians).
+model has a C form (the nnss black box and the CE 150 gray box, delayed or not). :class:`CModel` is that C form on its own (one step, optionally with the Jacobians).
 
 The library is built on first use by :func:`pipeline.cbuild.shared_library` (``$CC``, default gcc;
 cached under ``~/.cache/rigtwin``); a missing or failing compiler is a :class:`ControlError` naming
@@ -30,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.cbuild import shared_library
-from pipeline.control.model import ControlError, DelayedControlModel, MLPControlModel
+from pipeline.control.model import ControlError, DelayedControlModel, GrayBoxControlModel, MLPControlModel
 from pipeline.control.mpc import BoxDDP, MPCSettings, MPCSolution
 
 __all__ = ["CModel", "CBoxDDP", "c_supported", "mpc_solver", "control_library", "SOURCES", "SOLVERS"]
@@ -38,7 +39,7 @@ __all__ = ["CModel", "CBoxDDP", "c_supported", "mpc_solver", "control_library", 
 log = logging.getLogger(__name__)
 
 CSRC = Path(__file__).with_name("csrc")
-SOURCES = (CSRC / "rt_mlp.c", CSRC / "rt_ddp.c")
+SOURCES = (CSRC / "rt_mlp.c", CSRC / "rt_ce150.c", CSRC / "rt_model.c", CSRC / "rt_ddp.c")
 FLAGS = ("-std=c99", "-O3", "-fno-trapping-math")  # no FP traps: the clamps in loops vectorise; -march= added
 SOLVERS = ("auto", "c", "numpy")
 _ACT = {"sigmoid": 1, "tanh": 2}
@@ -56,8 +57,16 @@ class _Mlp(ctypes.Structure):
                 ("ts", ctypes.c_double)]
 
 
+_CE150_FIELDS = ("a1", "b1", "a2", "b2", "I", "B_psi", "I_phi", "B_phi", "K_r", "K_gy", "tau_g", "T_M", "T_T", "T_d",
+                 "k_c", "psi_low", "psi_high", "phi_low", "phi_high")
+
+
+class _CE150(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_double) for name in (*_CE150_FIELDS, "ts", "eps")] + [("substeps", ctypes.c_int)]
+
+
 class _Model(ctypes.Structure):
-    _fields_ = [("mlp", ctypes.POINTER(_Mlp)), ("delay", ctypes.c_int)]
+    _fields_ = [("mlp", ctypes.POINTER(_Mlp)), ("gray", ctypes.POINTER(_CE150)), ("delay", ctypes.c_int)]
 
 
 class _Settings(ctypes.Structure):
@@ -80,6 +89,8 @@ def control_library(werror: bool = False, march: str = "native") -> ctypes.CDLL:
     runs it)."""
     lib = ctypes.CDLL(str(shared_library("rt_control", SOURCES, (*FLAGS, f"-march={march}"), error=ControlError,
                                          werror=werror)))
+    lib.rt_model_work_reals.restype = ctypes.c_size_t
+    lib.rt_model_work_reals.argtypes = [ctypes.POINTER(_Model)]
     lib.rt_mlp_work_reals.restype = ctypes.c_size_t
     lib.rt_mlp_work_reals.argtypes = [ctypes.POINTER(_Mlp)]
     lib.rt_model_nx.restype = ctypes.c_int
@@ -105,8 +116,9 @@ def _base_and_delay(model: Any) -> tuple[Any, int]:
 
 
 def c_supported(model: Any) -> bool:
-    """Whether ``model`` has a C form: an :class:`MLPControlModel`, delayed or not."""
-    return isinstance(_base_and_delay(model)[0], MLPControlModel)
+    """Whether ``model`` has a C form: an :class:`MLPControlModel` or a :class:`GrayBoxControlModel`,
+    delayed or not."""
+    return isinstance(_base_and_delay(model)[0], (MLPControlModel, GrayBoxControlModel))
 
 
 def _doubles(a: Any) -> np.ndarray:
@@ -122,35 +134,47 @@ def _p(a: np.ndarray) -> Any:
 
 
 class CModel:
-    """The C form of ``model`` (an :class:`MLPControlModel`, or one behind a :class:`DelayedControlModel`)."""
+    """The C form of ``model``: an :class:`MLPControlModel` or a :class:`GrayBoxControlModel`, or one of them
+    behind a :class:`DelayedControlModel`."""
 
     def __init__(self, model: Any, *, werror: bool = False, march: str = "native") -> None:
         base, delay = _base_and_delay(model)
-        if not isinstance(base, MLPControlModel):
-            raise ControlError(f"CModel: expected an nnss (MLPControlModel) model, delayed or not, got "
-                               f"{type(base).__name__}: its MPC runs in NumPy (design.mpc.solver: numpy or auto)")
+        if not isinstance(base, (MLPControlModel, GrayBoxControlModel)):
+            raise ControlError(f"CModel: expected an nnss (MLPControlModel) or gray-box (GrayBoxControlModel) model, "
+                               f"delayed or not, got {type(base).__name__}: its MPC runs in NumPy "
+                               f"(design.mpc.backend: numpy or auto)")
+        self.lib = control_library(werror, march)
+        self.model, self.nx, self.nu = model, model.nx, model.nu
+        self.has_hessian = isinstance(base, MLPControlModel)
+        if isinstance(base, MLPControlModel):
+            self._mlp = self._pack_mlp(base)
+            self.ref = _Model(ctypes.pointer(self._mlp), ctypes.POINTER(_CE150)(), delay)
+        else:
+            from pipeline.plants.ce150 import CE150Params
+
+            p = base.params if base.params is not None else CE150Params()
+            self._gray = _CE150(*(float(getattr(p, k)) for k in _CE150_FIELDS), float(base.ts), float(base.eps),
+                                int(base.substeps))
+            self.ref = _Model(ctypes.POINTER(_Mlp)(), ctypes.pointer(self._gray), delay)
+        self._work = np.zeros(int(self.lib.rt_model_work_reals(ctypes.byref(self.ref))))
+
+    def _pack_mlp(self, base: MLPControlModel) -> _Mlp:
         if base.activation not in _ACT or base.integration not in _INTEGRATION:
             raise ControlError(f"CModel: activation {base.activation!r} / integration {base.integration!r}: "
                                f"expected one of {sorted(_ACT)} / {sorted(_INTEGRATION)}")
-        self.lib = control_library(werror, march)
-        self.model, self.nx, self.nu = model, model.nx, model.nu
         self._keep = keep = {
             "width": _ints([base.weights[0].shape[1]] + [w.shape[0] for w in base.weights]),
-            "params": _doubles(np.concatenate([np.concatenate([w.ravel(), w.T.ravel(), b]) for w, b in zip(base.weights,
-                                                                                             base.biases)])),
+            "params": _doubles(np.concatenate([np.concatenate([w.ravel(), w.T.ravel(), b])
+                                               for w, b in zip(base.weights, base.biases)])),
             **{k: _doubles(getattr(base, k)) for k in ("mean_in", "std_in", "mean_out", "std_out")},
             "net_idx": _ints(base.net_idx), "trig": _ints([int(t) for t in base.trig]),
             "int_idx": _ints(base.int_idx if base.int_idx else [0]), "vel_idx": _ints(base.vel_idx or [0]),
         }
-        self._mlp = _Mlp(base.nx, base.nu, len(base.weights), _p(keep["width"]), _p(keep["params"]),
-                         _p(keep["mean_in"]), _p(keep["std_in"]), _p(keep["mean_out"]), _p(keep["std_out"]),
-                         _p(keep["net_idx"]), _p(keep["trig"]), len(base.int_idx), _p(keep["int_idx"]),
-                         _p(keep["vel_idx"]), int(base.increments), _INTEGRATION[base.integration],
-                         _ACT[base.activation], float(base.ts))
-        self.ref = _Model(ctypes.pointer(self._mlp), delay)
-        n, m = base.nx, base.nu
-        self._work = np.zeros(max(int(self.lib.rt_mlp_work_reals(ctypes.byref(self._mlp))) + n * n + n * m,
-                                  int(self.lib.rt_mlp_hessian_work_reals(ctypes.byref(self._mlp))) + (n + m) ** 2))
+        return _Mlp(base.nx, base.nu, len(base.weights), _p(keep["width"]), _p(keep["params"]),
+                    _p(keep["mean_in"]), _p(keep["std_in"]), _p(keep["mean_out"]), _p(keep["std_out"]),
+                    _p(keep["net_idx"]), _p(keep["trig"]), len(base.int_idx), _p(keep["int_idx"]),
+                    _p(keep["vel_idx"]), int(base.increments), _INTEGRATION[base.integration],
+                    _ACT[base.activation], float(base.ts))
 
     def step(self, x: Any, u: Any, jacobians: bool = False) -> Any:
         """``f(x, u)`` (nx,), with ``(A, B)`` when ``jacobians``."""
@@ -166,6 +190,9 @@ class CModel:
 
     def weighted_hessian(self, x: Any, u: Any, lam: Any) -> np.ndarray:
         """``d^2 (lam . f(x, u)) / d[x, u]^2`` (nx + nu, nx + nu), as the Python model's."""
+        if not self.has_hessian:
+            raise ControlError("CModel.weighted_hessian: the gray box has no curvature in C (its MPC uses "
+                               "Gauss-Newton passes)")
         x, u, lam = _doubles(x), _doubles(u), _doubles(lam)
         if x.shape != (self.nx,) or u.shape != (self.nu,) or lam.shape != (self.nx,):
             raise ControlError(f"CModel.weighted_hessian: expected x and lam ({self.nx},), u ({self.nu},), got "

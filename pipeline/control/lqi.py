@@ -27,7 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from pipeline.control.model import ControlError
-from pipeline.control.operating import schedule_weights
+from pipeline.control.operating import scheduled
 
 __all__ = ["design_lqi", "LQIController", "EKF"]
 
@@ -91,9 +91,8 @@ class LQIController:
         self.z = np.zeros(len(self.out_idx))
 
     def scheduled(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        i, j, w = schedule_weights(self.grid, s)
-        return ((1 - w) * self.K[i] + w * self.K[j], (1 - w) * self.x0[i] + w * self.x0[j],
-                (1 - w) * self.u0[i] + w * self.u0[j])
+        K, x0, u0 = scheduled(self.grid, s, self.K, self.x0, self.u0)
+        return K, x0, u0
 
     def step(self, x_hat: np.ndarray, ref: np.ndarray) -> np.ndarray:
         x_hat, ref = np.asarray(x_hat, float), np.asarray(ref, float)

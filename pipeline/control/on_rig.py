@@ -2,6 +2,9 @@
 
 Contract:
 
+* :func:`read_design` — a design document of the design stage from a file: unreadable, not a
+  ``rigtwin-controller/`` document or (``accepted=True``) not accepted is one :class:`ControlError`
+  line naming the file and the field.
 * :func:`design_model` — the model a design document was made from, read from a folder: a
   trained model folder for a ``black_box`` design, an identified gray-box folder
   (``graybox.json``) for a ``gray_box`` one (the gray box as designed: RK4 in 2 steps per sample).
@@ -22,6 +25,7 @@ Contract:
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +34,22 @@ import numpy as np
 from pipeline.control.closed_loop import checked_step, make_controller, reference, tracking_metrics
 from pipeline.control.model import ControlError, GrayBoxControlModel, from_dynamical_model
 
-__all__ = ["design_model", "evaluation_reference", "run_on_rig"]
+__all__ = ["read_design", "design_model", "evaluation_reference", "run_on_rig"]
+
+
+def read_design(path: str | Path, *, accepted: bool = False) -> dict[str, Any]:
+    """The design document at ``path`` (module docstring)."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ControlError(f"{path}: cannot read the design: {exc}") from None
+    if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("rigtwin-controller/"):
+        raise ControlError(f"{path}: format: expected a design of the design stage (rigtwin-controller/1), got "
+                           f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
+    if accepted and doc.get("status") != "accepted":
+        raise ControlError(f"{path}: status: expected an accepted design, got {doc.get('status')!r} "
+                           f"({doc.get('reason')})")
+    return doc
 
 
 def design_model(doc: dict[str, Any], folder: str | Path) -> Any:

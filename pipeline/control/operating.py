@@ -10,7 +10,8 @@ their bounds. It returns the point with its linearisation ``A = df/dx``, ``B = d
 for the deviation model ``dx(k+1) = A dx(k) + B du(k)`` (eq. 4). A point whose residual stays
 above ``tol`` is a :class:`~pipeline.control.model.ControlError` naming the point.
 :func:`operating_points` runs a grid, each point started from its neighbour's solution
-(continuation from the grid's middle outwards).
+(continuation from the grid's middle outwards). :func:`schedule_weights` and :func:`scheduled` interpolate
+per-point tables (gains, states, terminal costs) in the scheduling variable.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from scipy.optimize import least_squares
 
 from pipeline.control.model import ControlError
 
-__all__ = ["OperatingPoint", "operating_point", "operating_points", "schedule_weights"]
+__all__ = ["OperatingPoint", "operating_point", "operating_points", "schedule_weights", "scheduled"]
 
 
 @dataclass(frozen=True)
@@ -103,3 +104,9 @@ def schedule_weights(grid: np.ndarray, s: float) -> tuple[int, int, float]:
     s = float(np.clip(s, grid[0], grid[-1]))
     i = int(np.clip(np.searchsorted(grid, s) - 1, 0, len(grid) - 2))
     return i, i + 1, (s - grid[i]) / (grid[i + 1] - grid[i])
+
+
+def scheduled(grid: np.ndarray, s: float, *tables: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each table (one row per operating point of ``grid``) interpolated at ``s`` (:func:`schedule_weights`)."""
+    i, j, w = schedule_weights(grid, s)
+    return tuple((1 - w) * np.asarray(T)[i] + w * np.asarray(T)[j] for T in tables)

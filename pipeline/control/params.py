@@ -165,6 +165,8 @@ class EvaluateParams:
     #: validation study's "parametric" truth: inertias +20 %, damping -20 %, main rotor -20 %, tail +20 %)
     perturbed_scale: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "I": 1.2, "I_phi": 1.2, "B_psi": 0.8, "B_phi": 0.8, "a1": 0.8, "b1": 0.8, "a2": 1.2, "b2": 1.2})
+    #: controllers also run on the rig in real time (sim-rig --speed 1: late commands are deadline misses)
+    realtime: tuple[str, ...] = ("mpc",)
     sizes: dict[str, EvaluateSizes] = dataclasses.field(default_factory=lambda: {
         "quick": EvaluateSizes(30.0), "standard": EvaluateSizes(60.0), "paper": EvaluateSizes(300.0)})
 
@@ -186,5 +188,9 @@ class EvaluateParams:
             _need_eval(name in numeric, f"perturbed_scale.{name}", "a float field of the truth (docs/plants.md)", name)
             _need_eval(isinstance(factor, (int, float)) and math.isfinite(factor) and 0 < factor <= 10,
                        f"perturbed_scale.{name}", "a factor in (0, 10]", factor)
+        _need_eval(isinstance(self.realtime, (list, tuple)) and all(
+            c in ("polynomial", "lqi", "mpc") for c in self.realtime) and len(set(self.realtime)) == len(self.realtime),
+            "realtime", "a list of distinct controllers out of polynomial, lqi, mpc", self.realtime)
+        object.__setattr__(self, "realtime", tuple(self.realtime))
         for profile, sizes in self.sizes.items():
             sizes.check(f"sizes.{profile}")

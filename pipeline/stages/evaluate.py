@@ -28,13 +28,15 @@ run recorded to ``CLOSED_LOOP_DIR/<ENV>/<CONTROLLER>.mcap`` (``datasets/closed_l
 come from the measured (encoder) angles, ``deadline_misses`` are the samples the device marked
 late (none in lockstep by construction; ``step_ms`` is the host's compute time per step). A run
 that does not complete (the controller's input not finite, the device's watchdog) is
-``status: failed`` with the reason, no figures. Traces and recordings hold the settling too
+``status: failed`` with the reason, no figures. The controllers of ``design.evaluate.realtime``
+(default: the MPC) run once more on ``rig.truth`` in **real time** (``--speed 1``: ``rig_realtime``,
+``rig_realtime_graybox_design``; a command later than its sample is applied late and counted in
+``deadline_misses``, docs/protocol.md 7.8). Traces and recordings hold the settling too
 (``t < 0`` in ``traces.parquet``).
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,13 +116,13 @@ def run(params: Path, paths: Paths) -> None:
 
 def _read_design(path: Path) -> dict:
     """A design document of the design stage; unreadable: one line naming the file."""
+    from pipeline.control.model import ControlError
+    from pipeline.control.on_rig import read_design
+
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RigtwinError(f"evaluate: {path}: cannot read the design: {exc}") from None
-    if not isinstance(doc, dict):
-        raise RigtwinError(f"evaluate: {path}: expected a design document (a JSON object), got {type(doc).__name__}")
-    return doc
+        return read_design(path)
+    except ControlError as exc:
+        raise RigtwinError(f"evaluate: {exc}") from None
 
 
 def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, settle: int, designs: dict, black: Any, gray: Any,
@@ -141,12 +143,17 @@ def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, settle: int, desig
     truth_file.write_text(dump_params(perturbed), encoding="utf-8")
     for suffix, truth in (("", rig.truth), ("_perturbed", str(truth_file))):
         frames += _rig_runs(suffix, truth, paths, p, ref, settle, designs, black, gray, metrics, tmp)
+    if p.evaluate.realtime:
+        frames += _rig_runs("_realtime", rig.truth, paths, p, ref, settle, designs, black, gray, metrics, tmp,
+                            speed=1.0, controllers=p.evaluate.realtime)
     return frames
 
 
 def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, settle: int, designs: dict, black: Any,
-              gray: Any, metrics: dict, tmp: Path) -> list:
-    """Every accepted design on one virtual rig (the truth ``truth``; ENV names end in ``suffix``)."""
+              gray: Any, metrics: dict, tmp: Path, *, speed: float = 0.0,
+              controllers: tuple[str, ...] = CONTROLLERS) -> list:
+    """Every accepted design of ``controllers`` on one virtual rig (the truth ``truth``; ENV names end in
+    ``suffix``) at ``speed`` (0: lockstep, 1: real time)."""
     import numpy as np
     import polars as pl
 
@@ -158,14 +165,14 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, se
     frames = []
     for env, folder, model in ((f"rig{suffix}", paths.controllers, black),
                                (f"rig{suffix}_graybox_design", paths.controllers / "graybox", gray)):
-        for name in CONTROLLERS:
+        for name in controllers:
             doc = designs[folder][name]
             if doc.get("status") != "accepted":
                 metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
                 continue
             out = tmp / env / f"{name}.mcap"
             out.parent.mkdir(parents=True, exist_ok=True)
-            proc, port = start_sim_rig(p.evaluate.seed, truth, speed=0.0)  # each run from rest, the same noise
+            proc, port = start_sim_rig(p.evaluate.seed, truth, speed=speed)  # each run from rest, the same noise
             try:
                 m, res = run_on_rig(doc, model, port, out, ref, settle, name=f"{name}-{env}", install_signals=False,
                                     metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
@@ -177,7 +184,7 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, se
                 continue
             finally:
                 stop_sim_rig(proc)
-            m = m | {"timing": "lockstep", "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
+            m = m | {"timing": "real time" if speed else "lockstep", "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
             metrics.setdefault(name, {})[env] = m | {"status": "accepted"}
             frames.append(pl.DataFrame({"controller": name, "env": env, "t": (np.arange(len(ref)) - settle) * black.ts,
                                         "psi_ref": res.ref[:, 0], "phi_ref": res.ref[:, 1], "psi": res.y[:, 0],

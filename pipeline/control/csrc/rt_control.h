@@ -1,4 +1,5 @@
-/* rigtwin control kernels: the nnss one-step model with its Jacobians and the box-constrained DDP MPC.
+/* rigtwin control kernels: the nnss network and the CE 150 gray box (one step, Jacobians; the network's
+ * curvature) and the box-constrained DDP MPC.
  *
  * Portable C99, no allocation (the caller passes every buffer; rt_ddp_work_reals() sizes the one
  * workspace), libm only for sqrt/exp/tanh/sin/cos. rt_real is double, or float with -DRT_FLOAT
@@ -57,10 +58,23 @@ typedef struct {
     rt_real ts;
 } rt_mlp;
 
-/* The MLP behind `delay` samples of input delay (DelayedControlModel): state
- * [x; u(k-1); ...; u(k-delay)], nx + delay * nu. */
+/* The CE 150 nominal gray box (GrayBoxControlModel: CE150Params, RK4 in `substeps` steps per sample ts,
+ * stops after each step, central-difference Jacobians with steps eps * max(1, |z|)); states
+ * (omega_m, psi, dpsi, omega_t, dphi, phi), inputs (u_m, u_t). */
+#define RT_CE150_NX 6
+#define RT_CE150_NU 2
+typedef struct {
+    rt_real a1, b1, a2, b2, I, B_psi, I_phi, B_phi, K_r, K_gy, tau_g, T_M, T_T, T_d, k_c;
+    rt_real psi_low, psi_high, phi_low, phi_high;
+    rt_real ts, eps;
+    int substeps;
+} rt_ce150;
+
+/* The network (mlp) or else the gray box (gray) behind `delay` samples of input delay
+ * (DelayedControlModel): state [x; u(k-1); ...; u(k-delay)], nx + delay * nu. */
 typedef struct {
     const rt_mlp *mlp;
+    const rt_ce150 *gray;
     int delay;
 } rt_model;
 
@@ -83,8 +97,15 @@ typedef struct {
 
 enum { RT_OK = 0, RT_E_NONFINITE_START = 1, RT_E_ARGS = 2 };
 
-int rt_model_nx(const rt_model *m);
+int rt_model_nx(const rt_model *m);       /* the (delay-extended) state's size */
+int rt_model_base_nx(const rt_model *m);
+int rt_model_nu(const rt_model *m);
+int rt_model_has_hessian(const rt_model *m);
+size_t rt_model_work_reals(const rt_model *m);
 size_t rt_mlp_work_reals(const rt_mlp *m);
+size_t rt_ce150_work_reals(void);
+void rt_ce150_step(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_real *xn, rt_real *A, rt_real *B,
+                   rt_real *work);
 /* x(k+1) = f(x, u) into xn; A (nx x nx) and B (nx x nu) when both are non-NULL. */
 void rt_mlp_step(const rt_mlp *m, const rt_real *x, const rt_real *u, rt_real *xn, rt_real *A, rt_real *B,
                  rt_real *work);

@@ -163,15 +163,10 @@ typedef struct {
         *VxxA, *VxxB, *tmp, *lz, *dz, *Hs;
 } ddp_ws;
 
-static size_t model_work(const rt_model *m) {
-    const size_t n = (size_t)m->mlp->nx, nu = (size_t)m->mlp->nu;
-    const size_t step = rt_mlp_work_reals(m->mlp) + n * n + n * nu;
-    const size_t hess = rt_mlp_hessian_work_reals(m->mlp) + (n + nu) * (n + nu);
-    return step > hess ? step : hess;
-}
+static size_t model_work(const rt_model *m) { return rt_model_work_reals(m); }
 
 static size_t carve(const rt_model *m, const rt_ddp_settings *s, rt_real *base, ddp_ws *w) {
-    const size_t nx = (size_t)rt_model_nx(m), nu = (size_t)m->mlp->nu, n = nx + nu, H = (size_t)s->horizon;
+    const size_t nx = (size_t)rt_model_nx(m), nu = (size_t)rt_model_nu(m), n = nx + nu, H = (size_t)s->horizon;
     size_t off = 0;
 #define TAKE(field, count)                              \
     do {                                                \
@@ -445,7 +440,7 @@ rt_ddp_result rt_ddp_solve(const rt_model *m, const rt_ddp_settings *s, const rt
                            const rt_real *u_ref, const rt_real *u_prev, const rt_real *P_T, const rt_real *z_T,
                            rt_real *u, rt_real *x, rt_real *work) {
     rt_ddp_result res = {0, 0, 0, RT_OK};
-    const int nx = rt_model_nx(m), nu = m->mlp->nu, H = s->horizon, n = nx + nu;
+    const int nx = rt_model_nx(m), nu = rt_model_nu(m), H = s->horizon, n = nx + nu;
     if (nu > RT_MAX_NU || H < 1 || s->ny < 1) { res.status = RT_E_ARGS; return res; }
     ddp_ws w;
     carve(m, s, work, &w);
@@ -463,7 +458,7 @@ rt_ddp_result rt_ddp_solve(const rt_model *m, const rt_ddp_settings *s, const rt
         res.iterations = it;
         rt_real cost_new = 0;
         int accepted = 0, done = 0;
-        for (int second = s->second_order ? 1 : 0; second >= 0 && !accepted; second--) {
+        for (int second = s->second_order && rt_model_has_hessian(m) ? 1 : 0; second >= 0 && !accepted; second--) {
             /* Newton first, Gauss-Newton where it fails */
             if (!backward(&p, x, u, mu, second, &w, dV)) continue;
             memcpy(w.k, w.k_new, sizeof(rt_real) * (size_t)H * nu);

@@ -20,8 +20,6 @@ size_t rt_mlp_work_reals(const rt_mlp *m) {
     return nf + acts + 2 * nout * w + nf + w;
 }
 
-int rt_model_nx(const rt_model *m) { return m->mlp->nx + m->delay * m->mlp->nu; }
-
 #ifdef RT_FLOAT
 static void sigmoid_n(rt_real *h, int n) {
     for (int i = 0; i < n; i++) h[i] = 1.0f / (1.0f + expf(-h[i]));
@@ -323,48 +321,4 @@ void rt_mlp_hessian(const rt_mlp *m, const rt_real *x, const rt_real *u, const r
             const rt_real v = (rt_real)0.5 * (H[a * n + c] + H[c * n + a]);
             H[a * n + c] = H[c * n + a] = v;
         }
-}
-
-void rt_model_hessian(const rt_model *m, const rt_real *z, const rt_real *u, const rt_real *lam, rt_real *H,
-                      rt_real *work) {
-    const int n = m->mlp->nx, nu = m->mlp->nu, d = m->delay, N = n + d * nu + nu;
-    if (!d) {
-        rt_mlp_hessian(m->mlp, z, u, lam, H, work);
-        return;
-    }
-    rt_real *Hb = work + rt_mlp_hessian_work_reals(m->mlp);
-    const int nb = n + nu;
-    rt_mlp_hessian(m->mlp, z, z + n + (d - 1) * nu, lam, Hb, work);
-    for (int a = 0; a < N * N; a++) H[a] = 0;
-    for (int a = 0; a < nb; a++) {
-        const int ia = a < n ? a : n + (d - 1) * nu + (a - n);
-        for (int c = 0; c < nb; c++) H[ia * N + (c < n ? c : n + (d - 1) * nu + (c - n))] = Hb[a * nb + c];
-    }
-}
-
-void rt_model_step(const rt_model *m, const rt_real *z, const rt_real *u, rt_real *zn, rt_real *A, rt_real *B,
-                   rt_real *work) {
-    const int n = m->mlp->nx, nu = m->mlp->nu, d = m->delay, nz = n + d * nu;
-    if (!d) {
-        rt_mlp_step(m->mlp, z, u, zn, A, B, work);
-        return;
-    }
-    const rt_real *acting = z + n + (d - 1) * nu; /* the oldest input in flight acts now */
-    const int jac = A != NULL && B != NULL;
-    /* base Jacobians go to the top-left of A (row stride nz) via the scratch after the model's work */
-    rt_real *A0 = work + rt_mlp_work_reals(m->mlp), *B0 = A0 + (size_t)n * n;
-    rt_mlp_step(m->mlp, z, acting, zn, jac ? A0 : NULL, jac ? B0 : NULL, work);
-    for (int i = d - 1; i >= 1; i--) /* the line moves on (backwards: zn may alias nothing of z) */
-        for (int j = 0; j < nu; j++) zn[n + i * nu + j] = z[n + (i - 1) * nu + j];
-    for (int j = 0; j < nu; j++) zn[n + j] = u[j];
-    if (!jac) return;
-    memset(A, 0, sizeof(rt_real) * (size_t)nz * nz);
-    memset(B, 0, sizeof(rt_real) * (size_t)nz * nu);
-    for (int r = 0; r < n; r++) {
-        for (int c = 0; c < n; c++) A[r * nz + c] = A0[r * n + c];
-        for (int c = 0; c < nu; c++) A[r * nz + n + (d - 1) * nu + c] = B0[r * nu + c];
-    }
-    for (int j = 0; j < nu; j++) B[(n + j) * nu + j] = 1;
-    for (int i = 1; i < d; i++)
-        for (int j = 0; j < nu; j++) A[(n + i * nu + j) * nz + n + (i - 1) * nu + j] = 1;
 }
