@@ -8,7 +8,8 @@ gets its own build. The cache folder is ``$RIGTWIN_CACHE_DIR``, else ``$XDG_CACH
 else ``~/.cache/rigtwin``. The library is written to a temporary file and renamed (concurrent
 builds are safe); ``<name>-<hash>.build.json`` beside it keeps the command and the compiler's
 warnings. ``werror=True`` adds ``-Werror`` (the tests). A compiler that is missing or fails is
-the caller's error class with one line naming the command and the compiler's last message.
+the caller's error class with one line naming the command and the compiler's last message; so is
+a cache folder that cannot be written (set ``$RIGTWIN_CACHE_DIR``).
 Only the standard library, :mod:`pipeline.atomic` and :mod:`pipeline.errors` are imported.
 """
 
@@ -69,7 +70,16 @@ def shared_library(name: str, sources: Sequence[Path], flags: Sequence[str], *, 
     target = cache_dir() / f"{name}-{h.hexdigest()[:16]}.so"
     if target.exists():
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return _compile(cc, flags, sources, name, target, error)
+    except OSError as e:
+        raise error(f"cannot build {name} into {target.parent} ({e.strerror or e}); set $RIGTWIN_CACHE_DIR to a "
+                    "writable folder") from None
+
+
+def _compile(cc: str, flags: list[str], sources: list[Path], name: str, target: Path,
+             error: type[RigtwinError]) -> Path:
     with atomic_path(target, mode=default_mode(directory=True)) as tmp:
         cmd = [cc, *flags, "-o", str(tmp), *(str(s) for s in sources), "-lm"]
         try:

@@ -215,3 +215,17 @@ def test_a_missing_compiler_is_one_clear_error(tmp_path, monkeypatch):
         assert not list(tmp_path.glob("*.so"))
     finally:
         control_library.cache_clear()
+
+
+def test_an_unwritable_cache_is_one_clear_error(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("RIGTWIN_CACHE_DIR", str(blocker / "cache"))
+    control_library.cache_clear()
+    try:
+        with pytest.raises(ControlError, match="RIGTWIN_CACHE_DIR") as e:
+            control_library()
+        assert "\n" not in str(e.value)
+    finally:
+        control_library.cache_clear()
+
