@@ -1,18 +1,20 @@
 """MPC solve time per control step: rigtwin's box-DDP against a reference NLP solver, same problem.
 
     python benchmarks/mpc.py [--model models/nnss | --graybox models/graybox] [--steps 100] [--quick]
+                             [--march x86-64-v2,x86-64-v3]
 
-The problem is the MPC of docs/control.md (``pipeline.control.mpc``): the model, horizon 10, the
-weights and bounds of params.yaml's ``design.mpc``, in closed loop on the model itself (the model
-is its own plant, no noise) for ``--steps`` samples of a seeded random-trapezoid reference, warm
-started by shifting. The baseline solves the same problem at every step from the same shifted
-guess: CasADi + IPOPT (multiple shooting on the model rebuilt in CasADi) when ``casadi`` is
-installed (``pip install casadi==3.8.2``; not a project dependency), else scipy's SLSQP (single
-shooting, exact adjoint gradients). The project's solver runs twice, in C
-(:mod:`pipeline.control.cmpc`, where the model has a C form: the nnss network, the gray box) and in NumPy.
-Prints the CPU, each solver's median / p95 / max ms per step and closed-loop cost (sum of the stage costs along the run), and as the last line the CONTRACTS
+The problem is the MPC of docs/control.md (``pipeline.control.mpc``): the model, horizon 10, the weights
+and bounds of params.yaml's ``design.mpc``, in closed loop on the model itself (the model is its own
+plant, no noise) for ``--steps`` samples of a seeded random-trapezoid reference, warm started by
+shifting. The baseline solves the same problem at every step from the same shifted guess: CasADi + IPOPT
+(multiple shooting on the model rebuilt in CasADi) when ``casadi`` is installed (``pip install
+casadi==3.8.2``; not a project dependency), else scipy's SLSQP (single shooting, exact adjoint
+gradients). The project's solver runs twice, in C (:mod:`pipeline.control.cmpc`, where the model has a C
+form: the nnss network, the gray box) and in NumPy. Prints the CPU, each solver's median / p95 / max ms
+per step and closed-loop cost (sum of the stage costs along the run), and as the last line the CONTRACTS
 JSON ``{"bench": "mpc", "median_ms", "p95_ms", "ipopt_median_ms", "ratio_vs_ipopt", "cost_ratio",
-"solver", "numpy_median_ms", ...}`` (``median_ms``, ``p95_ms``, ``cost_ratio``: the C solver's where it ran) (``ipopt_*`` null when IPOPT did not run; ``baseline`` names what did).
+"solver", "numpy_median_ms", ...}`` (``median_ms``, ``p95_ms``, ``cost_ratio``: the C solver's where it
+ran) (``ipopt_*`` null when IPOPT did not run; ``baseline`` names what did).
 """
 
 from __future__ import annotations

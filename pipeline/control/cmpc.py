@@ -2,16 +2,17 @@
 
 Contract
 --------
-:class:`CBoxDDP` is a :class:`~pipeline.control.mpc.BoxDDP` (same settings, arguments, checks,
-warm start and :class:`~pipeline.control.mpc.MPCSolution`) whose iterations run in C
-(``csrc/rt_ddp.c``: the algorithm of :mod:`pipeline.control.mpc`'s docstring, step for step, in
-double precision) on the model in C (``csrc/rt_mlp.c``: :class:`~pipeline.control.model.MLPControlModel` with its analytic Jacobians and
-curvature; ``csrc/rt_ce150.c``: :class:`~pipeline.control.model.GrayBoxControlModel`, RK4 with the
-stops and central-difference Jacobians; either behind a :class:`~pipeline.control.model.DelayedControlModel`,
-``csrc/rt_model.c``).
-The two agree to rounding (tests/test_control_cmpc.py: the same iterations and inputs to 1e-9 on
-the trained model); they differ in speed (benchmarks/mpc.py). :func:`c_supported` says whether a
-model has a C form (the nnss black box and the CE 150 gray box, delayed or not). :class:`CModel` is that C form on its own (one step, optionally with the Jacobians).
+:class:`CBoxDDP` is a :class:`~pipeline.control.mpc.BoxDDP` (same settings, arguments, checks, warm
+start and :class:`~pipeline.control.mpc.MPCSolution`) whose iterations run in C (``csrc/rt_ddp.c``: the
+algorithm of :mod:`pipeline.control.mpc`'s docstring, step for step, in double precision) on the model
+in C (``csrc/rt_mlp.c``: :class:`~pipeline.control.model.MLPControlModel` with its analytic Jacobians
+and curvature; ``csrc/rt_ce150.c``: :class:`~pipeline.control.model.GrayBoxControlModel`, RK4 with the
+stops and central-difference Jacobians; either behind a
+:class:`~pipeline.control.model.DelayedControlModel`, ``csrc/rt_model.c``). The two agree to rounding
+(tests/test_control_cmpc.py: the same iterations and inputs to 1e-9 on the trained model); they differ
+in speed (benchmarks/mpc.py). :func:`c_supported` says whether a model has a C form (the nnss black box
+and the CE 150 gray box, delayed or not). :class:`CModel` is that C form on its own (one step,
+optionally with the Jacobians).
 
 The library is built on first use by :func:`pipeline.cbuild.shared_library` (``$CC``, default gcc;
 cached under ``~/.cache/rigtwin``); a missing or failing compiler is a :class:`ControlError` naming
@@ -39,7 +40,8 @@ __all__ = ["CModel", "CBoxDDP", "c_supported", "mpc_solver", "control_library", 
 log = logging.getLogger(__name__)
 
 CSRC = Path(__file__).with_name("csrc")
-SOURCES = (CSRC / "rt_mlp.c", CSRC / "rt_ce150.c", CSRC / "rt_model.c", CSRC / "rt_ddp.c")
+SOURCES = (CSRC / "rt_mlp.c", CSRC / "rt_ce150.c", CSRC / "rt_model.c", CSRC / "rt_ddp.c", CSRC / "rt_lqi.c",
+           CSRC / "rt_mpc.c")
 FLAGS = ("-std=c99", "-O3", "-fno-trapping-math")  # no FP traps: the clamps in loops vectorise; -march= added
 SOLVERS = ("auto", "c", "numpy")
 _ACT = {"sigmoid": 1, "tanh": 2}
@@ -72,7 +74,8 @@ class _Model(ctypes.Structure):
 class _Settings(ctypes.Structure):
     _fields_ = [("horizon", ctypes.c_int), ("q", _D), ("r", _D), ("r_du", _D), ("u_low", _D), ("u_high", _D),
                 ("out_idx", _I), ("ny", ctypes.c_int), ("max_iter", ctypes.c_int), ("ls_steps", ctypes.c_int),
-                ("qp_max_iter", ctypes.c_int), ("second_order", ctypes.c_int), ("tol", ctypes.c_double), ("mu0", ctypes.c_double),
+                ("qp_max_iter", ctypes.c_int), ("second_order", ctypes.c_int), ("tol", ctypes.c_double),
+                ("mu0", ctypes.c_double),
                 ("mu_min", ctypes.c_double), ("mu_max", ctypes.c_double), ("mu_factor", ctypes.c_double),
                 ("ls_factor", ctypes.c_double), ("ls_accept", ctypes.c_double)]
 

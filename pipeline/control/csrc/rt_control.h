@@ -15,6 +15,7 @@
 #ifndef RT_CONTROL_H
 #define RT_CONTROL_H
 
+#include <math.h>
 #include <stddef.h>
 
 #ifdef RT_FLOAT
@@ -124,5 +125,87 @@ size_t rt_ddp_work_reals(const rt_model *m, const rt_ddp_settings *s);
 rt_ddp_result rt_ddp_solve(const rt_model *m, const rt_ddp_settings *s, const rt_real *x0, const rt_real *y_ref,
                            const rt_real *u_ref, const rt_real *u_prev, const rt_real *P_T, const rt_real *z_T,
                            rt_real *u, rt_real *x, rt_real *work);
+
+/* ---- the EKF and the LQI (the host's or the device's controller) ---- */
+#define RT_MAX_NY 8       /* outputs at most */
+#define RT_MAX_STATE 16   /* (extended) states at most of the EKF and the LQI (static buffers) */
+
+typedef struct {
+    const rt_real *q_var, *r_var;                /* process noise variance per state, measurement per output */
+} rt_ekf_noise;
+
+/* The scheduled LQI law (LQIController): per operating point K (nu x (nx + ny)), x0 (nx), u0 (nu), on the
+ * extended state (the inputs in flight included); scheduled on the reference of output `sched`. */
+typedef struct {
+    int n_points, nx, nu, ny, sched, delay;
+    const rt_real *grid, *K, *x0, *u0, *u_low, *u_high;
+    const int *out_idx;
+    rt_real ts;
+} rt_lqi;
+
+/* The loop's state: the EKF's estimate of the base model (x, P), the error integrals, the inputs given
+ * (newest first: the first `delay` are in flight, the last acted over the last sample). */
+typedef struct {
+    rt_real x[RT_MAX_STATE], P[RT_MAX_STATE * RT_MAX_STATE], z[RT_MAX_NY], given[(RT_MAX_STATE + 1) * RT_MAX_NU];
+    int started;
+} rt_lqi_loop;
+
+/* (i, j, w): a table scheduled on grid (g points) is (1 - w) T[i] + w T[j] at s, clamped at the ends */
+void rt_schedule_weights(const rt_real *grid, int g, rt_real s, int *i, int *j, rt_real *w);
+/* the polynomial c (n coefficients, highest power first) at s */
+rt_real rt_polyval(const rt_real *c, int n, rt_real s);
+size_t rt_ekf_work_reals(const rt_model *base);
+void rt_ekf_predict(const rt_model *base, rt_real *x, rt_real *P, const rt_real *u, const rt_real *q_var,
+                    rt_real *work);
+int rt_ekf_update(int n, int ny, const int *out_idx, const rt_real *r_var, rt_real *x, rt_real *P, const rt_real *y);
+void rt_lqi_law(const rt_lqi *c, rt_real *z, const rt_real *x_hat, const rt_real *ref, rt_real *u);
+/* start: the EKF at x_start with P = diag(p0_var), no input given yet (the safe input 0 in flight) */
+void rt_lqi_loop_reset(rt_lqi_loop *s, const rt_real *x_start, const rt_real *p0_var, int n);
+/* One sample: predict with the input that acted (not at the first), update with y, the law on
+ * [x; inputs in flight]; u (nu) the input for this sample (acting `delay` samples later). */
+int rt_lqi_loop_step(const rt_lqi *c, const rt_model *base, const rt_ekf_noise *nz, rt_lqi_loop *s, const rt_real *y,
+                     const rt_real *ref, rt_real *u, rt_real *work);
+/* `steps` samples of rt_lqi_loop_step over the rows of Y and REF (steps x ny) into U (steps x nu): test
+ * vectors and timing without a call per sample */
+int rt_lqi_loop_run(const rt_lqi *c, const rt_model *base, const rt_ekf_noise *nz, rt_lqi_loop *s, int steps,
+                    const rt_real *Y, const rt_real *REF, rt_real *U, rt_real *work);
+
+/* The scheduled polynomial controllers (eq. 13): per loop and operating point the controller's
+ * denominator p and numerator q (n_coef each, zero-padded), scheduled on the measured output `sched`;
+ * per input a feedforward polynomial in it (ff_n coefficients, highest power first). */
+#define RT_MAX_LOOPS 8
+#define RT_MAX_COEF 16
+typedef struct {
+    int n_points, n_loops, n_coef, nu, ny, sched, ff_n;
+    const rt_real *grid, *p, *q, *ff, *u_low, *u_high; /* p, q: (n_loops, n_points, n_coef); ff: (nu, ff_n) */
+    const int *loop_out, *loop_in;
+} rt_poly;
+typedef struct {
+    rt_real e[RT_MAX_LOOPS * RT_MAX_COEF], ufb[RT_MAX_LOOPS * RT_MAX_COEF]; /* errors, applied feedback: newest first */
+} rt_poly_state;
+void rt_poly_reset(rt_poly_state *s);
+void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt_real *ref, rt_real *u);
+
+/* The MPC loop (make_controller's "mpc"): the EKF on the base model, the box-DDP on the delayed one, the
+ * feedforward (ff: (nu, ff_n), highest power first) at the reference's elevation as u_ref, the terminal
+ * cost P_T ((n_points, nx + nu, nx + nu); NULL: none) and state X0 ((n_points, nx)) scheduled on it,
+ * warm start by shifting. */
+#define RT_MAX_H 64
+typedef struct {
+    const rt_ddp_settings *ddp;
+    int n_points, ff_n;
+    const rt_real *grid, *ff, *P_T, *X0;
+} rt_mpc;
+typedef struct {
+    rt_real x[RT_MAX_STATE], P[RT_MAX_STATE * RT_MAX_STATE], given[(RT_MAX_STATE + 1) * RT_MAX_NU];
+    rt_real u_warm[RT_MAX_H * RT_MAX_NU];
+    int started, warm, iterations;
+} rt_mpc_loop;
+size_t rt_mpc_loop_work_reals(const rt_model *base, const rt_model *delayed, const rt_ddp_settings *s);
+void rt_mpc_loop_reset(rt_mpc_loop *s, const rt_real *x_start, const rt_real *p0_var, int n);
+int rt_mpc_loop_step(const rt_mpc *c, const rt_model *base, const rt_model *delayed, const rt_ekf_noise *nz,
+                     rt_mpc_loop *s, const rt_real *y, const rt_real *ref, rt_real *u, rt_real *work);
+int rt_mpc_loop_run(const rt_mpc *c, const rt_model *base, const rt_model *delayed, const rt_ekf_noise *nz,
+                    rt_mpc_loop *s, int steps, const rt_real *Y, const rt_real *REF, rt_real *U, rt_real *work);
 
 #endif

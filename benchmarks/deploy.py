@@ -1,0 +1,100 @@
+"""One control step of the C controllers (pipeline/control/csrc) against the Python ones, same run.
+
+    python benchmarks/deploy.py [--steps 1000] [--quick]
+
+For each accepted LQI and MPC design of ``models/controllers`` (from the trained black box) and
+``models/controllers/graybox`` (from the identified gray box): a closed loop of ``--steps``
+samples (the evaluate stage's seeded reference after 5 s of settling, the gray box as the plant,
+encoder noise, the design's loop delay) with the Python controller
+(:func:`pipeline.control.closed_loop.make_controller`, its MPC's DDP in C as the stage runs it)
+records the measurements; the C controller (:mod:`pipeline.control.ccontrol`: EKF + LQI, EKF + MPC)
+then replays them in one C call per run (``run``: no ctypes call per sample), so its time per step
+is the C code's alone. Prints the CPU, per design the Python and C microseconds per step, their
+ratio and the largest input difference (the controllers see the same measurements; a loop that
+does not track can separate at rounding level, the trained black box's MPC does), and as the last
+line the CONTRACTS JSON ``{"bench": "deploy", "ekf_lqi_us", "ekf_mpc_us", ...}`` (the gray-box
+designs' C step, double precision, this machine; issue 17's target for EKF + MPC is <= 50 us).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.machine import cpu_model  # noqa: E402
+
+
+def _trace(doc, model, plant, steps: int, seed: int = 0):
+    from pipeline.control.closed_loop import make_controller
+    from pipeline.control.on_rig import evaluation_reference
+
+    ref = evaluation_reference(steps - 100, 100, model.ts, seed, (-0.4, 0.4), (-1.0, 1.0))
+    step = make_controller(doc, model)
+    rng = np.random.default_rng(seed)
+    x = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
+    x[1] = ref[0, 0]
+    line = [np.zeros(2)] * int(doc.get("delay_samples", 0))
+    Y, U = np.zeros((len(ref), 2)), np.zeros((len(ref), 2))
+    t0 = time.perf_counter()
+    for k in range(len(ref)):
+        Y[k] = x[[1, 5]] + rng.normal(0.0, 0.000886, 2)
+        U[k] = np.clip(step(Y[k], ref[k]), -1.0, 1.0)
+        line.append(U[k])
+        x = plant.f(x, line.pop(0))
+    return Y, ref, U, (time.perf_counter() - t0) / len(ref) * 1e6
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--quick", action="store_true", help="300 steps")
+    args = ap.parse_args()
+    from pipeline.control.ccontrol import CLQIController, CMPCController
+    from pipeline.control.model import GrayBoxControlModel
+    from pipeline.control.on_rig import design_model, read_design
+    from pipeline.identification import load_graybox
+
+    steps = 300 if args.quick else args.steps
+    plant = GrayBoxControlModel(load_graybox(ROOT / "models" / "graybox"))
+    rows, out = [], {}
+    for folder, mdir, tag in ((ROOT / "models" / "controllers" / "graybox", ROOT / "models" / "graybox", "gray box"),
+                              (ROOT / "models" / "controllers", ROOT / "models" / "nnss", "black box")):
+        for name, cls in (("lqi", CLQIController), ("mpc", CMPCController)):
+            doc = read_design(folder / f"{name}.json")
+            if doc.get("status") != "accepted":
+                rows.append((f"EKF + {name.upper()} ({tag})", None, None, None))
+                continue
+            model = design_model(doc, mdir)
+            Y, ref, U, py_us = _trace(doc, model, plant, steps)
+            c = cls(doc, model)
+            t0 = time.perf_counter()
+            Uc = c.run(Y, ref)
+            c_us = (time.perf_counter() - t0) / len(Y) * 1e6
+            err = float(np.abs(np.clip(Uc, -1, 1) - U).max())
+            rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, err))
+            if tag == "gray box":
+                out[f"ekf_{name}_us"] = c_us
+            out[f"{tag.replace(' ', '_')}_{name}"] = {"python_us": py_us, "c_us": c_us, "max_abs_input_diff": err}
+    print(f"one control step, {steps} closed-loop samples replayed; CPU: {cpu_model()}")
+    print(f"{'controller':<28} {'Python us':>10} {'C us':>9} {'ratio':>7} {'max |du|':>10}")
+    for label, py_us, c_us, err in rows:
+        if py_us is None:
+            print(f"{label:<28} refused design")
+            continue
+        print(f"{label:<28} {py_us:>10.1f} {c_us:>9.1f} {py_us / c_us:>6.1f}x {err:>10.2e}")
+    print(json.dumps({"bench": "deploy", "ekf_lqi_us": out.get("ekf_lqi_us"), "ekf_mpc_us": out.get("ekf_mpc_us"),
+                      "precision": "double", "steps": steps, "cpu": cpu_model(),
+                      **{k: v for k, v in out.items() if isinstance(v, dict)}}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""The LQI + EKF, polynomial and MPC + EKF controllers in C (pipeline.control.ccontrol, csrc/rt_lqi.c,
+rt_mpc.c) give the Python controllers' inputs.
+
+On a design from the datasheet gray box (two samples of loop delay, as the pipeline's), in closed
+loop with the gray box as the plant for 2,000 samples of random trapezoids with encoder noise, the
+C controller fed the same measurements returns the same inputs as
+:func:`pipeline.control.closed_loop.make_controller` (1e-7 absolute; rounding only), saturation and
+conditional integration included; the same for the polynomial design (scheduling on the measured
+elevation, feedforward, anti-windup) and the MPC (EKF, feedforward, scheduled terminal cost, warm
+start; the Python side's DDP is the C one of CBoxDDP, whose equality with NumPy's
+tests/test_control_cmpc.py shows); a refused or other controller's design is refused. (A loop that
+does not track, the trained black box's MPC, separates at rounding level within ~60 samples: its
+solves are sensitive; a stable loop stays at 1e-8.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.control.ccontrol import CLQIController, CMPCController, CPolynomialController
+from pipeline.control.closed_loop import make_controller
+from pipeline.control.design import design_controllers
+from pipeline.control.model import ControlError, GrayBoxControlModel
+from pipeline.control.on_rig import evaluation_reference
+from pipeline.control.params import DesignParams
+
+
+@pytest.fixture(scope="module")
+def gray_lqi():
+    model = GrayBoxControlModel(substeps=2)
+    docs = design_controllers(model, DesignParams(), "gray_box")
+    assert docs["lqi"]["status"] == "accepted", docs["lqi"].get("reason")
+    return docs, model
+
+
+@pytest.mark.parametrize("name", ["lqi", "polynomial", "mpc"])
+def test_the_c_controller_gives_the_python_inputs_over_2000_closed_loop_steps(gray_lqi, name):
+    docs, model = gray_lqi
+    doc = docs[name]
+    assert doc["status"] == "accepted", doc.get("reason")
+    py = make_controller(doc, model)
+    cc = {"lqi": lambda: CLQIController(doc, model), "polynomial": lambda: CPolynomialController(doc),
+          "mpc": lambda: CMPCController(doc, model)}[name]()
+    ref = evaluation_reference(1800, 200, 0.05, 3, (-0.4, 0.4), (-1.0, 1.0))
+    plant = GrayBoxControlModel()                        # RK4 in 10 steps: not the design's own model
+    x = np.asarray(doc["operating_points"][3]["x0"], float)
+    rng = np.random.default_rng(0)
+    line = [np.zeros(2)] * int(doc["delay_samples"])
+    worst, saturated = 0.0, 0
+    Y, U = np.zeros((len(ref), 2)), np.zeros((len(ref), 2))
+    for k in range(len(ref)):
+        y = x[[1, 5]] + rng.normal(0.0, 0.000886, 2)
+        u_py, u_c = py(y, ref[k]), cc.step(y, ref[k])
+        Y[k], U[k] = y, u_c
+        worst = max(worst, float(np.abs(u_py - u_c).max()))
+        saturated += int(np.any(np.abs(u_py) == 1.0))
+        line.append(u_py)
+        x = plant.f(x, line.pop(0))
+    assert len(ref) >= 2000 and worst <= 1e-7, worst
+    assert saturated > 0                                 # the bounds and the anti-windup were exercised
+    assert np.abs(x[[1, 5]] - ref[-1]).max() < 0.1       # and the loop tracked
+    if name != "polynomial":                             # the batch call (test vectors, timing) is the same loop
+        again = CLQIController(doc, model) if name == "lqi" else CMPCController(doc, model)
+        np.testing.assert_allclose(again.run(Y, ref), U, rtol=0, atol=1e-12)
+
+
+def test_only_an_accepted_lqi_design_is_taken(gray_lqi):
+    docs, model = gray_lqi
+    with pytest.raises(ControlError, match="expected an accepted lqi design"):
+        CLQIController(docs["polynomial"], model)
+    with pytest.raises(ControlError, match="expected an accepted lqi design"):
+        CLQIController(docs["lqi"] | {"status": "refused"}, model)
+    with pytest.raises(ControlError, match="expected an accepted polynomial design"):
+        CPolynomialController(docs["lqi"])
+    with pytest.raises(ControlError, match="expected an accepted mpc design"):
+        CMPCController(docs["lqi"], model)
