@@ -9,7 +9,7 @@
 * :class:`CBoxDDP` takes the same iterations to the same inputs as :class:`BoxDDP` (1e-9) on random
   instances with active bounds, input-increment weights and a terminal cost, Newton and
   Gauss-Newton passes, and over a warm-started closed loop.
-* The C gray box (RK4 with the stops, saturated inputs, central differences) equals the Python one
+* The C gray box (RK4 with the stops, saturated inputs, RK4-sensitivity Jacobians) equals the Python one
   (1e-12), inside the box and at the stops, with and without delay, and its MPC takes the same
   iterations.
 * The solver choice: ``c`` on a model without a C form is refused naming it, ``auto`` falls back to

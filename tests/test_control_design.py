@@ -2,7 +2,8 @@
 polynomial pole placement, LQI and the EKF.
 
 * The NumPy view of an ``nnss`` model equals the torch model and its autograd Jacobians, and its
-  analytic Jacobians match central finite differences; the gray box's finite differences match too.
+  analytic Jacobians match central finite differences; so do the gray box's RK4-sensitivity Jacobians
+  (free, with a saturated input, on a stop).
 * An operating point is a steady state: ``x0 = f(x0, u0)`` with the scheduling state at its value.
 * The Diophantine design gives exactly the requested characteristic polynomial (1e-8); the
   full-loop poles of :func:`closed_loop_poles` equal those of the closed loop simulated
@@ -63,14 +64,24 @@ def test_the_numpy_model_equals_torch_and_its_jacobians(activation, increments):
         np.testing.assert_allclose(A, fd, atol=1e-7)
 
 
-def test_the_gray_box_jacobians_match_a_finer_difference():
-    g = GrayBoxControlModel()
-    x, u = HOVER_X + 0.05, HOVER_U
-    A, B = g.jacobians(x, u)
-    h = 1e-4
-    fd = np.stack([(g.f(x, u + h * e) - g.f(x, u - h * e)) / (2 * h) for e in np.eye(2)], axis=1)
-    np.testing.assert_allclose(B, fd, atol=1e-7)
-    assert abs(A[5, 4]) > 0.04  # phi integrates dphi over Ts = 0.05 s
+@pytest.mark.parametrize("x, u", [
+    (HOVER_X + 0.05, HOVER_U),                                         # free flight
+    (np.array([0.5, 0.3, 1.0, -0.2, -0.5, -1.0]), np.array([1.3, -0.2])),  # the main input saturated
+    (np.array([0.1, -0.785, -0.5, 0.0, 0.3, 2.25]), HOVER_U),          # on the lower stop, pushing into it
+])
+def test_the_gray_box_jacobians_are_those_of_its_step(x, u):
+    g = GrayBoxControlModel(substeps=2)
+    f, A, B = g.f_and_jacobians(x, u)
+    np.testing.assert_array_equal(f, g.f(x, u))
+    z = np.concatenate([x, u])
+    fd = np.zeros((6, 8))
+    for j in range(8):                   # central differences of the step itself
+        h = 1e-6 * max(1.0, abs(z[j]))
+        e = np.zeros(8)
+        e[j] = h
+        fd[:, j] = (g.f((z + e)[:6], (z + e)[6:]) - g.f((z - e)[:6], (z - e)[6:])) / (2 * h)
+    np.testing.assert_allclose(np.hstack([A, B]), fd, rtol=0, atol=1e-7)
+    assert abs(A[5, 4]) > 0.04 or x[1] <= -0.785  # phi integrates dphi over Ts = 0.05 s
 
 
 def test_an_operating_point_is_a_steady_state():

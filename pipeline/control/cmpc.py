@@ -7,7 +7,7 @@ start and :class:`~pipeline.control.mpc.MPCSolution`) whose iterations run in C 
 algorithm of :mod:`pipeline.control.mpc`'s docstring, step for step, in double precision) on the model
 in C (``csrc/rt_mlp.c``: :class:`~pipeline.control.model.MLPControlModel` with its analytic Jacobians
 and curvature; ``csrc/rt_ce150.c``: :class:`~pipeline.control.model.GrayBoxControlModel`, RK4 with the
-stops and central-difference Jacobians; either behind a
+stops and RK4-sensitivity Jacobians; either behind a
 :class:`~pipeline.control.model.DelayedControlModel`, ``csrc/rt_model.c``). The two agree to rounding
 (tests/test_control_cmpc.py: the same iterations and inputs to 1e-9 on the trained model); they differ
 in speed (benchmarks/mpc.py). :func:`c_supported` says whether a model has a C form (the nnss black box
@@ -64,7 +64,7 @@ _CE150_FIELDS = ("a1", "b1", "a2", "b2", "I", "B_psi", "I_phi", "B_phi", "K_r", 
 
 
 class _CE150(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_double) for name in (*_CE150_FIELDS, "ts", "eps")] + [("substeps", ctypes.c_int)]
+    _fields_ = [(name, ctypes.c_double) for name in (*_CE150_FIELDS, "ts")] + [("substeps", ctypes.c_int)]
 
 
 class _Model(ctypes.Structure):
@@ -156,7 +156,7 @@ class CModel:
             from pipeline.plants.ce150 import CE150Params
 
             p = base.params if base.params is not None else CE150Params()
-            self._gray = _CE150(*(float(getattr(p, k)) for k in _CE150_FIELDS), float(base.ts), float(base.eps),
+            self._gray = _CE150(*(float(getattr(p, k)) for k in _CE150_FIELDS), float(base.ts),
                                 int(base.substeps))
             self.ref = _Model(ctypes.POINTER(_Mlp)(), ctypes.pointer(self._gray), delay)
         self._work = np.zeros(int(self.lib.rt_model_work_reals(ctypes.byref(self.ref))))

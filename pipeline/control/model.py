@@ -15,7 +15,7 @@ module into NumPy: the same features (the trigonometric layer), normalisation, M
 integration as :class:`pipeline.models.nnss.NNSSModel`, with **analytic** Jacobians (seed eq. 3
 computes them symbolically; here by the chain rule through the layers). :class:`GrayBoxControlModel`
 is the CE 150 nominal model (datasheet or identified parameters) integrated over one sample by
-RK4, with central-difference Jacobians. Both are plain data once built (no torch at run time), so
+RK4, with the Jacobians of that map (RK4's sensitivities of the analytic continuous-time ones). Both are plain data once built (no torch at run time), so
 the same numbers go to the C code of the deploy stage. :class:`DelayedControlModel` is any of them
 behind a line of ``delay`` samples of input delay (the loop's timing: the host-in-the-loop
 protocol's one sample, the rig's transport delay), the state extended by the inputs in flight.
@@ -237,7 +237,6 @@ class GrayBoxControlModel:
     params: Any = None
     ts: float = 0.05
     substeps: int = 10
-    eps: float = 1e-6
 
     state_names = ("omega_m", "psi", "dpsi", "omega_t", "dphi", "phi")
     input_names = ("u_m", "u_t")
@@ -257,17 +256,41 @@ class GrayBoxControlModel:
                           float)
 
     def f_and_jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``f`` and both Jacobians from one batched RK4 call (the nominal point and 2 (nx + nu) perturbed)."""
+        """``f`` and the Jacobians of the discrete map: RK4's sensitivities, the analytic continuous-time
+        Jacobians (``CE150Nominal.jacobians``; the saturation's derivative 0 outside [-1, 1]) carried
+        through every stage of every substep; a stop that clamps an angle zeroes its row, and the row of
+        a velocity it zeroes."""
+        from pipeline.plants.ce150.backends import ScalarMath
+
         plant, x, u = self._plant, np.asarray(x, float), np.asarray(u, float)
-        z = np.concatenate([x, u])
-        n = len(z)
-        pert = np.repeat(z[None], 2 * n + 1, axis=0)
-        h = self.eps * np.maximum(1.0, np.abs(z))
-        pert[np.arange(n), np.arange(n)] += h
-        pert[n + np.arange(n), np.arange(n)] -= h
-        out = plant.step(pert[:, : self.nx], pert[:, self.nx:], self.ts, self.substeps)
-        J = ((out[:n] - out[n:2 * n]) / (2 * h[:, None])).T
-        return out[2 * n], J[:, : self.nx], J[:, self.nx:]
+        p, n = plant.params, self.nx
+        um, ut = float(u[0]), float(u[1])
+        h = self.ts / self.substeps
+        xs = x.copy()
+        S = np.zeros((n, n + self.nu))
+        S[:, :n] = np.eye(n)
+        E = np.zeros((self.nu, n + self.nu))
+        E[:, n:] = np.eye(self.nu)
+        for _ in range(self.substeps):
+            k, d = [], []
+            xi, Si = xs, S
+            for c in (0.5 * h, 0.5 * h, h, None):
+                A, B = plant.jacobians(xi, u)
+                k.append(np.array(plant._rhs(ScalarMath, tuple(float(v) for v in xi), um, ut)))  # as step() does
+                d.append(A @ Si + B @ E)
+                if c is not None:
+                    xi, Si = xs + c * k[-1], S + c * d[-1]
+            xs = xs + (h / 6.0) * (k[0] + 2.0 * k[1] + 2.0 * k[2] + k[3])
+            S = S + (h / 6.0) * (d[0] + 2.0 * d[1] + 2.0 * d[2] + d[3])
+            for ia, iv, low, high in ((1, 2, p.psi_low, p.psi_high), (5, 4, p.phi_low, p.phi_high)):
+                if xs[ia] >= high or xs[ia] <= low:
+                    outward = xs[iv] > 0.0 if xs[ia] >= high else xs[iv] < 0.0
+                    xs[ia] = high if xs[ia] >= high else low
+                    S[ia] = 0.0
+                    if outward:
+                        xs[iv] = 0.0
+                        S[iv] = 0.0
+        return self.f(x, u), S[:, :n], S[:, n:]
 
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, A, B = self.f_and_jacobians(x, u)

@@ -1,6 +1,7 @@
 /* The CE 150 nominal gray box over one sample (rt_control.h; Python: GrayBoxControlModel of
  * pipeline/control/model.py over CE150Nominal.step of pipeline/plants/ce150): RK4 in `substeps` steps with
- * the inelastic stops after each, the inputs saturated to [-1, 1], central-difference Jacobians. */
+ * the inelastic stops after each, the inputs saturated to [-1, 1]; the Jacobians of that map by RK4's
+ * sensitivities of the analytic continuous-time ones. */
 #include <math.h>
 #include <string.h>
 
@@ -8,7 +9,7 @@
 
 enum { WM = 0, PSI = 1, DPSI = 2, WT = 3, DPHI = 4, PHI = 5 };
 
-size_t rt_ce150_work_reals(void) { return (size_t)(2 * (RT_CE150_NX + RT_CE150_NU) + 1) * RT_CE150_NX; }
+size_t rt_ce150_work_reals(void) { return 1; /* everything on the stack */ }
 
 static rt_real clip1(rt_real v) { return v < -1 ? -1 : (v > 1 ? 1 : v); }
 
@@ -54,28 +55,86 @@ static void integrate(const rt_ce150 *p, const rt_real *x0, const rt_real *u, rt
     }
 }
 
+/* the continuous-time Jacobians of rhs (CE150Nominal.jacobians): A (6 x 6), B (6 x 2), the saturation's
+ * derivative 1 inside [-1, 1] and 0 outside */
+static void jac(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_real *A, rt_real *B) {
+    const rt_real wm = x[WM], psi = x[PSI], wt = x[WT], dphi = x[DPHI];
+    const rt_real sm = (u[0] < 0 ? -u[0] : u[0]) <= 1 ? 1 : 0, st = (u[1] < 0 ? -u[1] : u[1]) <= 1 ? 1 : 0;
+    const rt_real s = RT_SIN(psi), c = RT_COS(psi), awm = wm < 0 ? -wm : wm, awt = wt < 0 ? -wt : wt;
+    memset(A, 0, sizeof(rt_real) * RT_CE150_NX * RT_CE150_NX);
+    memset(B, 0, sizeof(rt_real) * RT_CE150_NX * RT_CE150_NU);
+    A[0 * 6 + 0] = -1 / p->T_M;
+    B[0 * 2 + 0] = sm / p->T_M;
+    A[1 * 6 + 2] = 1;
+    A[2 * 6 + 0] = (2 * p->a1 * awm + p->b1 + p->K_gy * s * dphi) / p->I;
+    A[2 * 6 + 1] = (p->tau_g * s + p->K_gy * c * dphi * wm) / p->I;
+    A[2 * 6 + 2] = -p->B_psi / p->I;
+    A[2 * 6 + 4] = p->K_gy * s * wm / p->I;
+    A[3 * 6 + 3] = -1 / p->T_T;
+    B[3 * 2 + 1] = st / p->T_T;
+    A[4 * 6 + 0] = -p->K_r * (1 - p->T_d / p->T_M) / p->I_phi;
+    A[4 * 6 + 3] = (2 * p->a2 * awt + p->b2) / p->I_phi;
+    A[4 * 6 + 4] = -p->B_phi / p->I_phi;
+    A[4 * 6 + 5] = -p->k_c / p->I_phi;
+    B[4 * 2 + 0] = -p->K_r * p->T_d * sm / (p->T_M * p->I_phi);
+    A[5 * 6 + 4] = 1;
+}
+
+enum { N = RT_CE150_NX, M = RT_CE150_NX + RT_CE150_NU };
+
+/* d = A S + B E (E selects the input columns of the 6 x 8 sensitivity) */
+static void sens(const rt_real *A, const rt_real *B, const rt_real *S, rt_real *d) {
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < M; j++) {
+            rt_real v = j >= N ? B[i * RT_CE150_NU + (j - N)] : 0;
+            for (int k = 0; k < N; k++) v += A[i * N + k] * S[k * M + j];
+            d[i * M + j] = v;
+        }
+}
+
+static void stop_sens(rt_real *x, rt_real *S, int ia, int iv, rt_real low, rt_real high) {
+    if (x[ia] >= high || x[ia] <= low) {
+        const int outward = x[ia] >= high ? x[iv] > 0 : x[iv] < 0;
+        x[ia] = x[ia] >= high ? high : low;
+        memset(S + ia * M, 0, sizeof(rt_real) * M);
+        if (outward) {
+            x[iv] = 0;
+            memset(S + iv * M, 0, sizeof(rt_real) * M);
+        }
+    }
+}
+
 void rt_ce150_step(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_real *xn, rt_real *A, rt_real *B,
                    rt_real *work) {
     (void)work;
     integrate(p, x, u, xn);
     if (A == NULL || B == NULL) return;
-    enum { N = RT_CE150_NX + RT_CE150_NU };
-    rt_real z[N], zp[N], fp[RT_CE150_NX], fm[RT_CE150_NX];
-    memcpy(z, x, sizeof(rt_real) * RT_CE150_NX);
-    memcpy(z + RT_CE150_NX, u, sizeof(rt_real) * RT_CE150_NU);
-    for (int j = 0; j < N; j++) {
-        const rt_real az = z[j] < 0 ? -z[j] : z[j], h = p->eps * (az > 1 ? az : 1);
-        memcpy(zp, z, sizeof zp);
-        zp[j] = z[j] + h;
-        integrate(p, zp, zp + RT_CE150_NX, fp);
-        zp[j] = z[j] - h;
-        integrate(p, zp, zp + RT_CE150_NX, fm);
-        for (int i = 0; i < RT_CE150_NX; i++) {
-            const rt_real g = (fp[i] - fm[i]) / (2 * h);
-            if (j < RT_CE150_NX)
-                A[i * RT_CE150_NX + j] = g;
-            else
-                B[i * RT_CE150_NU + (j - RT_CE150_NX)] = g;
+    /* RK4's sensitivities S = d x / d [x0, u] (GrayBoxControlModel.f_and_jacobians, the same steps) */
+    const rt_real h = p->ts / (rt_real)p->substeps, coef[3] = {(rt_real)0.5 * h, (rt_real)0.5 * h, h};
+    rt_real xs[N], S[N * M], xi[N], Si[N * M], k[4][N], d[4][N * M], Ac[N * N], Bc[N * RT_CE150_NU];
+    memcpy(xs, x, sizeof xs);
+    memset(S, 0, sizeof S);
+    for (int i = 0; i < N; i++) S[i * M + i] = 1;
+    for (int s = 0; s < p->substeps; s++) {
+        memcpy(xi, xs, sizeof xi);
+        memcpy(Si, S, sizeof Si);
+        for (int st = 0; st < 4; st++) {
+            jac(p, xi, u, Ac, Bc);
+            rhs(p, xi, clip1(u[0]), clip1(u[1]), k[st]);
+            sens(Ac, Bc, Si, d[st]);
+            if (st < 3) {
+                for (int i = 0; i < N; i++) xi[i] = xs[i] + coef[st] * k[st][i];
+                for (int i = 0; i < N * M; i++) Si[i] = S[i] + coef[st] * d[st][i];
+            }
         }
+        const rt_real sixth = h / (rt_real)6;
+        for (int i = 0; i < N; i++) xs[i] = xs[i] + sixth * (k[0][i] + 2 * k[1][i] + 2 * k[2][i] + k[3][i]);
+        for (int i = 0; i < N * M; i++) S[i] = S[i] + sixth * (d[0][i] + 2 * d[1][i] + 2 * d[2][i] + d[3][i]);
+        stop_sens(xs, S, PSI, DPSI, p->psi_low, p->psi_high);
+        stop_sens(xs, S, PHI, DPHI, p->phi_low, p->phi_high);
+    }
+    for (int i = 0; i < N; i++) {
+        for (int j = 0; j < N; j++) A[i * N + j] = S[i * M + j];
+        for (int j = 0; j < RT_CE150_NU; j++) B[i * RT_CE150_NU + j] = S[i * M + N + j];
     }
 }

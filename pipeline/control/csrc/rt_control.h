@@ -60,14 +60,14 @@ typedef struct {
 } rt_mlp;
 
 /* The CE 150 nominal gray box (GrayBoxControlModel: CE150Params, RK4 in `substeps` steps per sample ts,
- * stops after each step, central-difference Jacobians with steps eps * max(1, |z|)); states
+ * stops after each step, the Jacobians by RK4's sensitivities); states
  * (omega_m, psi, dpsi, omega_t, dphi, phi), inputs (u_m, u_t). */
 #define RT_CE150_NX 6
 #define RT_CE150_NU 2
 typedef struct {
     rt_real a1, b1, a2, b2, I, B_psi, I_phi, B_phi, K_r, K_gy, tau_g, T_M, T_T, T_d, k_c;
     rt_real psi_low, psi_high, phi_low, phi_high;
-    rt_real ts, eps;
+    rt_real ts;
     int substeps;
 } rt_ce150;
 
