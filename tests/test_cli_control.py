@@ -65,6 +65,23 @@ def test_control_runs_a_design_on_the_virtual_rig_and_records_it(designed, tmp_p
         stop_sim_rig(proc)
 
 
+def test_control_runs_the_mpc_in_real_time(designed, tmp_path):
+    """At --speed 1 the rig samples on its own clock: the run completes and reports its late samples."""
+    root, folder = designed
+    proc, port = start_sim_rig(0, None, speed=1.0, link_dir=tmp_path)
+    try:
+        out = tmp_path / "mpc.mcap"
+        r = _cli("--port", port, "--design", str(root / "mpc.json"), "--model", str(folder), "-o", str(out),
+                 "--duration", "1", "--settle", "0.5")
+        assert r.returncode == 0, r.stderr
+        m = re.search(r"mpc: MSE psi (\S+) phi (\S+) rad\^2, V_E\(du\) (\S+) / (\S+), .* (\d+) late samples", r.stdout)
+        assert m, r.stdout
+        assert 0 <= int(m.group(5)) <= 30                   # counted, out of the run's 30 samples
+        assert not log_info(out, check=True)["problems"]
+    finally:
+        stop_sim_rig(proc)
+
+
 @pytest.mark.parametrize("change, pattern", [
     ({"status": "refused", "reason": "lqi: operating point psi = 0: ..."}, r"status: expected an accepted design"),
     ({"format": "something/1"}, r"format: expected a design of the design stage"),

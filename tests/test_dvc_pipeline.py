@@ -57,7 +57,9 @@ def dvc_repo(tmp_path) -> Path:
     params["design"]["grid"] = [-0.2, 0.0, 0.2]  # three operating points, a few seconds of closed loop
     params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 2}
     params["design"]["evaluate"]["settle_s"] = 0.5  # half a second of lift-off before the scored seconds
-    params["design"]["mpc"]["max_iter"] = 5  # the MPC runs in NumPy (20-200 ms a step): a few iterations here
+    params["design"]["mpc"]["max_iter"] = 5  # a few iterations are enough to test the plumbing
+    params["design"]["evaluate"]["perturbed_scale"] = {}  # no perturbed rig column: 5 sim-rig runs fewer a repro
+    params["design"]["evaluate"]["realtime"] = []  # no real-time runs (make repro has them; test_hostloop: speed 1)
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("runs", "work"))
@@ -77,6 +79,7 @@ def _metrics(root: Path, name: str) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # a whole pipeline, its reruns and an experiment: ~4 min on a busy 2-core VM
 def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path):
     run("dvc", "repro", cwd=dvc_repo)
     gen = sorted(p.name for p in (dvc_repo / "datasets" / "generated" / "logs").iterdir())
@@ -128,17 +131,14 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
         assert (dvc_repo / "models" / "controllers" / "graybox" / f"{name}.json").is_file()
     control = _metrics(dvc_repo, "control")
     for name, envs in control.items():  # every design in simulation and on the virtual rig (host in the loop)
-        rigs = {"rig", "rig_graybox_design", "rig_perturbed", "rig_perturbed_graybox_design"}
-        realtime = {"rig_realtime", "rig_realtime_graybox_design"} if name == "mpc" else set()  # design.evaluate.realtime
-        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs | realtime, envs
-        for env in rigs | realtime:
+        rigs = {"rig", "rig_graybox_design"}                # no perturbed column here (perturbed_scale: {})
+        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs, envs
+        for env in rigs:
             m = envs[env]
             assert m["status"] in ("accepted", "refused", "failed"), m
             if m["status"] == "accepted":
                 assert m["frames_lost"] == 0
-                assert m["timing"] == ("real time" if env in realtime else "lockstep")
-                assert env in realtime or m["deadline_misses"] == 0           # lockstep: none by construction
-                assert 0 <= m["deadline_misses"] <= m["samples"]
+                assert m["timing"] == "lockstep" and m["deadline_misses"] == 0  # lockstep: none by construction
                 assert (dvc_repo / m["recording"]).is_file() and m["recording"].startswith("datasets/closed_loop/")
     page = (dvc_repo / "reports" / "index.html").read_text()
     assert 'id="validation"' in page and 'id="tuning"' in page

@@ -162,7 +162,8 @@ class EvaluateParams:
     #: from the rig's lower stop, the filter's start); recorded, not in the figures
     settle_s: float = 10.0
     #: the perturbed truth of the rig column: rig.truth's fields multiplied by these factors (the
-    #: validation study's "parametric" truth: inertias +20 %, damping -20 %, main rotor -20 %, tail +20 %)
+    #: validation study's "parametric" truth: inertias +20 %, damping -20 %, main rotor -20 %, tail +20 %);
+    #: empty: no perturbed column
     perturbed_scale: dict[str, float] = dataclasses.field(default_factory=lambda: {
         "I": 1.2, "I_phi": 1.2, "B_psi": 0.8, "B_phi": 0.8, "a1": 0.8, "b1": 0.8, "a2": 1.2, "b2": 1.2})
     #: controllers also run on the rig in real time (sim-rig --speed 1: late commands are deadline misses)

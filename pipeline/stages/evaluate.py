@@ -18,7 +18,8 @@ angles and inputs per run).
 
 The same designs then run on the **virtual rig** (``rig`` and ``rig_graybox_design``; and
 ``rig_perturbed``, ``rig_perturbed_graybox_design`` on that truth with the fields of
-``design.evaluate.perturbed_scale`` scaled, its YAML kept beside the recordings): a fresh
+``design.evaluate.perturbed_scale`` scaled, its YAML kept beside the recordings; an empty
+``perturbed_scale`` leaves these out): a fresh
 ``rigtwin sim-rig`` process per run (from rest on the lower stop, the same noise stream, so a
 run does not depend on the runs before it) with the ``rig.truth`` plant, seed
 ``design.evaluate.seed``, in lockstep (``--speed 0``), the controller on the host closing the
@@ -139,9 +140,12 @@ def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, settle: int, desig
     frames: list = []
     base = CE150TruthParams() if rig.truth is None else load_params(CE150TruthParams, rig.truth, "rig.truth")
     perturbed = dataclasses.replace(base, **{k: getattr(base, k) * f for k, f in p.evaluate.perturbed_scale.items()})
-    truth_file = tmp / "perturbed_truth.yaml"
-    truth_file.write_text(dump_params(perturbed), encoding="utf-8")
-    for suffix, truth in (("", rig.truth), ("_perturbed", str(truth_file))):
+    truths: list[tuple[str, str | None]] = [("", rig.truth)]
+    if p.evaluate.perturbed_scale:  # none given: no perturbed column
+        truth_file = tmp / "perturbed_truth.yaml"
+        truth_file.write_text(dump_params(perturbed), encoding="utf-8")
+        truths.append(("_perturbed", str(truth_file)))
+    for suffix, truth in truths:
         frames += _rig_runs(suffix, truth, paths, p, ref, settle, designs, black, gray, metrics, tmp)
     if p.evaluate.realtime:
         frames += _rig_runs("_realtime", rig.truth, paths, p, ref, settle, designs, black, gray, metrics, tmp,
