@@ -204,28 +204,27 @@ def test_a_non_finite_start_is_refused():
             solver(_mlp(0), MPCSettings()).solve(x0, [0, 0], HOVER_U, HOVER_U)
 
 
-def test_a_missing_compiler_is_one_clear_error(tmp_path, monkeypatch):
+@pytest.fixture
+def unbuilt():
+    """The library forgotten before and after the test, so the test's environment decides its build."""
+    control_library.cache_clear()
+    yield
+    control_library.cache_clear()
+
+
+def test_a_missing_compiler_is_one_clear_error(tmp_path, monkeypatch, unbuilt):
     monkeypatch.setenv("RIGTWIN_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    control_library.cache_clear()
-    try:
-        with pytest.raises(ControlError, match="no-such-cc") as e:
-            control_library()
-        assert "\n" not in str(e.value)
-        assert not list(tmp_path.glob("*.so"))
-    finally:
-        control_library.cache_clear()
+    with pytest.raises(ControlError, match="no-such-cc") as e:
+        control_library()
+    assert "\n" not in str(e.value)
+    assert not list(tmp_path.glob("*.so"))
 
 
-def test_an_unwritable_cache_is_one_clear_error(tmp_path, monkeypatch):
+def test_an_unwritable_cache_is_one_clear_error(tmp_path, monkeypatch, unbuilt):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     monkeypatch.setenv("RIGTWIN_CACHE_DIR", str(blocker / "cache"))
-    control_library.cache_clear()
-    try:
-        with pytest.raises(ControlError, match="RIGTWIN_CACHE_DIR") as e:
-            control_library()
-        assert "\n" not in str(e.value)
-    finally:
-        control_library.cache_clear()
-
+    with pytest.raises(ControlError, match="RIGTWIN_CACHE_DIR") as e:
+        control_library()
+    assert "\n" not in str(e.value)
