@@ -522,6 +522,7 @@ stages:
       - pipeline/control/closed_loop.py
       - pipeline/control/cmpc.py
       - pipeline/control/csrc
+      - pipeline/control/ctables.py
       - pipeline/control/lqi.py
       - pipeline/control/model.py
       - pipeline/control/mpc.py
@@ -575,6 +576,81 @@ stages:
       - reports/metrics/control.json:
           cache: false
 
+  deploy:
+    # the controller bundle (dist/bundle): tables, model.onnx, C99 for the rig's MCU verified in float32, test vectors
+    cmd: python -m pipeline.stages.deploy params.yaml models/controllers models/${train.family} models/graybox reports/metrics/validation.json reports/metrics/control.json dist/bundle reports/metrics/deploy.json
+    params:
+      - deploy
+      - design.evaluate
+      - design.u_low
+      - design.u_high
+    deps:
+      - models/controllers
+      - models/${train.family}
+      - models/graybox
+      - reports/metrics/validation.json
+      - reports/metrics/control.json
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/cbuild.py
+      - pipeline/config.py
+      - pipeline/control/__init__.py
+      - pipeline/control/ccontrol.py
+      - pipeline/control/closed_loop.py
+      - pipeline/control/cmpc.py
+      - pipeline/control/csrc
+      - pipeline/control/ctables.py
+      - pipeline/control/lqi.py
+      - pipeline/control/model.py
+      - pipeline/control/mpc.py
+      - pipeline/control/on_rig.py
+      - pipeline/control/operating.py
+      - pipeline/control/params.py
+      - pipeline/control/polynomial.py
+      - pipeline/datasets
+      - pipeline/deploy
+      - pipeline/errors.py
+      - pipeline/estimation/__init__.py
+      - pipeline/estimation/ekf.py
+      - pipeline/estimation/runs.py
+      - pipeline/estimation/tables.py
+      - pipeline/experiments/__init__.py
+      - pipeline/experiments/designs
+      - pipeline/experiments/designs.py
+      - pipeline/experiments/excitation.py
+      - pipeline/identification
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/info.py
+      - pipeline/logs/params.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/writer.py
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/hostloop.py
+      - pipeline/rig/link.py
+      - pipeline/rig/logger.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/deploy.py
+      - pipeline/validation/__init__.py
+      - pipeline/validation/causal.py
+      - pipeline/validation/nstep.py
+    outs:
+      - dist/bundle
+    metrics:
+      - reports/metrics/deploy.json:
+          cache: false
+
   report:
     cmd: python -m pipeline.stages.report . reports/index.html
     params:
@@ -590,6 +666,7 @@ stages:
       - reports/metrics/study.json      # make study's (committed; the report says when it is stale)
       - reports/metrics/design.json
       - reports/metrics/control.json
+      - reports/metrics/deploy.json
       - reports/control
       - studies/ce150.yaml
       - reports/tuning

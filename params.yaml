@@ -177,3 +177,11 @@ design:                    # seed paper 000, section 4: controllers from the tra
       quick:    {duration_s: 30}
       standard: {duration_s: 60}
       paper:    {duration_s: 300}
+
+deploy:                    # the controller bundle dist/bundle (docs/deploy.md): tables, C for the rig's MCU, test vectors
+  source: gray_box         # whose accepted designs ship: gray_box | black_box (the trained twin's, as the seed; docs/deploy.md)
+  steps: 2400              # samples of each controller's closed-loop test vectors (>= 2000)
+  seed: 2                  # the test vectors' reference and noise seed (not the evaluation's)
+  model_points: 256        # seeded (x, u) points of the model's one-step test vectors
+  max_rel_error: 1.0e-4    # the float32 C's largest error on the test vectors, relative to each signal's range
+  thresholds: {mse_psi: 2.5e-3, mse_phi: 2.0e-2}   # rigtwin deploy refuses a controller whose rig MSE is above (--force)

@@ -33,23 +33,16 @@ from pipeline.machine import cpu_model  # noqa: E402
 
 
 def _trace(doc, model, plant, steps: int, seed: int = 0):
-    from pipeline.control.closed_loop import make_controller
+    """The Python controller in closed loop with ``plant`` (the deploy bundle's test vectors): measured
+    outputs, references, inputs and the Python controller's microseconds per step."""
     from pipeline.control.on_rig import evaluation_reference
+    from pipeline.deploy.bundle import closed_loop_vectors
 
     ref = evaluation_reference(steps - 100, 100, model.ts, seed, (-0.4, 0.4), (-1.0, 1.0))
-    step = make_controller(doc, model)
-    rng = np.random.default_rng(seed)
-    x = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
-    x[1] = ref[0, 0]
-    line = [np.zeros(2)] * int(doc.get("delay_samples", 0))
-    Y, U = np.zeros((len(ref), 2)), np.zeros((len(ref), 2))
     t0 = time.perf_counter()
-    for k in range(len(ref)):
-        Y[k] = x[[1, 5]] + rng.normal(0.0, 0.000886, 2)
-        U[k] = np.clip(step(Y[k], ref[k]), -1.0, 1.0)
-        line.append(U[k])
-        x = plant.f(x, line.pop(0))
-    return Y, ref, U, (time.perf_counter() - t0) / len(ref) * 1e6
+    v = closed_loop_vectors(doc, model, plant, ref, noise_std=(0.000886, 0.000886), seed=seed, u_low=(-1.0, -1.0),
+                            u_high=(1.0, 1.0))
+    return v["y"], ref, v["u"], (time.perf_counter() - t0) / len(ref) * 1e6
 
 
 def main() -> int:

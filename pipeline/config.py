@@ -35,7 +35,7 @@ PROFILES = ("quick", "standard", "paper")
 #: :func:`load_section` takes the class, so this module imports none of them (tests/test_config.py
 #: checks that every name here has exactly one such class, and that its defaults are params.yaml's).
 SECTIONS: tuple[str, ...] = ("logs", "generate", "record", "rig", "ingest", "reconstruct", "split", "tune",
-                             "train", "identify", "validate", "design")
+                             "train", "identify", "validate", "design", "deploy")
 
 
 #: Top-level scalar keys (not sections).

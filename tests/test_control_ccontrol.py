@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from pipeline.control.ccontrol import CLQIController, CMPCController, CPolynomialController
-from pipeline.control.closed_loop import make_controller
 from pipeline.control.design import design_controllers
 from pipeline.control.model import ControlError, GrayBoxControlModel
 from pipeline.control.on_rig import evaluation_reference
 from pipeline.control.params import DesignParams
+from pipeline.deploy.bundle import closed_loop_vectors
 
 
 @pytest.fixture(scope="module")
@@ -39,27 +39,19 @@ def test_the_c_controller_gives_the_python_inputs_over_2000_closed_loop_steps(gr
     docs, model = gray_lqi
     doc = docs[name]
     assert doc["status"] == "accepted", doc.get("reason")
-    py = make_controller(doc, model)
     cc = {"lqi": lambda: CLQIController(doc, model), "polynomial": lambda: CPolynomialController(doc),
           "mpc": lambda: CMPCController(doc, model)}[name]()
     ref = evaluation_reference(1800, 200, 0.05, 3, (-0.4, 0.4), (-1.0, 1.0))
-    plant = GrayBoxControlModel()                        # RK4 in 10 steps: not the design's own model
-    x = np.asarray(doc["operating_points"][3]["x0"], float)
-    rng = np.random.default_rng(0)
-    line = [np.zeros(2)] * int(doc["delay_samples"])
-    worst, saturated = 0.0, 0
-    Y, U = np.zeros((len(ref), 2)), np.zeros((len(ref), 2))
-    for k in range(len(ref)):
-        y = x[[1, 5]] + rng.normal(0.0, 0.000886, 2)
-        u_py, u_c = py(y, ref[k]), cc.step(y, ref[k])
-        Y[k], U[k] = y, u_c
-        worst = max(worst, float(np.abs(u_py - u_c).max()))
-        saturated += int(np.any(np.abs(u_py) == 1.0))
-        line.append(u_py)
-        x = plant.f(x, line.pop(0))
+    # the Python controller in closed loop with the gray box in 10 RK4 steps (not the design's own model), from
+    # the point at psi = 0.1 rad while the reference starts at 0: the lift-off saturates the inputs
+    v = closed_loop_vectors(doc, model, GrayBoxControlModel(), ref, noise_std=(0.000886, 0.000886), seed=0,
+                            u_low=(-1.0, -1.0), u_high=(1.0, 1.0), x0=doc["operating_points"][3]["x0"])
+    Y, U = v["y"], np.array([cc.step(y, r) for y, r in zip(v["y"], ref)])   # the C one fed the same measurements
+    worst = float(np.abs(U - v["u"]).max())
+    saturated = int(np.sum(np.any(np.abs(v["u"]) == 1.0, axis=1)))
     assert len(ref) >= 2000 and worst <= 1e-7, worst
     assert saturated > 0                                 # the bounds and the anti-windup were exercised
-    assert np.abs(x[[1, 5]] - ref[-1]).max() < 0.1       # and the loop tracked
+    assert np.abs(Y[-1] - ref[-1]).max() < 0.1           # and the loop tracked
     if name != "polynomial":                             # the batch call (test vectors, timing) is the same loop
         again = CLQIController(doc, model) if name == "lqi" else CMPCController(doc, model)
         np.testing.assert_allclose(again.run(Y, ref), U, rtol=0, atol=1e-12)

@@ -57,6 +57,7 @@ LAYERS = [
     {"rig", "experiments", "datasets", "estimation"},
     {"models", "training"},
     {"validation", "tuning", "identification", "control"},
+    {"deploy"},
     {"reports"},
     {"stages", "cli", "profile", "__main__"},
 ]

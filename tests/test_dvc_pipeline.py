@@ -60,6 +60,7 @@ def dvc_repo(tmp_path) -> Path:
     params["design"]["mpc"]["max_iter"] = 5  # a few iterations are enough to test the plumbing
     params["design"]["evaluate"]["perturbed_scale"] = {}  # no perturbed rig column: 5 sim-rig runs fewer a repro
     params["design"]["evaluate"]["realtime"] = []  # no real-time runs (make repro has them; test_hostloop: speed 1)
+    params["deploy"]["steps"] = 2000  # the fewest closed-loop test-vector samples the bundle takes
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(REPO / "studies", root / "studies", ignore=shutil.ignore_patterns("runs", "work"))
@@ -144,6 +145,12 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert 'id="validation"' in page and 'id="tuning"' in page
     assert "Spread over truths and seeds" in page and "Stale" in page  # the project's study, not this repo's params
     assert "designed from" in page
+    from pipeline.deploy.bundle import verify_bundle
+
+    deployed = json.loads((dvc_repo / "reports" / "metrics" / "deploy.json").read_text())
+    manifest = verify_bundle(dvc_repo / "dist" / "bundle", plant="ce150", ts=0.05)  # every hash checks
+    assert deployed["controllers"] == manifest["controllers"] and deployed["controllers"], deployed
+    assert deployed["c_max_rel_error"] <= 1e-4 and deployed["onnx_max_rel_error"] <= 1e-5, deployed
     info = json.loads(run(sys.executable, "-m", "pipeline.cli", "model", "info", "models/nnss", "--json",
                           cwd=dvc_repo).stdout)
     assert info["family"] == "nnss" and info["ts"] == 0.05 and info["parameters"] == 8 * 16 + 16 + 16 * 5 + 5
@@ -160,10 +167,12 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     out = run("dvc", "repro", cwd=dvc_repo).stdout
     ran = sorted(line.split("'")[1] for line in out.splitlines() if line.startswith("Running stage"))
     # the stages downstream of the reconstruction rerun; nothing before it
-    assert ran == ["design", "evaluate", "identify", "reconstruct", "report", "split", "train", "tune", "validate"], out
+    assert ran == ["deploy", "design", "evaluate", "identify", "reconstruct", "report", "split", "train", "tune",
+                   "validate"], out
     # dvc metrics show lists the metrics files
     shown = run("dvc", "metrics", "show", "--json", cwd=dvc_repo).stdout
-    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "identify", "validation", "design", "control"):
+    for name in ("reconstruct", "ingest", "logs", "tuning", "train", "identify", "validation", "design", "control",
+                 "deploy"):
         assert f"{name}.json" in shown, name
     plots = run("dvc", "plots", "show", "--json", cwd=dvc_repo).stdout  # the training curves are DVC plots
     assert "pretrain/val_loss.tsv" in plots and "finetune/val_loss.tsv" in plots

@@ -89,7 +89,7 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
     if name == "mpc":
         from pipeline.control.cmpc import mpc_solver
         from pipeline.control.model import DelayedControlModel
-        from pipeline.control.mpc import MPCSettings
+        from pipeline.control.ctables import mpc_settings
         from pipeline.control.operating import scheduled
 
         grid = [pt["value"] for pt in doc["points"]]
@@ -97,11 +97,7 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
         P_T = np.array([pt["P_terminal"] for pt in pts]) if doc.get("terminal", "none") == "riccati" else None
         X0 = np.array([pt["x0"] for pt in pts], float)
         out_idx = list(doc["output_index"])
-        solver = mpc_solver(DelayedControlModel(model, d) if d else model,
-                            MPCSettings(horizon=doc["horizon"], q=tuple(doc["q"]), r=tuple(doc["r"]),
-                                        r_du=tuple(doc["r_du"]), u_low=tuple(doc["u_low"]),
-                                        u_high=tuple(doc["u_high"]), max_iter=doc["max_iter"]),
-                            doc.get("backend", "auto"))
+        solver = mpc_solver(DelayedControlModel(model, d) if d else model, mpc_settings(doc), doc.get("backend", "auto"))
 
         def step_mpc(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
             z = estimate(y)

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.cbuild import shared_library
+from pipeline.control.ctables import CE150_FIELDS, ddp_table, gray_table, mlp_table
 from pipeline.control.model import ControlError, DelayedControlModel, GrayBoxControlModel, MLPControlModel
 from pipeline.control.mpc import BoxDDP, MPCSettings, MPCSolution
 
@@ -44,8 +45,6 @@ SOURCES = (CSRC / "rt_mlp.c", CSRC / "rt_ce150.c", CSRC / "rt_model.c", CSRC / "
            CSRC / "rt_mpc.c")
 FLAGS = ("-std=c99", "-O3", "-fno-trapping-math")  # no FP traps: the clamps in loops vectorise; -march= added
 SOLVERS = ("auto", "c", "numpy")
-_ACT = {"sigmoid": 1, "tanh": 2}
-_INTEGRATION = {"mean": 0, "explicit": 1}
 
 _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
@@ -59,12 +58,8 @@ class _Mlp(ctypes.Structure):
                 ("ts", ctypes.c_double)]
 
 
-_CE150_FIELDS = ("a1", "b1", "a2", "b2", "I", "B_psi", "I_phi", "B_phi", "K_r", "K_gy", "tau_g", "T_M", "T_T", "T_d",
-                 "k_c", "psi_low", "psi_high", "phi_low", "phi_high")
-
-
 class _CE150(ctypes.Structure):
-    _fields_ = [(name, ctypes.c_double) for name in (*_CE150_FIELDS, "ts")] + [("substeps", ctypes.c_int)]
+    _fields_ = [(name, ctypes.c_double) for name in (*CE150_FIELDS, "ts")] + [("substeps", ctypes.c_int)]
 
 
 class _Model(ctypes.Structure):
@@ -124,6 +119,19 @@ def c_supported(model: Any) -> bool:
     return isinstance(_base_and_delay(model)[0], (MLPControlModel, GrayBoxControlModel))
 
 
+def struct(cls: type, table: dict[str, Any], **links: Any) -> Any:
+    """The ctypes structure ``cls`` of a :mod:`~pipeline.control.ctables` table (arrays as pointers into
+    them: keep the table alive; None a null pointer) with the struct pointers ``links``."""
+    kw: dict[str, Any] = {}
+    for name, ctype in cls._fields_:
+        if name in links:
+            kw[name] = links[name]
+        elif name in table:
+            v = table[name]
+            kw[name] = ctypes.cast(None, ctype) if v is None else _p(v) if isinstance(v, np.ndarray) else v
+    return cls(**kw)
+
+
 def _doubles(a: Any) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(a, dtype=np.float64))
 
@@ -150,34 +158,13 @@ class CModel:
         self.model, self.nx, self.nu = model, model.nx, model.nu
         self.has_hessian = isinstance(base, MLPControlModel)
         if isinstance(base, MLPControlModel):
-            self._mlp = self._pack_mlp(base)
+            self._keep = mlp_table(base)
+            self._mlp = struct(_Mlp, self._keep)
             self.ref = _Model(ctypes.pointer(self._mlp), ctypes.POINTER(_CE150)(), delay)
         else:
-            from pipeline.plants.ce150 import CE150Params
-
-            p = base.params if base.params is not None else CE150Params()
-            self._gray = _CE150(*(float(getattr(p, k)) for k in _CE150_FIELDS), float(base.ts),
-                                int(base.substeps))
+            self._gray = struct(_CE150, gray_table(base))
             self.ref = _Model(ctypes.POINTER(_Mlp)(), ctypes.pointer(self._gray), delay)
         self._work = np.zeros(int(self.lib.rt_model_work_reals(ctypes.byref(self.ref))))
-
-    def _pack_mlp(self, base: MLPControlModel) -> _Mlp:
-        if base.activation not in _ACT or base.integration not in _INTEGRATION:
-            raise ControlError(f"CModel: activation {base.activation!r} / integration {base.integration!r}: "
-                               f"expected one of {sorted(_ACT)} / {sorted(_INTEGRATION)}")
-        self._keep = keep = {
-            "width": _ints([base.weights[0].shape[1]] + [w.shape[0] for w in base.weights]),
-            "params": _doubles(np.concatenate([np.concatenate([w.ravel(), w.T.ravel(), b])
-                                               for w, b in zip(base.weights, base.biases)])),
-            **{k: _doubles(getattr(base, k)) for k in ("mean_in", "std_in", "mean_out", "std_out")},
-            "net_idx": _ints(base.net_idx), "trig": _ints([int(t) for t in base.trig]),
-            "int_idx": _ints(base.int_idx if base.int_idx else [0]), "vel_idx": _ints(base.vel_idx or [0]),
-        }
-        return _Mlp(base.nx, base.nu, len(base.weights), _p(keep["width"]), _p(keep["params"]),
-                    _p(keep["mean_in"]), _p(keep["std_in"]), _p(keep["mean_out"]), _p(keep["std_out"]),
-                    _p(keep["net_idx"]), _p(keep["trig"]), len(base.int_idx), _p(keep["int_idx"]),
-                    _p(keep["vel_idx"]), int(base.increments), _INTEGRATION[base.integration],
-                    _ACT[base.activation], float(base.ts))
 
     def step(self, x: Any, u: Any, jacobians: bool = False) -> Any:
         """``f(x, u)`` (nx,), with ``(A, B)`` when ``jacobians``."""
@@ -213,12 +200,8 @@ class CBoxDDP(BoxDDP):
         super().__init__(model, settings)
         self.c = CModel(model, werror=werror, march=march)
         s, H, nx, nu = self.settings, self.H, self.nx, self.nu
-        self._arrays = a = {k: _doubles(getattr(s, k)) for k in ("q", "r", "r_du", "u_low", "u_high")}
-        a["out_idx"] = _ints(self._out)
-        self._settings = _Settings(H, _p(a["q"]), _p(a["r"]), _p(a["r_du"]), _p(a["u_low"]), _p(a["u_high"]),
-                                   _p(a["out_idx"]), self.ny, s.max_iter, s.ls_steps, s.qp_max_iter,
-                                   int(s.second_order and self._hessian is not None), s.tol, s.mu0,
-                                   s.mu_min, s.mu_max, s.mu_factor, s.ls_factor, s.ls_accept)
+        self._arrays = ddp_table(s, self._out, s.second_order and self._hessian is not None)
+        self._settings = struct(_Settings, self._arrays)
         lib = self.c.lib
         self._work = np.zeros(int(lib.rt_ddp_work_reals(ctypes.byref(self.c.ref), ctypes.byref(self._settings))))
         n = nx + nu

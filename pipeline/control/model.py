@@ -259,7 +259,7 @@ class GrayBoxControlModel:
         """``f`` and the Jacobians of the discrete map: RK4's sensitivities, the analytic continuous-time
         Jacobians (``CE150Nominal.jacobians``; the saturation's derivative 0 outside [-1, 1]) carried
         through every stage of every substep; a stop that clamps an angle zeroes its row, and the row of
-        a velocity it zeroes."""
+        a velocity it zeroes. The state these steps end on is ``f``'s (the same RK4, the same stops)."""
         from pipeline.plants.ce150.backends import ScalarMath
 
         plant, x, u = self._plant, np.asarray(x, float), np.asarray(u, float)
@@ -290,7 +290,7 @@ class GrayBoxControlModel:
                     if outward:
                         xs[iv] = 0.0
                         S[iv] = 0.0
-        return self.f(x, u), S[:, :n], S[:, n:]
+        return xs, S[:, :n], S[:, n:]
 
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, A, B = self.f_and_jacobians(x, u)

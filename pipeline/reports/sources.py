@@ -411,12 +411,15 @@ def parse_study(obj: Any, where: str) -> dict[str, Any]:
 
 
 def parse_deploy(obj: Any, where: str) -> dict[str, Any]:
-    """``deploy.json``, flattened to ``key.sub`` -> scalar."""
+    """``deploy.json``, flattened to ``key.sub`` -> scalar (a list of scalars as one comma-separated string)."""
     obj = _top(obj, where)
     _field(obj, "bundle_sha256", where, "str")
     flat = flatten(obj)
+    scalar = lambda v: v is None or _is_number(v) or isinstance(v, (str, bool))  # noqa: E731
     for k, v in flat.items():
-        if not (v is None or _is_number(v) or isinstance(v, (str, bool))):
+        if isinstance(v, list) and all(scalar(x) for x in v):
+            flat[k] = ", ".join(str(x) for x in v)
+        elif not scalar(v):
             raise ReportInputError(f"{where}: field {k}: expected a number or a string, got {_kind(v)}")
     return flat
 

@@ -107,9 +107,12 @@ static void stop_sens(rt_real *x, rt_real *S, int ia, int iv, rt_real low, rt_re
 void rt_ce150_step(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_real *xn, rt_real *A, rt_real *B,
                    rt_real *work) {
     (void)work;
-    integrate(p, x, u, xn);
-    if (A == NULL || B == NULL) return;
-    /* RK4's sensitivities S = d x / d [x0, u] (GrayBoxControlModel.f_and_jacobians, the same steps) */
+    if (A == NULL || B == NULL) {
+        integrate(p, x, u, xn);
+        return;
+    }
+    /* RK4's sensitivities S = d x / d [x0, u] (GrayBoxControlModel.f_and_jacobians) carried beside the
+       state through the same steps: the state they end on is the step's */
     const rt_real h = p->ts / (rt_real)p->substeps, coef[3] = {(rt_real)0.5 * h, (rt_real)0.5 * h, h};
     rt_real xs[N], S[N * M], xi[N], Si[N * M], k[4][N], d[4][N * M], Ac[N * N], Bc[N * RT_CE150_NU];
     memcpy(xs, x, sizeof xs);
@@ -133,6 +136,7 @@ void rt_ce150_step(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_rea
         stop_sens(xs, S, PSI, DPSI, p->psi_low, p->psi_high);
         stop_sens(xs, S, PHI, DPHI, p->phi_low, p->phi_high);
     }
+    memcpy(xn, xs, sizeof xs);
     for (int i = 0; i < N; i++) {
         for (int j = 0; j < N; j++) A[i * N + j] = S[i * M + j];
         for (int j = 0; j < RT_CE150_NU; j++) B[i * RT_CE150_NU + j] = S[i * M + N + j];

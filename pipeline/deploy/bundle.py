@@ -1,0 +1,265 @@
+"""The controller bundle (``dist/bundle/``): built from the pipeline's artefacts, verified before any use.
+
+Contract
+--------
+:func:`build_bundle` writes into an empty folder (the deploy stage's :func:`pipeline.atomic.atomic_dir`:
+a failed build or verification leaves no bundle, never a half one):
+
+* ``manifest.json`` (format :data:`FORMAT`): the software version and git revision, the plant, ``ts``,
+  the state / input / output names and units, the source model (``black_box`` | ``gray_box``), the
+  controllers shipped and those refused (with the design's reason), the metrics each was accepted on
+  (``validation``, ``control``: the design's rows of ``control.json``), the DVC lock hashes of the
+  inputs, the C code's memory (:func:`pipeline.deploy.target.memory`) and the sha256 and size of every
+  other file;
+* ``tables/<controller>.json``: the accepted design documents (every gain, coefficient, operating
+  point, weight and covariance);
+* ``model.onnx``: the trained twin (the nnss model), its one-step map ``(x, u) -> x_next`` (float32,
+  batch 1, the weights inside the file; whichever model the designs came from);
+* ``c/``: ``rt_control.h`` and the kernels (``pipeline/control/csrc``) with the generated
+  ``rt_bundle.h`` / ``rt_bundle.c`` (:mod:`pipeline.deploy.codegen`);
+* ``test_vectors.npz``: ``model_x``, ``model_u``, ``model_xn`` (one step of the model at seeded
+  points) and per controller ``<c>_y``, ``<c>_ref``, ``<c>_u``: a closed-loop run of the Python
+  controller on the evaluation's simulation plant (measured outputs, references, inputs).
+
+:func:`verify_bundle` reads a bundle without executing anything from it (JSON and hashes only): a
+missing or unlisted file, a changed byte, a path that leaves the folder, an unknown format, another
+plant or sample period is a :class:`BundleError` naming the file. :func:`c_error` compiles the
+bundle's C in float32 (``gcc -std=c99 -Wall -Wextra -Werror -O2 -DRT_FLOAT``), replays the test
+vectors through it (ctypes) and returns the largest error of each, relative to that signal's largest
+magnitude (per channel); :func:`onnx_error` the same for ``model.onnx`` under onnxruntime.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import shutil
+import subprocess
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import numpy as np
+
+from pipeline.atomic import write_json
+from pipeline.errors import RigtwinError
+
+__all__ = ["BundleError", "build_bundle", "verify_bundle", "c_error", "onnx_error", "FORMAT", "MANIFEST",
+           "closed_loop_vectors"]
+
+FORMAT = "rigtwin-bundle/1"
+MANIFEST = "manifest.json"
+CSRC = Path(__file__).resolve().parents[1] / "control" / "csrc"
+C_FLAGS = ("-std=c99", "-O2", "-DRT_FLOAT")   # + -Wall -Wextra -Werror (pipeline.cbuild, werror=True)
+
+
+class BundleError(RigtwinError, ValueError):
+    """A bundle that cannot be built, or one that fails verification (names the file)."""
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def git_revision(root: Path) -> dict[str, Any]:
+    """``{"commit", "dirty"}`` of the repository at ``root`` (None where it is not one or git is absent)."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=30,
+                                check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                                    capture_output=True, text=True, timeout=30, check=True).stdout.strip())
+        return {"commit": commit, "dirty": dirty}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def closed_loop_vectors(doc: dict[str, Any], model: Any, plant: Any, ref: np.ndarray, *, noise_std: Any, seed: int,
+                        u_low: Any, u_high: Any, x0: Any = None) -> dict[str, np.ndarray]:
+    """``{"y", "ref", "u"}``: the Python controller of ``doc`` (on ``model``) in closed loop with ``plant``
+    over ``ref`` (:func:`pipeline.control.closed_loop.run_closed_loop`), the measurements it was given;
+    the plant starts at ``x0`` (default: the middle operating point at the reference's first elevation)."""
+    from pipeline.control.closed_loop import make_controller, run_closed_loop
+
+    law = make_controller(doc, model)
+    seen: list[np.ndarray] = []
+
+    def recording(y: np.ndarray, r: np.ndarray) -> np.ndarray:
+        seen.append(np.array(y, float))
+        return law(y, r)
+
+    if x0 is None:
+        x0 = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
+        x0[list(doc["output_index"])[0]] = ref[0, 0]
+    res = run_closed_loop(recording, plant, x0, ref, float(doc["ts"]), tuple(noise_std), seed, np.asarray(u_low),
+                          np.asarray(u_high), tuple(doc["output_index"]), delay_samples=int(doc.get("delay_samples", 0)))
+    return {"y": np.array(seen), "ref": np.asarray(ref, float), "u": res.u}
+
+
+def _export_onnx(torch_model: Any, path: Path) -> None:
+    import warnings
+
+    import torch
+
+    class OneStep(torch.nn.Module):
+        def __init__(self, m: Any) -> None:
+            super().__init__()
+            self.m = m
+
+        def forward(self, x: Any, u: Any) -> Any:
+            return self.m.step(x, u)
+
+    m = OneStep(copy.deepcopy(torch_model)).eval().float()
+    x = torch.zeros(1, torch_model.nx)
+    u = torch.zeros(1, torch_model.nu)
+    with warnings.catch_warnings():  # the TorchScript exporter's deprecation notice
+        warnings.simplefilter("ignore")
+        torch.onnx.export(m, (x, u), str(path), input_names=["x", "u"], output_names=["x_next"], opset_version=17,
+                          dynamo=False)
+
+
+def build_bundle(out: Path, *, model: Any, designs: dict[str, dict[str, Any]], refused: dict[str, str], source: str,
+                 torch_model: Any | None, vectors: dict[str, dict[str, np.ndarray]], model_points: dict[str, np.ndarray],
+                 metrics: dict[str, Any], lock: dict[str, Any], names: dict[str, Any], plant: str,
+                 root: Path) -> dict[str, Any]:
+    """Write the bundle into the empty folder ``out`` (module docstring; the caller makes it atomic:
+    :func:`pipeline.atomic.atomic_dir`); returns its manifest."""
+    from pipeline import __version__
+    from pipeline.deploy.codegen import generate
+    from pipeline.deploy.target import memory
+
+    if not designs:
+        raise BundleError(f"deploy: no accepted design to ship from the {source.replace('_', ' ')} "
+                          f"(refused: {'; '.join(f'{k}: {v}' for k, v in refused.items())})")
+    tmp = Path(out)
+    (tmp / "tables").mkdir()
+    for name, doc in designs.items():
+        write_json(tmp / "tables" / f"{name}.json", doc)
+    c = tmp / "c"
+    c.mkdir()
+    for f in sorted(CSRC.iterdir()):
+        if f.suffix in (".c", ".h"):
+            shutil.copyfile(f, c / f.name)
+    for fname, text in generate(model, designs, source).items():
+        (c / fname).write_text(text, encoding="utf-8")
+    arrays = {f"model_{k}": v for k, v in model_points.items()}
+    for name, v in vectors.items():
+        arrays |= {f"{name}_{k}": np.asarray(a, float) for k, a in v.items()}
+    np.savez(tmp / "test_vectors.npz", **arrays)
+    if torch_model is not None:
+        _export_onnx(torch_model, tmp / "model.onnx")
+    files = {p.relative_to(tmp).as_posix(): {"sha256": _sha256(p), "bytes": p.stat().st_size}
+             for p in sorted(tmp.rglob("*")) if p.is_file()}
+    manifest = {"format": FORMAT, "software": {"rigtwin": __version__, **git_revision(root)}, "plant": plant,
+                **names, "source": source, "controllers": sorted(designs), "refused": refused,
+                "accepted_on": metrics, "inputs": lock, "memory": memory(c), "files": files}
+    write_json(tmp / MANIFEST, manifest)
+    return manifest
+
+
+def _safe(rel: str, where: str) -> None:
+    p = PurePosixPath(rel)
+    if not rel or p.is_absolute() or ".." in p.parts or "\\" in rel or ":" in rel:
+        raise BundleError(f"{where}: file {rel!r}: expected a relative path inside the bundle")
+
+
+def verify_bundle(path: Path, *, plant: str | None = None, ts: float | None = None) -> dict[str, Any]:
+    """The manifest of the bundle at ``path`` after every check (module docstring)."""
+    path = Path(path)
+    mf = path / MANIFEST
+    if not mf.is_file():
+        raise BundleError(f"{mf}: no such file: expected a bundle folder with {MANIFEST} (make repro writes dist/bundle)")
+    try:
+        manifest = json.loads(mf.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise BundleError(f"{mf}: not a JSON manifest: {exc}") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        got = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
+        raise BundleError(f"{mf}: format: expected {FORMAT!r}, got {got!r}")
+    files = manifest.get("files")
+    if not isinstance(files, dict) or not files:
+        raise BundleError(f"{mf}: files: expected the table of the bundle's files, got {files!r}")
+    for rel, entry in files.items():
+        _safe(str(rel), str(mf))
+        f = path / rel
+        if not f.is_file():
+            raise BundleError(f"{f}: missing: the manifest lists it")
+        want = entry.get("sha256") if isinstance(entry, dict) else None
+        got = _sha256(f)
+        if got != want:
+            raise BundleError(f"{f}: sha256: expected {want} (the manifest's), got {got}: the file was changed")
+    extra = sorted(p.relative_to(path).as_posix() for p in path.rglob("*")
+                   if p.is_file() and p.name != MANIFEST and p.relative_to(path).as_posix() not in files)
+    if extra:
+        raise BundleError(f"{path / extra[0]}: not in the manifest: expected only the files it lists")
+    if plant is not None and manifest.get("plant") != plant:
+        raise BundleError(f"{mf}: plant: expected {plant!r}, got {manifest.get('plant')!r}")
+    if ts is not None and not (isinstance(manifest.get("ts"), (int, float)) and abs(manifest["ts"] - ts) <= 1e-12):
+        raise BundleError(f"{mf}: ts: expected {ts!r} s, got {manifest.get('ts')!r}")
+    return manifest
+
+
+def _rel_error(got: np.ndarray, want: np.ndarray) -> float:
+    """Largest |got - want| of each channel (last axis) over that channel's largest |want|."""
+    want = np.asarray(want, float).reshape(len(want), -1)
+    got = np.asarray(got, float).reshape(want.shape)
+    scale = np.maximum(np.max(np.abs(want), axis=0), 1e-12)
+    return float(np.max(np.abs(got - want) / scale))
+
+
+def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
+    """``{"model": e, CONTROLLER: e, ...}``: the float32 C against the test vectors (module docstring);
+    ``double``: the same sources built with ``rt_real`` = double (the generated tables' own check)."""
+    import ctypes
+
+    from pipeline.cbuild import shared_library
+
+    path = Path(path)
+    manifest = verify_bundle(path)
+    sources = sorted((path / "c").glob("*.c"))
+    flags = tuple(f for f in C_FLAGS if f != "-DRT_FLOAT") if double else C_FLAGS
+    lib = ctypes.CDLL(str(shared_library("rt_bundle", sources, flags, error=BundleError, werror=True)))
+    fp = ctypes.POINTER(ctypes.c_double if double else ctypes.c_float)
+    real = np.float64 if double else np.float32
+    f32 = lambda a: np.ascontiguousarray(np.asarray(a, dtype=real))  # noqa: E731
+    ptr = lambda a: a.ctypes.data_as(fp)  # noqa: E731
+    v = np.load(path / "test_vectors.npz", allow_pickle=False)
+    X, U = f32(v["model_x"]), f32(v["model_u"])
+    XN = np.zeros_like(X)
+    lib.rt_bundle_model_step.restype = None
+    lib.rt_bundle_model_step.argtypes = [fp, fp, fp]
+    for k in range(len(X)):
+        lib.rt_bundle_model_step(ptr(X[k]), ptr(U[k]), XN[k].ctypes.data_as(fp))
+    out = {"model": _rel_error(XN, v["model_xn"])}
+    for name in manifest["controllers"]:
+        Y, REF, want = f32(v[f"{name}_y"]), f32(v[f"{name}_ref"]), v[f"{name}_u"]
+        got = np.zeros((len(Y), want.shape[1]), dtype=real)
+        fn = getattr(lib, f"rt_bundle_{name}_run")
+        fn.restype = ctypes.c_int
+        fn.argtypes = [ctypes.c_int, fp, fp, fp]
+        st = fn(len(Y), ptr(Y), ptr(REF), got.ctypes.data_as(fp))
+        if st != 0:
+            raise BundleError(f"{path / 'c'}: rt_bundle_{name}_run returned {st}: expected 0 on the test vectors")
+        out[name] = _rel_error(got, want)
+    return out
+
+
+def onnx_error(path: Path, torch_model: Any) -> float:
+    """``model.onnx`` under onnxruntime against the torch model on the bundle's model test vectors."""
+    import onnxruntime
+    import torch
+
+    path = Path(path)
+    v = np.load(path / "test_vectors.npz", allow_pickle=False)
+    sess = onnxruntime.InferenceSession(str(path / "model.onnx"), providers=["CPUExecutionProvider"])
+    ref = copy.deepcopy(torch_model).eval().double()
+    got, want = [], []
+    with torch.no_grad():
+        for x, u in zip(v["model_x"], v["model_u"]):
+            xs, us = x[None].astype(np.float32), u[None].astype(np.float32)
+            got.append(sess.run(None, {"x": xs, "u": us})[0][0])
+            want.append(ref.step(torch.from_numpy(xs).double(), torch.from_numpy(us).double()).numpy()[0])
+    return _rel_error(np.array(got), np.array(want))

@@ -1,0 +1,197 @@
+"""From the pipeline's artefacts to a verified bundle and ``deploy.json`` (the deploy stage's library function).
+
+Contract: :func:`release` loads the designs of ``params.deploy.source`` (``black_box``: the
+``design`` stage's ``models/controllers/*.json`` from the trained nnss model, as the seed; ``gray_box``:
+``models/controllers/graybox/``), ships the accepted ones (a refused design is listed with its reason,
+never shipped; none accepted is a :class:`~pipeline.deploy.bundle.BundleError`), makes the test
+vectors (each controller in closed loop with the evaluation's simulation plant, the identified gray box
+at 10 RK4 steps per sample, over ``deploy.steps`` samples of a reference of seed ``deploy.seed``;
+``deploy.model_points`` seeded one-step points of the model), writes the bundle
+(:func:`~pipeline.deploy.bundle.build_bundle`) into ``out`` atomically and, before the folder appears,
+verifies it: the manifest's hashes, the float32 C against every vector (largest relative error at most
+``deploy.max_rel_error``, else a BundleError and no bundle) and ``model.onnx`` under onnxruntime
+against torch. Returns ``deploy.json`` (CONTRACTS): ``bundle_sha256`` (of ``manifest.json``),
+``c_max_rel_error`` (and ``c_errors`` per vector), ``onnx_max_rel_error``, ``c_step_us`` (``ekf_lqi``,
+``ekf_mpc``, ``polynomial``: the median float32 C step on this machine over the vectors; None for a
+controller not shipped), ``flash_bytes``, ``ram_bytes`` (the Cortex-M4F build; None without the
+cross-compiler), ``qemu`` (each shipped controller's vectors on QEMU's mps2-an386 Cortex-M4F: error,
+instructions per step and the milliseconds they take at 168 MHz; held to ``deploy.max_rel_error`` too;
+``reason`` where QEMU or the cross-compiler is missing), ``controllers`` and per controller
+``meets_thresholds`` (its ``rig`` figures against ``deploy.thresholds``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.atomic import atomic_dir
+from pipeline.deploy.bundle import MANIFEST, BundleError, build_bundle, c_error, closed_loop_vectors, onnx_error
+from pipeline.deploy.codegen import CONTROLLERS
+from pipeline.deploy.target import qemu_run
+
+__all__ = ["release", "model_points", "lock_hashes", "STEP_KEYS"]
+
+#: deploy.json's c_step_us key of each controller
+STEP_KEYS = {"lqi": "ekf_lqi", "mpc": "ekf_mpc", "polynomial": "polynomial"}
+
+
+def model_points(model: Any, n: int, seed: int, ops: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """``{"x", "u", "xn"}``: ``n`` seeded points around the design's operating points (each state within
+    +-50 % of its range over the points plus 0.2, each input within its bounds) and one step of ``model``."""
+    rng = np.random.default_rng(seed)
+    X0 = np.array([op["x0"] for op in ops], float)
+    U0 = np.array([op["u0"] for op in ops], float)
+    lo, hi = X0.min(0), X0.max(0)
+    half = 0.5 * (hi - lo) + 0.2
+    x = rng.uniform(lo - half, hi + half, (n, X0.shape[1]))
+    u = np.clip(U0.mean(0) + rng.uniform(-0.3, 0.3, (n, U0.shape[1])), -1.0, 1.0)
+    return {"x": x, "u": u, "xn": np.array([model.f(a, b) for a, b in zip(x, u)])}
+
+
+def lock_hashes(lock: Path, paths: list[str]) -> dict[str, Any]:
+    """The DVC lock's hash of each of ``paths`` (as another stage's output), None where it has none."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(lock.read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError):
+        data = {}
+    found: dict[str, Any] = {p: None for p in paths}
+    for stage in (data.get("stages") or {}).values():
+        for out in stage.get("outs") or []:
+            if out.get("path") in found:
+                found[out["path"]] = {k: out[k] for k in ("md5", "size", "nfiles") if k in out}
+    return found
+
+
+def _step_us(bundle: Path, name: str, vectors: dict[str, np.ndarray]) -> float:
+    """One float32 C step's mean time over the vectors: ``rt_bundle_<name>_run`` in one call (no ctypes call
+    per step), the best of 3 runs."""
+    from pipeline.cbuild import shared_library
+    from pipeline.deploy.bundle import C_FLAGS
+
+    lib = ctypes.CDLL(str(shared_library("rt_bundle", sorted((bundle / "c").glob("*.c")), C_FLAGS, error=BundleError,
+                                         werror=True)))
+    fp = ctypes.POINTER(ctypes.c_float)
+    run = getattr(lib, f"rt_bundle_{name}_run")
+    run.restype, run.argtypes = ctypes.c_int, [ctypes.c_int, fp, fp, fp]
+    Y = np.ascontiguousarray(vectors["y"], np.float32)
+    R = np.ascontiguousarray(vectors["ref"], np.float32)
+    U = np.zeros((len(Y), vectors["u"].shape[1]), np.float32)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        run(len(Y), Y.ctypes.data_as(fp), R.ctypes.data_as(fp), U.ctypes.data_as(fp))
+        best = min(best, time.perf_counter() - t0)
+    return float(best / len(Y) * 1e6)
+
+
+def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Path, graybox_dir: Path,
+            metrics: dict[str, Any], lock: Path, root: Path, progress: Any = print) -> dict[str, Any]:
+    """Write the verified bundle to ``out`` and return ``deploy.json`` (module docstring)."""
+    from pipeline.control.model import GrayBoxControlModel, from_dynamical_model
+    from pipeline.control.on_rig import evaluation_reference, read_design
+    from pipeline.identification import load_graybox
+    from pipeline.models import load_model
+    from pipeline.plants.ce150 import STATE_UNITS
+
+    torch_model = load_model(model_dir)
+    gray_params = load_graybox(graybox_dir)
+    ts = float(torch_model.ts)
+    if p.source == "black_box":
+        model, folder, env = from_dynamical_model(torch_model), controllers, "rig"
+    else:
+        model = GrayBoxControlModel(gray_params, ts=ts, substeps=2)
+        folder, env = controllers / "graybox", "rig_graybox_design"
+    plant = GrayBoxControlModel(gray_params, ts=ts)
+    designs, refused = {}, {}
+    for name in CONTROLLERS:
+        doc = read_design(folder / f"{name}.json")
+        if doc.get("status") == "accepted":
+            designs[name] = doc
+        else:
+            refused[name] = str(doc.get("reason"))
+    if not designs:
+        raise BundleError(f"deploy: {folder}: no accepted design to ship (refused: "
+                          + "; ".join(f"{k}: {v}" for k, v in refused.items()) + ")")
+    ev = design.evaluate
+    ref = evaluation_reference(p.steps, 0, ts, p.seed, ev.psi_range, ev.phi_range)
+    vectors = {}
+    for name, doc in designs.items():
+        progress(f"deploy: {name}: {p.steps} closed-loop samples of test vectors")
+        vectors[name] = closed_loop_vectors(doc, model, plant, ref, noise_std=ev.noise_std, seed=p.seed,
+                                            u_low=design.u_low, u_high=design.u_high)
+    first = next(iter(designs.values()))
+    points = model_points(model, p.model_points, p.seed, first["operating_points"])
+    control = metrics.get("control", {})
+    gray_env = p.source == "gray_box"  # control.json's columns of the gray box's designs end in _graybox_design
+    accepted_on = {"validation": metrics.get("validation"),
+                   "control": {name: {e: m for e, m in (control.get(name) or {}).items()
+                                      if e.endswith("_graybox_design") == gray_env} for name in designs}}
+    names = {"ts": ts, "state_names": list(model.state_names), "input_names": list(model.input_names),
+             "output_names": list(model.output_names),
+             "units": {**{s: STATE_UNITS.get(s) for s in model.state_names}, **{u: "MU" for u in model.input_names}}}
+    rel = [str(x) for x in (model_dir, graybox_dir, controllers)]
+    lock_info = lock_hashes(lock, rel)
+
+    def build(folder: Path, ship: list[str], why: dict[str, str]) -> dict[str, Any]:
+        return build_bundle(folder, model=model, designs={k: designs[k] for k in ship}, refused={**refused, **why},
+                            source=p.source, torch_model=torch_model, vectors={k: vectors[k] for k in ship},
+                            model_points=points, metrics=accepted_on, lock=lock_info, names=names, plant="ce150",
+                            root=root)
+
+    progress("deploy: the float32 C against the test vectors")
+    with tempfile.TemporaryDirectory(prefix="rigtwin-bundle-") as scratch:  # every design once, to measure
+        build(Path(scratch), list(designs), {})
+        measured = c_error(Path(scratch))
+    if measured["model"] > p.max_rel_error:
+        raise BundleError(f"deploy: the float32 C model differs from Python by {measured['model']:.3g} of its range on "
+                          f"the test vectors: expected at most deploy.max_rel_error = {p.max_rel_error:g}; no bundle "
+                          "written")
+    why = {k: (f"float32 C within {e:.3g} of Python on the test vectors (of each input's range): expected at most "
+               f"deploy.max_rel_error = {p.max_rel_error:g}") for k, e in measured.items()
+           if k in designs and e > p.max_rel_error}
+    ship = [k for k in designs if k not in why]
+    if not ship:
+        raise BundleError("deploy: no design's float32 C reproduces Python: " + "; ".join(f"{k}: {v}"
+                                                                                           for k, v in why.items()))
+    for k, v in why.items():
+        progress(f"deploy: {k}: not shipped: {v}")
+    with atomic_dir(out) as tmp:
+        manifest = build(tmp, ship, why)
+        errors = c_error(tmp)
+        worst = max(errors.values())
+        if worst > p.max_rel_error:  # the same sources and vectors as measured: cannot happen, never shipped if so
+            raise BundleError(f"deploy: the shipped bundle's C differs from Python by {worst:.3g}; no bundle written")
+        onnx = onnx_error(tmp, torch_model)
+        if onnx > 1e-5:
+            raise BundleError(f"deploy: model.onnx under onnxruntime differs from torch by {onnx:.3g}: expected at "
+                              "most 1e-05; no bundle written")
+        progress("deploy: the test vectors on QEMU's mps2-an386 (Cortex-M4F)")
+        qemu = qemu_run(tmp)
+        for name, q in qemu.items():
+            if isinstance(q, dict) and q["max_rel_error"] > p.max_rel_error:
+                raise BundleError(f"deploy: {name} on the emulated Cortex-M4F differs from Python by "
+                                  f"{q['max_rel_error']:.3g}: expected at most deploy.max_rel_error = "
+                                  f"{p.max_rel_error:g}; no bundle written")
+        steps = {key: (_step_us(tmp, name, vectors[name]) if name in ship else None)
+                 for name, key in STEP_KEYS.items()}
+        sha = hashlib.sha256((tmp / MANIFEST).read_bytes()).hexdigest()
+    th = p.thresholds
+    meets = {}
+    for name in ship:
+        m = (control.get(name) or {}).get(env) or {}
+        meets[name] = bool(m.get("mse_psi") is not None and m["mse_psi"] <= th.mse_psi and m["mse_phi"] <= th.mse_phi)
+    mem = manifest["memory"]
+    return {"bundle_sha256": sha, "c_max_rel_error": worst, "c_errors": measured, "onnx_max_rel_error": onnx,
+            "c_step_us": steps, "flash_bytes": mem["flash_bytes"], "ram_bytes": mem["ram_bytes"], "qemu": qemu,
+            "memory": mem, "source": p.source, "controllers": sorted(ship), "refused": {**refused, **why},
+            "meets_thresholds": meets, "thresholds_env": env, "test_vector_steps": p.steps,
+            "files": len(manifest["files"]) + 1}
