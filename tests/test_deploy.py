@@ -5,7 +5,7 @@ Designs from the datasheet gray box (two samples of loop delay, as the pipeline'
 a closed loop of 2,000 samples with the gray box (RK4 in 10 steps) as the plant. The generated tables
 built with ``rt_real`` = double reproduce the Python model and controllers to rounding (1e-11 of each
 signal's range): the generator writes the same numbers the host's ctypes wrappers use. In float32 the
-model and the EKF + LQI stay within the issue's 1e-4; the polynomial controller and the MPC do not
+model and the EKF + LQI stay within 1e-4 (deploy.max_rel_error); the polynomial controller and the MPC do not
 (docs/deploy.md: the polynomial's numerator amplifies float32 rounding of the measurement by its
 |q|_1, ~5e3 on the azimuth loop; the DDP's float32 solution is ~1e-3 off) and are measured, not
 shipped, by the deploy stage. Where the Debian cross-compiler and QEMU are installed the bundle
