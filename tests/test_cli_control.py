@@ -3,6 +3,7 @@ host in the loop, recorded to MCAP (pipeline.control.on_rig; docs/reference.md).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import re
@@ -42,15 +43,29 @@ def designed(tmp_path):
     return tmp_path, folder
 
 
+@contextlib.contextmanager
+def _sim_rig(speed: float, link_dir):
+    """A ``rigtwin sim-rig`` (seed 0, the default truth) at ``speed``; its port; stopped on the way out."""
+    proc, port = start_sim_rig(0, None, speed=speed, link_dir=link_dir)
+    try:
+        yield port
+    finally:
+        stop_sim_rig(proc)
+
+
+def _figures(name: str, stdout: str):
+    """``rigtwin control``'s summary line: MSE psi, phi, V_E(du_m), V_E(du_t), late samples."""
+    return re.search(rf"{name}: MSE psi (\S+) phi (\S+) rad\^2, V_E\(du\) (\S+) / (\S+), .* (\d+) late samples", stdout)
+
+
 def test_control_runs_a_design_on_the_virtual_rig_and_records_it(designed, tmp_path):
     root, folder = designed
-    proc, port = start_sim_rig(0, None, speed=0.0, link_dir=tmp_path)
-    try:
+    with _sim_rig(0.0, tmp_path) as port:
         out = tmp_path / "lqi.mcap"
         r = _cli("--port", port, "--design", str(root / "lqi.json"), "--model", str(folder), "-o", str(out),
                  "--duration", "3", "--settle", "1")
         assert r.returncode == 0, r.stderr
-        m = re.search(r"lqi: MSE psi (\S+) phi (\S+) rad\^2, V_E\(du\) (\S+) / (\S+), .* (\d+) late samples", r.stdout)
+        m = _figures("lqi", r.stdout)
         assert m, r.stdout
         assert all(float(v) >= 0 for v in m.groups()[:4]) and int(m.group(5)) == 0  # lockstep: never late
         info = log_info(out, check=True)
@@ -61,25 +76,20 @@ def test_control_runs_a_design_on_the_virtual_rig_and_records_it(designed, tmp_p
         again = _cli("--port", port, "--design", str(root / "lqi.json"), "--model", str(folder), "-o", str(out),
                      "--duration", "3", "--settle", "1")
         assert again.returncode == 2 and "exists" in again.stderr and len(again.stderr.strip().splitlines()) == 1
-    finally:
-        stop_sim_rig(proc)
 
 
 def test_control_runs_the_mpc_in_real_time(designed, tmp_path):
     """At --speed 1 the rig samples on its own clock: the run completes and reports its late samples."""
     root, folder = designed
-    proc, port = start_sim_rig(0, None, speed=1.0, link_dir=tmp_path)
-    try:
+    with _sim_rig(1.0, tmp_path) as port:
         out = tmp_path / "mpc.mcap"
         r = _cli("--port", port, "--design", str(root / "mpc.json"), "--model", str(folder), "-o", str(out),
                  "--duration", "1", "--settle", "0.5")
         assert r.returncode == 0, r.stderr
-        m = re.search(r"mpc: MSE psi (\S+) phi (\S+) rad\^2, V_E\(du\) (\S+) / (\S+), .* (\d+) late samples", r.stdout)
+        m = _figures("mpc", r.stdout)
         assert m, r.stdout
         assert 0 <= int(m.group(5)) <= 30                   # counted, out of the run's 30 samples
         assert not log_info(out, check=True)["problems"]
-    finally:
-        stop_sim_rig(proc)
 
 
 @pytest.mark.parametrize("change, pattern", [
