@@ -82,6 +82,7 @@ stages:
       - pipeline/rig/process.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
+      - pipeline/rig/upload.py
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/record.py
@@ -523,6 +524,7 @@ stages:
       - pipeline/control/cmpc.py
       - pipeline/control/csrc
       - pipeline/control/ctables.py
+      - pipeline/control/image.py
       - pipeline/control/lqi.py
       - pipeline/control/model.py
       - pipeline/control/mpc.py
@@ -562,6 +564,7 @@ stages:
       - pipeline/rig/process.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
+      - pipeline/rig/upload.py
       - pipeline/signals
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
@@ -600,6 +603,7 @@ stages:
       - pipeline/control/cmpc.py
       - pipeline/control/csrc
       - pipeline/control/ctables.py
+      - pipeline/control/image.py
       - pipeline/control/lqi.py
       - pipeline/control/model.py
       - pipeline/control/mpc.py
@@ -608,7 +612,12 @@ stages:
       - pipeline/control/params.py
       - pipeline/control/polynomial.py
       - pipeline/datasets
-      - pipeline/deploy
+      - pipeline/deploy/__init__.py
+      - pipeline/deploy/bundle.py
+      - pipeline/deploy/codegen.py
+      - pipeline/deploy/params.py
+      - pipeline/deploy/release.py
+      - pipeline/deploy/target.py
       - pipeline/errors.py
       - pipeline/estimation/__init__.py
       - pipeline/estimation/ekf.py
@@ -638,6 +647,7 @@ stages:
       - pipeline/rig/logger.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
+      - pipeline/rig/upload.py
       - pipeline/signals
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py

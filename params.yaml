@@ -173,6 +173,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     settle_s: 10.0         # the loop holds the reference's first value this long first (lift-off); not scored
     perturbed_scale: {I: 1.2, I_phi: 1.2, B_psi: 0.8, B_phi: 0.8, a1: 0.8, b1: 0.8, a2: 1.2, b2: 1.2}  # rig column, perturbed truth
     realtime: [mpc]        # these also run on the rig in real time (--speed 1: the rig_realtime columns, deadline misses)
+    deployed: [polynomial, lqi, mpc]  # these also run deployed: image uploaded, run onboard (the deployed columns)
     sizes:
       quick:    {duration_s: 30}
       standard: {duration_s: 60}

@@ -9,11 +9,14 @@ encoder noise, the design's loop delay) with the Python controller
 (:func:`pipeline.control.closed_loop.make_controller`, its MPC's DDP in C as the stage runs it)
 records the measurements; the C controller (:mod:`pipeline.control.ccontrol`: EKF + LQI, EKF + MPC)
 then replays them in one C call per run (``run``: no ctypes call per sample), so its time per step
-is the C code's alone. Prints the CPU, per design the Python and C microseconds per step, their
-ratio and the largest input difference (the controllers see the same measurements; a loop that
+is the C code's alone; so does the design's controller image in the device's float32 build
+(:class:`pipeline.control.image.CImage`: ``rt_image.c``, ``-DRT_FLOAT``, what ``rigtwin deploy``
+uploads and the virtual rig runs onboard). Prints the CPU, per design the Python, C (double) and
+float32-image microseconds per step, the Python/C ratio and the largest input difference (the controllers see the same measurements; a loop that
 does not track can separate at rounding level, the trained black box's MPC does), and as the last
-line the CONTRACTS JSON ``{"bench": "deploy", "ekf_lqi_us", "ekf_mpc_us", ...}`` (the gray-box
-designs' C step, double precision, this machine; issue 17's target for EKF + MPC is <= 50 us).
+line the CONTRACTS JSON ``{"bench": "deploy", "ekf_lqi_us", "ekf_mpc_us", "float32": {...}, ...}``
+(the gray-box designs' C step, double precision, and the float32 image's, this machine; the target
+for EKF + MPC is <= 50 us).
 """
 
 from __future__ import annotations
@@ -51,19 +54,21 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="300 steps")
     args = ap.parse_args()
     from pipeline.control.ccontrol import CLQIController, CMPCController
+    from pipeline.control.image import CImage, build_image
     from pipeline.control.model import GrayBoxControlModel
     from pipeline.control.on_rig import design_model, read_design
     from pipeline.identification import load_graybox
 
     steps = 300 if args.quick else args.steps
     plant = GrayBoxControlModel(load_graybox(ROOT / "models" / "graybox"))
-    rows, out = [], {}
+    rows, out, f32 = [], {}, {}
+    image = CImage()
     for folder, mdir, tag in ((ROOT / "models" / "controllers" / "graybox", ROOT / "models" / "graybox", "gray box"),
                               (ROOT / "models" / "controllers", ROOT / "models" / "nnss", "black box")):
         for name, cls in (("lqi", CLQIController), ("mpc", CMPCController)):
             doc = read_design(folder / f"{name}.json")
             if doc.get("status") != "accepted":
-                rows.append((f"EKF + {name.upper()} ({tag})", None, None, None))
+                rows.append((f"EKF + {name.upper()} ({tag})", None, None, None, None))
                 continue
             model = design_model(doc, mdir)
             Y, ref, U, py_us = _trace(doc, model, plant, steps)
@@ -72,19 +77,25 @@ def main() -> int:
             Uc = c.run(Y, ref)
             c_us = (time.perf_counter() - t0) / len(Y) * 1e6
             err = float(np.abs(np.clip(Uc, -1, 1) - U).max())
-            rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, err))
+            image.load(build_image(doc, model))
+            t0 = time.perf_counter()
+            image.run(Y, ref)
+            f_us = (time.perf_counter() - t0) / len(Y) * 1e6
+            rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, f_us, err))
             if tag == "gray box":
                 out[f"ekf_{name}_us"] = c_us
-            out[f"{tag.replace(' ', '_')}_{name}"] = {"python_us": py_us, "c_us": c_us, "max_abs_input_diff": err}
+                f32[f"ekf_{name}_us"] = f_us
+            out[f"{tag.replace(' ', '_')}_{name}"] = {"python_us": py_us, "c_us": c_us, "float32_image_us": f_us,
+                                                      "max_abs_input_diff": err}
     print(f"one control step, {steps} closed-loop samples replayed; CPU: {cpu_model()}")
-    print(f"{'controller':<28} {'Python us':>10} {'C us':>9} {'ratio':>7} {'max |du|':>10}")
-    for label, py_us, c_us, err in rows:
+    print(f"{'controller':<28} {'Python us':>10} {'C us':>9} {'f32 us':>9} {'ratio':>7} {'max |du|':>10}")
+    for label, py_us, c_us, f_us, err in rows:
         if py_us is None:
             print(f"{label:<28} refused design")
             continue
-        print(f"{label:<28} {py_us:>10.1f} {c_us:>9.1f} {py_us / c_us:>6.1f}x {err:>10.2e}")
+        print(f"{label:<28} {py_us:>10.1f} {c_us:>9.1f} {f_us:>9.1f} {py_us / c_us:>6.1f}x {err:>10.2e}")
     print(json.dumps({"bench": "deploy", "ekf_lqi_us": out.get("ekf_lqi_us"), "ekf_mpc_us": out.get("ekf_mpc_us"),
-                      "precision": "double", "steps": steps, "cpu": cpu_model(),
+                      "precision": "double", "float32": f32, "steps": steps, "cpu": cpu_model(),
                       **{k: v for k, v in out.items() if isinstance(v, dict)}}))
     return 0
 

@@ -12,7 +12,8 @@ one is refused unless ``--force``; an input is never an output, not even with ``
 
 Commands (docs/reference.md): ``logs info``, ``logs export``, ``logs recover``, ``logs import``,
 ``sim-rig`` (the virtual rig), ``log`` (record an experiment), ``control`` (a designed controller
-on the rig, host in the loop), ``model info``, ``report``. Later issues add ``deploy``, ``simulate``.
+on the rig, host in the loop), ``deploy`` (a bundle's controller onto the rig), ``model info``,
+``report``.
 """
 
 from __future__ import annotations
@@ -250,8 +251,10 @@ def sim_rig(
         raise typer.BadParameter(f"expected >= 0, got {speed}", param_hint="--speed")
     if not 0.0 <= corrupt_rate < 1.0:
         raise typer.BadParameter(f"expected a probability in [0, 1), got {corrupt_rate}", param_hint="--corrupt-rate")
+    from pipeline.control.image import CImage  # the deployed controller runs through the device's C loader
+
     rig = VirtualRig(SimOptions(truth_path=truth, seed=seed, speed=speed, corrupt_rate=corrupt_rate,
-                                drop_after_s=drop_after, drop_pause_s=drop_pause, link_path=link))
+                                drop_after_s=drop_after, drop_pause_s=drop_pause, link_path=link, image_loader=CImage))
     raise typer.Exit(rig.run())
 
 
@@ -396,6 +399,47 @@ def control_cmd(
     typer.echo(f"{name}: MSE psi {figures['mse_psi']:.3e} phi {figures['mse_phi']:.3e} rad^2, V_E(du) "
                f"{figures['ve_um']:.3g} / {figures['ve_ut']:.3g}, {figures['step_ms']:.2f} ms per step on the host, "
                f"{figures['deadline_misses']} late samples, {figures['frames_lost']} frames lost -> {res.path}")
+
+
+@app.command("deploy")
+def deploy_cmd(
+    bundle: Annotated[Path, typer.Argument(help="The bundle folder of the deploy stage (dist/bundle).")],
+    port: Annotated[str, typer.Option("--port", "-p", help="Serial port of the rig (or the path sim-rig printed).")],
+    controller: Annotated[Optional[str], typer.Option("--controller", "-c", help="lqi, polynomial or mpc (default: the bundle's only one, else lqi).")] = None,
+    params: Annotated[Optional[Path], typer.Option(help="params.yaml whose deploy.thresholds the bundle's figures must meet (default: ./params.yaml if present, else the defaults).")] = None,
+    baud: Annotated[int, typer.Option(help="Baud rate.")] = 921_600,
+    force: Annotated[bool, typer.Option("--force", help="Deploy a controller whose accepted figures miss the thresholds; the device records that it was forced.")] = False,
+) -> None:
+    """Upload a verified bundle's controller to the rig and read back what the device runs.
+
+    The bundle's manifest and file hashes are checked first (nothing from it is executed); the
+    controller's image is uploaded over the protocol's parameter upload (chunked, CRC-checked,
+    acknowledged), the device checks the whole image before it switches, and the digest it reports
+    afterwards must be the bundle's. An interrupted upload leaves the device running its previous
+    controller: run the command again. Run it with `rigtwin log` and a design of mode `deployed`."""
+    from pipeline.config import load_section
+    from pipeline.deploy.params import DeployParams
+    from pipeline.deploy.to_rig import deploy_to_rig
+
+    if baud <= 0:
+        raise OptionError(f"--baud: expected a baud rate > 0, got {baud}")
+    if controller is not None and controller not in ("lqi", "polynomial", "mpc"):
+        raise OptionError(f"--controller: expected lqi, polynomial or mpc, got {controller!r}")
+    if params is None and Path("params.yaml").is_file():
+        params = Path("params.yaml")
+    thresholds = (load_section(params, DeployParams) if params else DeployParams()).thresholds
+
+    def progress(i: int, n: int) -> None:
+        _err.print(f"uploading: chunk {i}/{n}", highlight=False, markup=False)
+
+    res = deploy_to_rig(bundle, port, thresholds=thresholds, controller=controller, force=force, baud=baud,
+                        progress=progress)
+    if res.forced:
+        _warn(f"{res.controller}: deployed with --force past the thresholds ({res.figures}); the device records it")
+    up = res.upload
+    typer.echo(f"deployed {res.controller} ({res.bytes} bytes, digest {res.digest[:16]}) to {port} "
+               f"({up.device_id}) in {up.chunks} chunks, {up.seconds:.2f} s; the device reports the same digest"
+               + (" (forced)" if res.forced else ""))
 
 
 @app.command("report")

@@ -3,7 +3,6 @@ host in the loop, recorded to MCAP (pipeline.control.on_rig; docs/reference.md).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import re
@@ -18,7 +17,7 @@ from pipeline.control.params import DesignParams
 from pipeline.identification.graybox import FORMAT, GRAYBOX_FILE
 from pipeline.logs.info import log_info
 from pipeline.plants.ce150 import CE150Params
-from pipeline.rig.process import start_sim_rig, stop_sim_rig
+from pipeline.rig.process import sim_rig
 
 pytestmark = pytest.mark.slow
 
@@ -43,16 +42,6 @@ def designed(tmp_path):
     return tmp_path, folder
 
 
-@contextlib.contextmanager
-def _sim_rig(speed: float, link_dir):
-    """A ``rigtwin sim-rig`` (seed 0, the default truth) at ``speed``; its port; stopped on the way out."""
-    proc, port = start_sim_rig(0, None, speed=speed, link_dir=link_dir)
-    try:
-        yield port
-    finally:
-        stop_sim_rig(proc)
-
-
 def _figures(name: str, stdout: str):
     """``rigtwin control``'s summary line: MSE psi, phi, V_E(du_m), V_E(du_t), late samples."""
     return re.search(rf"{name}: MSE psi (\S+) phi (\S+) rad\^2, V_E\(du\) (\S+) / (\S+), .* (\d+) late samples", stdout)
@@ -60,7 +49,7 @@ def _figures(name: str, stdout: str):
 
 def test_control_runs_a_design_on_the_virtual_rig_and_records_it(designed, tmp_path):
     root, folder = designed
-    with _sim_rig(0.0, tmp_path) as port:
+    with sim_rig(0, None, speed=0.0, link_dir=tmp_path) as port:
         out = tmp_path / "lqi.mcap"
         r = _cli("--port", port, "--design", str(root / "lqi.json"), "--model", str(folder), "-o", str(out),
                  "--duration", "3", "--settle", "1")
@@ -81,7 +70,7 @@ def test_control_runs_a_design_on_the_virtual_rig_and_records_it(designed, tmp_p
 def test_control_runs_the_mpc_in_real_time(designed, tmp_path):
     """At --speed 1 the rig samples on its own clock: the run completes and reports its late samples."""
     root, folder = designed
-    with _sim_rig(1.0, tmp_path) as port:
+    with sim_rig(0, None, speed=1.0, link_dir=tmp_path) as port:
         out = tmp_path / "mpc.mcap"
         r = _cli("--port", port, "--design", str(root / "mpc.json"), "--model", str(folder), "-o", str(out),
                  "--duration", "1", "--settle", "0.5")

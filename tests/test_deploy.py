@@ -16,8 +16,11 @@ another plant or sample period: refused, naming the file.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
+import struct
+import zlib
 
 import numpy as np
 import pytest
@@ -71,8 +74,10 @@ def test_the_vectors_are_a_closed_loop_that_moves(built):
 
 def test_the_generated_tables_reproduce_python_in_double(built):
     errors = c_error(built[0], double=True)
-    assert set(errors) == {"model", "polynomial", "lqi", "mpc"}
-    assert max(errors.values()) <= 1e-11, errors
+    assert set(errors) == {"model", "polynomial", "lqi", "mpc", "image_polynomial", "image_lqi", "image_mpc"}
+    assert max(v for k, v in errors.items() if not k.startswith("image_")) <= 1e-11, errors
+    # the images hold float32 tables (a Cortex-M4F's numbers): in double they are that rounding off
+    assert errors["image_lqi"] <= 1e-5 and errors["image_polynomial"] < 1e-2 and errors["image_mpc"] < 1e-2, errors
 
 
 def test_float32_model_and_lqi_within_1e4_polynomial_and_mpc_measured(built):
@@ -180,3 +185,251 @@ def test_qemu_missing_says_why(built, monkeypatch):
 
     monkeypatch.setattr(target.shutil, "which", lambda name: None)
     assert "not installed" in qemu_run(built[0])["reason"]
+
+
+# ---------------------------------------------------------------------------------------------------
+# The controller image: what `rigtwin deploy` uploads and the device's loader checks (docs/deploy.md)
+
+def _parse(blob: bytes):
+    """(header fields, [(name, type, values)]) of an image, by docs/deploy.md's layout."""
+    head = struct.unpack_from("<4sHBBII16s32sHH", blob)
+    at, recs = 68, []
+    for _ in range(head[8]):
+        n = blob[at]
+        name = blob[at + 1:at + 1 + n].decode()
+        typ, count = struct.unpack_from("<BI", blob, at + 1 + n)
+        vals = np.frombuffer(blob, "<i4" if typ == 1 else "<f4", count, at + 6 + n).copy()
+        recs.append((name, typ, vals))
+        at += 6 + n + 4 * count
+    assert at == len(blob) - 4
+    return head, recs
+
+
+def _craft(recs, *, magic=b"RTCI", version=1, controller=2, model=2, ts_us=50_000, flags=0, plant=b"ce150"):
+    """An image from records, written from docs/deploy.md's layout (not by pipeline.control.image)."""
+    body = b"".join(struct.pack("<B", len(n)) + n.encode() + struct.pack("<BI", t, len(v))
+                    + np.asarray(v, "<i4" if t == 1 else "<f4").tobytes() for n, t, v in recs)
+    blob = struct.pack("<4sHBBII16s32sHH", magic, version, controller, model, ts_us, flags, plant,
+                       hashlib.sha256(body).digest(), len(recs), 0) + body
+    return blob + struct.pack("<I", zlib.crc32(blob))
+
+
+def _overrun(recs):
+    """An image whose last record claims one value more than the image holds (CRC recomputed)."""
+    blob = bytearray(_craft(recs + [("zz", 2, [1.0])])[:-4])
+    struct.pack_into("<I", blob, len(blob) - 8, 2)  # name_len, "zz", type, count, 1 value: the count
+    return bytes(blob) + struct.pack("<I", zlib.crc32(bytes(blob)))
+
+
+@pytest.fixture(scope="module")
+def images(built):
+    from pipeline.control.image import build_image
+
+    out, manifest, _, _ = built
+    docs = {name: json.loads((out / "tables" / f"{name}.json").read_text()) for name in manifest["controllers"]}
+    return {name: build_image(doc, GrayBoxControlModel(substeps=2)) for name, doc in docs.items()}
+
+
+def test_the_images_follow_the_documented_layout_and_are_the_bundles(built, images):
+    out, manifest, _, _ = built
+    for name, blob in images.items():
+        head, recs = _parse(blob)
+        assert head[0] == b"RTCI" and head[1] == 1 and head[4] == 50_000 and head[6].rstrip(b"\0") == b"ce150"
+        assert _craft(recs, controller=head[2], model=head[3]) == blob  # the layout, byte for byte
+        assert (out / manifest["images"][name]["file"]).read_bytes() == blob  # deterministic: the bundle's bytes
+        assert manifest["images"][name]["digest"] == head[7].hex()
+    assert {r[0] for r in _parse(images["lqi"])[1]} >= {"gray.a1", "lqi.K", "ekf.q_var", "ekf.x_start"}
+
+
+def test_the_loaded_images_run_what_the_generated_c_runs(built):
+    e = c_error(built[0])
+    for name in ("polynomial", "lqi", "mpc"):  # the same float32 numbers through the same kernels
+        assert e[f"image_{name}"] == e[name], e
+
+
+LQI_CASES = [
+    ("length", lambda h, r: _craft(r)[:60], "length: refused by the device's loader: truncated"),
+    ("crc", lambda h, r: (lambda b: b[:100] + bytes([b[100] ^ 1]) + b[101:])(_craft(r)), "crc32: .*CRC-32 mismatch"),
+    ("magic", lambda h, r: _craft(r, magic=b"RTCX"), "magic: .*not a controller image"),
+    ("version", lambda h, r: _craft(r, version=2), "version: .*another image version"),
+    ("plant", lambda h, r: _craft(r, plant=b"hover"), "plant: .*built for another plant"),
+    ("ts", lambda h, r: _craft(r, ts_us=10_000), "ts_us: .*built for another sample period"),
+    ("controller", lambda h, r: _craft(r, controller=9), "controller: .*unknown controller or model"),
+    ("missing", lambda h, r: _craft([x for x in r if x[0] != "ekf.q_var"]), "ekf.q_var: .*missing field"),
+    ("count", lambda h, r: _craft([(n, t, v[:-1] if n == "lqi.K" else v) for n, t, v in r]),
+     "lqi.K: .*wrong number of values"),
+    ("index", lambda h, r: _craft([(n, t, np.full_like(v, 9) if n == "lqi.out_idx" else v) for n, t, v in r]),
+     "lqi.out_idx: .*out of range"),
+    ("nan", lambda h, r: _craft([(n, t, np.full_like(v, np.nan) if n == "ekf.r_var" else v) for n, t, v in r]),
+     "ekf.r_var: .*out of range"),
+    ("grid", lambda h, r: _craft([(n, t, v[::-1] if n == "lqi.grid" else v) for n, t, v in r]), "lqi.grid: .*out of range"),
+    ("unknown", lambda h, r: _craft(r + [("lqi.extra", 2, [1.0])]), "lqi.extra: .*malformed record"),
+    ("duplicate", lambda h, r: _craft(r + [r[0]]), "records: .*malformed record"),
+    ("overrun", lambda h, r: _overrun(r), "records: .*runs past the end"),
+]
+
+
+@pytest.mark.parametrize("case, make, match", LQI_CASES, ids=[c[0] for c in LQI_CASES])
+def test_the_loader_refuses_a_bad_image_naming_the_field(images, case, make, match):
+    from pipeline.control.image import CImage, ImageError
+
+    head, recs = _parse(images["lqi"])
+    loader = CImage()
+    loader.load(images["lqi"])
+    with pytest.raises(ImageError, match=match):
+        loader.load(make(head, recs))
+    with pytest.raises(ImageError, match="no image is loaded"):  # a refused image leaves nothing to run
+        loader.step([0.0, 0.0], [0.0, 0.0])
+
+
+def test_an_image_needs_finite_tables():
+    from pipeline.control.image import ImageError, build_image
+
+    model = GrayBoxControlModel(substeps=2)
+    docs = design_controllers(model, DesignParams(), "gray_box")
+    doc = json.loads(json.dumps(docs["lqi"]))
+    doc["points"][0]["K"][0][0] = float("inf")
+    with pytest.raises(ImageError, match=r"image: lqi\.K: expected finite float32 values"):
+        build_image(doc, model)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Deploying to the (virtual) rig: upload, read-back, the controller onboard, interrupted uploads
+
+@pytest.fixture
+def rig_port(tmp_path):
+    from pipeline.rig.process import sim_rig
+
+    with sim_rig(0, None, speed=0.0, link_dir=tmp_path) as port:
+        yield port
+
+
+def _thresholds():
+    from pipeline.deploy.params import DeployParams
+
+    return DeployParams().thresholds
+
+
+@pytest.mark.slow
+def test_deploy_runs_the_image_onboard_bit_for_bit_and_the_recording_says_so(built, images, rig_port, tmp_path):
+    from pipeline.control.closed_loop import make_controller
+    from pipeline.control.image import CImage
+    from pipeline.deploy.to_rig import deploy_to_rig
+    from pipeline.logs.reader import read_log
+    from pipeline.rig.hostloop import run_host_loop
+    from pipeline.rig.upload import query
+
+    assert query(rig_port).loaded == 0
+    # the test bundle carries no control figures: below the thresholds, refused before anything is sent
+    with pytest.raises(BundleError, match=r"lqi: the figures it was accepted on miss the thresholds \(no "
+                                          r"rig_graybox_design figures in the manifest\); --force"):
+        deploy_to_rig(built[0], rig_port, thresholds=_thresholds(), controller="lqi")
+    assert query(rig_port).loaded == 0
+    res = deploy_to_rig(built[0], rig_port, thresholds=_thresholds(), controller="lqi", force=True)
+    st = query(rig_port)
+    assert res.forced and st.loaded == 1 and st.label == "lqi" and st.flags & 1
+    assert st.digest.hex() == res.digest == built[1]["images"]["lqi"]["digest"]
+    ref = evaluation_reference(300, 20, 0.05, 3, (-0.3, 0.4), (-0.8, 0.8))
+    run = run_host_loop(rig_port, None, ref, tmp_path / "deployed.mcap", ts=0.05, install_signals=False)
+    assert run.deployed == {"controller": "lqi", "digest": res.digest, "bytes": str(res.bytes),
+                            "crc32": f"{st.crc32:#010x}", "forced": "true"}
+    assert np.ptp(run.y[:, 0]) > 0.05 and np.ptp(run.u[:, 0]) > 0.05  # it flew
+    # the device applied the float32 C's output of sample k from k + 1: the same bits
+    loader = CImage()
+    loader.load(images["lqi"])
+    doc = json.loads((built[0] / "tables" / "lqi.json").read_text())
+    lo, hi = np.asarray(doc["u_low"]), np.asarray(doc["u_high"])
+    assert np.array_equal(run.u[1:], np.clip(loader.run(run.y, ref)[:-1], lo, hi).astype(np.float32))
+    # and that is the Python controller on the same measurements, to float32
+    py = make_controller(doc, GrayBoxControlModel(substeps=2))
+    want = np.array([py(y, r) for y, r in zip(run.y, ref)])
+    assert np.max(np.abs(run.u[1:] - want[:-1])) <= 1e-4 * np.max(np.abs(want))
+    meta = dict(read_log(tmp_path / "deployed.mcap").metadata)
+    assert meta["deployed"]["digest"] == res.digest and meta["deployed"]["forced"] == "true"
+    assert meta["experiment"]["mode"] == "deployed"
+
+
+KILLED_HOST = """
+import sys, zlib
+from pipeline.rig import protocol as p
+from pipeline.rig.upload import _open
+session = _open(sys.argv[1], 921600)
+blob = open(sys.argv[2], "rb").read()
+session.request(p.ParamBegin(upload_id=77, kind=1, total_len=len(blob), crc32=zlib.crc32(blob)), "begin")
+for i in range(3):
+    session.request(p.ParamChunk(upload_id=77, offset=512 * i, data=blob[512 * i:512 * (i + 1)]), "chunk")
+print("sent 3 chunks", flush=True)
+sys.stdin.read()  # hold the port until killed
+"""
+
+
+@pytest.mark.slow
+def test_an_upload_killed_mid_way_leaves_the_previous_controller_and_a_retry_succeeds(built, images, rig_port,
+                                                                                      tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from pipeline.rig.hostloop import run_host_loop
+    from pipeline.rig.upload import UploadError, query, upload
+
+    upload(rig_port, images["lqi"])
+    lqi = query(rig_port).digest
+    mpc_file = tmp_path / "mpc.rtci"
+    mpc_file.write_bytes(images["mpc"])
+    assert len(images["mpc"]) > 3 * 512  # the kill lands inside the upload
+    host = subprocess.Popen([sys.executable, "-c", KILLED_HOST, rig_port, str(mpc_file)], stdout=subprocess.PIPE,
+                            stdin=subprocess.PIPE, text=True)
+    assert host.stdout.readline().strip() == "sent 3 chunks"
+    os.kill(host.pid, signal.SIGKILL)
+    host.wait()
+    st = query(rig_port)
+    assert st.digest == lqi and st.label == "lqi"  # still the previous controller
+    ref = evaluation_reference(60, 0, 0.05, 4, (-0.2, 0.2), (-0.5, 0.5))
+    assert run_host_loop(rig_port, None, ref, tmp_path / "after.mcap", ts=0.05,
+                         install_signals=False).deployed["controller"] == "lqi"
+    # a refused image (another sample period) is named and changes nothing either
+    head, recs = _parse(images["mpc"])
+    with pytest.raises(UploadError, match=r"ts_us: refused by the device's loader: built for another sample "
+                                          r"period.*keeps the parameters it ran before"):
+        upload(rig_port, _craft(recs, controller=3, ts_us=10_000))
+    assert query(rig_port).digest == lqi
+    # the retry, through the command line
+    r = subprocess.run([sys.executable, "-m", "pipeline.cli", "deploy", str(built[0]), "--port", rig_port,
+                        "--controller", "mpc", "--force"], capture_output=True, text=True, timeout=300,
+                       cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "deployed mpc" in r.stdout and "the device reports the same digest (forced)" in r.stdout
+    assert "uploading: chunk 10/10" in r.stderr and "--force past the thresholds" in r.stderr
+    assert query(rig_port).digest.hex() == built[1]["images"]["mpc"]["digest"]
+
+
+@pytest.mark.slow
+def test_mode_4_without_an_image_and_a_controller_the_bundle_does_not_ship_are_refused(built, rig_port, tmp_path):
+    import subprocess
+    import sys
+
+    from pipeline.rig.hostloop import run_host_loop
+    from pipeline.rig.logger import LoggerError
+
+    ref = evaluation_reference(40, 0, 0.05, 4, (-0.2, 0.2), (-0.5, 0.5))
+    with pytest.raises(LoggerError, match="no controller image is active on the device: upload one with rigtwin "
+                                          "deploy"):
+        run_host_loop(rig_port, None, ref, tmp_path / "none.mcap", ts=0.05, install_signals=False)
+    assert not (tmp_path / "none.mcap").exists()
+    b = _copy(built, tmp_path)
+    img = b / "images" / "lqi.rtci"
+    good = img.read_bytes()
+    img.write_bytes(good[:-1] + bytes([good[-1] ^ 1]))  # a tampered image: refused before any upload, naming it
+    r = subprocess.run([sys.executable, "-m", "pipeline.cli", "deploy", str(b), "--port", rig_port, "--force"],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 2 and "images/lqi.rtci: sha256: expected" in r.stderr and "Traceback" not in r.stderr
+    img.write_bytes(good)
+    m = json.loads((b / "manifest.json").read_text())
+    m["controllers"], m["refused"] = ["lqi"], {"mpc": "float32 C within 0.001 of Python"}
+    (b / "manifest.json").write_text(json.dumps(m))
+    r = subprocess.run([sys.executable, "-m", "pipeline.cli", "deploy", str(b), "--port", rig_port, "-c", "mpc"],
+                       capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "controller 'mpc': expected one the bundle ships, ['lqi'] (not shipped: float32 C within 0.001" in r.stderr

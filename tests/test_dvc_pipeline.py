@@ -60,6 +60,7 @@ def dvc_repo(tmp_path) -> Path:
     params["design"]["mpc"]["max_iter"] = 5  # a few iterations are enough to test the plumbing
     params["design"]["evaluate"]["perturbed_scale"] = {}  # no perturbed rig column: 5 sim-rig runs fewer a repro
     params["design"]["evaluate"]["realtime"] = []  # no real-time runs (make repro has them; test_hostloop: speed 1)
+    params["design"]["evaluate"]["deployed"] = ["lqi"]  # one controller deployed (test_deploy: all three)
     params["deploy"]["steps"] = 2000  # the fewest closed-loop test-vector samples the bundle takes
     (root / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     shutil.copytree(REPO / "pipeline", root / "pipeline", ignore=shutil.ignore_patterns("__pycache__"))
@@ -133,7 +134,14 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     control = _metrics(dvc_repo, "control")
     for name, envs in control.items():  # every design in simulation and on the virtual rig (host in the loop)
         rigs = {"rig", "rig_graybox_design"}                # no perturbed column here (perturbed_scale: {})
-        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs, envs
+        deployed = {"deployed", "deployed_graybox_design"} if name == "lqi" else set()
+        assert set(envs) == {"simulation", "simulation_graybox_design"} | rigs | deployed, envs
+        for env in deployed:  # its image uploaded and run onboard: the device applied the float32 C's inputs
+            m = envs[env]
+            assert m["status"] in ("accepted", "refused", "failed"), m
+            if m["status"] == "accepted":
+                assert m["replay_max_abs"] == 0.0 and m["deadline_misses"] == 0 and len(m["digest"]) == 64, m
+                assert (dvc_repo / m["recording"]).is_file()
         for env in rigs:
             m = envs[env]
             assert m["status"] in ("accepted", "refused", "failed"), m

@@ -1,4 +1,4 @@
-"""Host in the loop (protocol version 3, docs/protocol.md 7.8) against the real virtual rig over a pty.
+"""Host in the loop (protocol version 4, docs/protocol.md 7.8) against the real virtual rig over a pty.
 
 * run_host_loop in lockstep (sim-rig --speed 0): every sample answered, the input the host
   sent for sample k is what the device applied at k + 1 (after its clipping), no sample late,
@@ -90,7 +90,7 @@ def _open(port: str):
 def test_watchdog_switches_the_inputs_off_when_the_host_goes_silent(sim) -> None:
     port = sim(speed=1.0)
     ser, enc, frames, info = _open(port)
-    assert info.capabilities & p.Capability.HOST_INPUT and info.protocol_version == 3
+    assert info.capabilities & p.Capability.HOST_INPUT and info.protocol_version == 4
     ser.write(enc.encode(p.Input(k=0, u_m=0.5, u_t=0.0)))  # no experiment: refused
     start = p.StartExperiment(experiment_id=77, mode=3, ts_us=50_000, n_samples=0, u_fixed=0.0, lock_angle=0.0)
     ser.write(enc.encode(start))

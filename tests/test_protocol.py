@@ -43,6 +43,8 @@ from pipeline.rig.protocol import (
     ParamBegin,
     ParamChunk,
     ParamEnd,
+    ParamQuery,
+    ParamStatus,
     ProtocolError,
     Reference,
     Sample,
@@ -108,6 +110,9 @@ REPRESENTATIVE = [
     ParamBegin(7, 1, 70000, 0xDEADBEEF),
     ParamChunk(7, 512, bytes(range(256)) * 2),
     ParamEnd(7),
+    ParamQuery(1),
+    ParamStatus(19, 1, 1, 1751, 0x2144DF1C, 1, bytes(range(32)), "lqi"),
+    StartExperiment(46, 4, 50000, 1200, 0.0, 0.0),
     Ack(12),
     Nack(13, NackCode.BAD_VALUE, "ts_us 300 below 1000"),
     Fault(2, "over-current main rotor"),
@@ -135,6 +140,9 @@ EXTREME = [
     ParamChunk(0, 0, b"\xff" * MAX_CHUNK),
     ParamChunk(1, 0, b""),
     ParamEnd(U16),
+    ParamQuery(255),
+    ParamStatus(U16, 255, 255, U32, U32, U32, b"\xff" * MAX_CHUNK, "é" * 127 + "a"),
+    ParamStatus(0, 0, 0, 0, 0, 0, b"", ""),
     Ack(U16, 255),
     Ack(0),
     Nack(U16, 255, "ü" * 127),
@@ -158,7 +166,7 @@ def test_type_codes_and_flag_values_are_the_specified_ones():
     assert codes == {
         "Hello": 0x01, "DeviceInfo": 0x02, "StartExperiment": 0x10, "StopExperiment": 0x11,
         "Reference": 0x12, "Input": 0x14, "Lock": 0x13, "Sample": 0x20, "ParamBegin": 0x30, "ParamChunk": 0x31,
-        "ParamEnd": 0x32, "Ack": 0x40, "Nack": 0x41, "Fault": 0x50, "Heartbeat": 0x60,
+        "ParamEnd": 0x32, "ParamQuery": 0x33, "ParamStatus": 0x34, "Ack": 0x40, "Nack": 0x41, "Fault": 0x50, "Heartbeat": 0x60,
     }
     assert {f.name: f.value for f in SampleFlags} == {
         "RUNNING": 1, "PSI_LOCKED": 2, "PHI_LOCKED": 4, "SAT_M": 8, "SAT_T": 16,
@@ -167,10 +175,12 @@ def test_type_codes_and_flag_values_are_the_specified_ones():
         "BAD_STATE": 1, "BAD_VALUE": 2, "CRC": 3, "LENGTH": 4, "UNSUPPORTED": 5, "VERSION": 6}
     assert {r.name: r.value for r in StopReason} == {
         "USER": 0, "COMPLETED": 1, "FAULT": 2, "HOST_LOST": 3, "NEW_SESSION": 4, "WATCHDOG": 5}
-    assert {m.name: m.value for m in ExperimentMode} == {"BOTH": 0, "ELEVATION": 1, "AZIMUTH": 2, "HOST": 3}
+    assert {m.name: m.value for m in ExperimentMode} == {"BOTH": 0, "ELEVATION": 1, "AZIMUTH": 2, "HOST": 3,
+                                                         "DEPLOYED": 4}
     assert {c.name: c.value for c in Capability}["HOST_INPUT"] == 64
-    # 2: the session identity; 3: host-input mode (Input, mode 3, HOST_LATE, WATCHDOG)
-    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK, WATCHDOG_S) == (3, 1024, 512, 0.25)
+    # 2: the session identity; 3: host-input mode (Input, mode 3, HOST_LATE, WATCHDOG); 4: the deployed
+    # controller (ParamQuery / ParamStatus, controller images, mode 4)
+    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK, WATCHDOG_S) == (4, 1024, 512, 0.25)
 
 
 @pytest.mark.parametrize("msg", ALL_MESSAGES, ids=lambda m: type(m).__name__)

@@ -122,7 +122,7 @@ def test_each_experiment_records_completely(sim, tmp_path, experiment, duration,
     assert data.frame("/rig/reference").height == n * segments
     meta = dict(data.metadata)
     assert meta["experiment"]["name"] == experiment and meta["device"]["firmware"].startswith("rigtwin-virtual/")
-    assert int(meta["device"]["protocol_version"]) == 3 and "host" in meta["host"]
+    assert int(meta["device"]["protocol_version"]) == 4 and "host" in meta["host"]
     assert data.attachment_names == [f"{experiment}.yaml"]
     assert len(_events(data, "start")) == segments and len(_events(data, "stop")) == segments
     assert _events(data, "gap") == [] and _events(data, "crc_error") == []
@@ -317,6 +317,29 @@ def test_parameter_upload_over_the_pty(sim):
     ask(p.ParamChunk(upload_id=9, offset=0, data=bad))
     nack = ask(p.ParamEnd(upload_id=9))
     assert isinstance(nack, p.Nack) and nack.code == p.NackCode.BAD_VALUE and "kp_psii" in nack.detail
+    # docs/protocol.md 7.6: a retransmitted chunk is taken again, a gap or a chunk past total_len is
+    # Nack(LENGTH), ParamEnd before every byte is Nack(LENGTH) and a repeated ParamEnd gets its answer again
+    assert isinstance(ask(p.ParamBegin(upload_id=10, kind=0, total_len=len(blob), crc32=zlib.crc32(blob))), p.Ack)
+    assert isinstance(ask(p.ParamChunk(upload_id=10, offset=0, data=chunks[0])), p.Ack)
+    assert isinstance(ask(p.ParamChunk(upload_id=10, offset=0, data=chunks[0])), p.Ack)  # its Ack was lost
+    gap = ask(p.ParamChunk(upload_id=10, offset=32, data=chunks[2]))
+    assert isinstance(gap, p.Nack) and gap.code == p.NackCode.LENGTH
+    past = ask(p.ParamChunk(upload_id=10, offset=16, data=blob[16:] + b"x"))
+    assert isinstance(past, p.Nack) and past.code == p.NackCode.LENGTH
+    early = ask(p.ParamEnd(upload_id=10))
+    assert isinstance(early, p.Nack) and early.code == p.NackCode.LENGTH and early.detail == ask(p.ParamEnd(upload_id=10)).detail
+    assert isinstance(ask(p.ParamBegin(upload_id=11, kind=0, total_len=0, crc32=0)), p.Nack)  # nothing to upload
+    # a controller image whose plant field is empty: the device's loader refuses it, naming the field
+    image = b"RTCI" + b"\x01\x00\x02\x02" + (50_000).to_bytes(4, "little") + bytes(56) + bytes(4)
+    image += zlib.crc32(image).to_bytes(4, "little")
+    assert isinstance(ask(p.ParamBegin(upload_id=12, kind=1, total_len=len(image), crc32=zlib.crc32(image))), p.Ack)
+    assert isinstance(ask(p.ParamChunk(upload_id=12, offset=0, data=image)), p.Ack)
+    refused = ask(p.ParamEnd(upload_id=12))
+    assert isinstance(refused, p.Nack) and refused.code == p.NackCode.BAD_VALUE, refused
+    assert refused.detail.startswith("image: plant: refused by the device's loader"), refused.detail
+    # mode 4 without an active image: BAD_STATE
+    start = ask(p.StartExperiment(experiment_id=99, mode=4, ts_us=50_000, n_samples=10, u_fixed=0.0, lock_angle=0.0))
+    assert isinstance(start, p.Nack) and start.code == p.NackCode.BAD_STATE and "no controller image" in start.detail
     ser.close()
 
 
@@ -344,7 +367,7 @@ def test_protocol_version_mismatch(tmp_path):
             for msg, _ in dec.feed(data):
                 if isinstance(msg, p.Hello):
                     os.write(master, enc.encode(p.DeviceInfo(
-                        protocol_version=4, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
+                        protocol_version=5, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
                         counts_per_rev_phi=4096, psi_zero_count=0, phi_zero_count=0, max_rate_hz=1000, capabilities=0,
                         boot_id=1, experiment_id=0)))
 
@@ -359,7 +382,7 @@ def test_protocol_version_mismatch(tmp_path):
         os.close(master)
         os.close(slave)
     assert r.returncode == 2
-    assert "protocol version mismatch: the device speaks version 4" in r.stderr and "speaks 3" in r.stderr
+    assert "protocol version mismatch: the device speaks version 5" in r.stderr and "speaks 4" in r.stderr
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.mcap.part").exists()
 
 

@@ -21,6 +21,14 @@ Contract:
   non-finite input or a device that stops the run (its watchdog) raise
   :class:`~pipeline.control.model.ControlError` / :class:`~pipeline.rig.logger.LoggerError` with the
   reason; the recording of a failed run is not left complete.
+* :func:`run_deployed` — the same design **deployed**: its controller image
+  (:func:`pipeline.control.image.build_image`, the bytes the deploy bundle ships) uploaded to the rig
+  (:func:`pipeline.rig.upload.upload`, read back) and run onboard in mode 4, the device computing the
+  inputs (docs/protocol.md 7.9); the same figures, ``deadline_misses`` 0 (no host in the loop),
+  ``step_ms`` the float32 C step (:class:`~pipeline.control.image.CImage`) on this machine, and
+  ``replay_max_abs``: the largest difference between the inputs the device applied and the float32 C
+  replayed here on the recorded measurements (0 when the device ran this image), with the image's
+  ``digest``.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import numpy as np
 from pipeline.control.closed_loop import checked_step, make_controller, reference, tracking_metrics
 from pipeline.control.model import ControlError, GrayBoxControlModel, from_dynamical_model
 
-__all__ = ["read_design", "design_model", "evaluation_reference", "run_on_rig"]
+__all__ = ["read_design", "design_model", "evaluation_reference", "run_on_rig", "run_deployed"]
 
 
 def read_design(path: str | Path, *, accepted: bool = False) -> dict[str, Any]:
@@ -91,4 +99,36 @@ def run_on_rig(doc: dict[str, Any], model: Any, port: str, out: str | Path, ref:
     figures = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
         "step_ms": res.compute_ms, "deadline_misses": res.late, "frames_lost": res.stats.frames_lost,
         "crc_errors": res.stats.crc_errors}
+    return figures, res
+
+
+def run_deployed(doc: dict[str, Any], model: Any, port: str, out: str | Path, ref: np.ndarray, settle: int, *,
+                 name: str, metadata: dict[str, str] | None = None, force: bool = False, baud: int = 921_600
+                 ) -> tuple[dict[str, Any], Any]:
+    """``(figures, HostLoopResult)`` of ``doc``'s image run onboard the rig at ``port`` (module docstring)."""
+    import time
+
+    from pipeline.control.image import CImage, build_image, image_info
+    from pipeline.rig.hostloop import run_host_loop
+    from pipeline.rig.upload import upload
+
+    if not 0 <= settle < len(ref) - 1:
+        raise ControlError(f"settle: expected fewer settling samples than the reference's {len(ref)}, got {settle}")
+    blob = build_image(doc, model)
+    info = image_info(blob)
+    upload(port, blob, kind=1, expect_digest=info["digest"], baud=baud, install_signals=False)
+    res = run_host_loop(port, None, ref, out, ts=float(doc["ts"]), name=name, metadata=metadata or {}, force=force,
+                        install_signals=False, baud=baud)
+    loader = CImage()
+    loader.load(blob, ts_us=info["ts_us"])
+    t0 = time.perf_counter()
+    replay = loader.run(res.y, res.ref)
+    step_ms = (time.perf_counter() - t0) * 1e3 / len(res.y)
+    # the device applies the output of sample k from k + 1 (docs/protocol.md 7.9), clipped to its limits
+    lo, hi = np.asarray(doc["u_low"], float), np.asarray(doc["u_high"], float)
+    gap = float(np.max(np.abs(res.u[1:] - np.clip(replay[:-1], lo, hi))))
+    figures = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
+        "step_ms": step_ms, "deadline_misses": 0, "frames_lost": res.stats.frames_lost,
+        "crc_errors": res.stats.crc_errors, "replay_max_abs": gap, "digest": info["digest"],
+        "image_bytes": len(blob)}
     return figures, res

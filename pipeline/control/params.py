@@ -168,6 +168,8 @@ class EvaluateParams:
         "I": 1.2, "I_phi": 1.2, "B_psi": 0.8, "B_phi": 0.8, "a1": 0.8, "b1": 0.8, "a2": 1.2, "b2": 1.2})
     #: controllers also run on the rig in real time (sim-rig --speed 1: late commands are deadline misses)
     realtime: tuple[str, ...] = ("mpc",)
+    #: controllers also run deployed: their image uploaded to the virtual rig and run onboard (mode 4)
+    deployed: tuple[str, ...] = ("polynomial", "lqi", "mpc")
     sizes: dict[str, EvaluateSizes] = dataclasses.field(default_factory=lambda: {
         "quick": EvaluateSizes(30.0), "standard": EvaluateSizes(60.0), "paper": EvaluateSizes(300.0)})
 
@@ -193,5 +195,9 @@ class EvaluateParams:
             c in ("polynomial", "lqi", "mpc") for c in self.realtime) and len(set(self.realtime)) == len(self.realtime),
             "realtime", "a list of distinct controllers out of polynomial, lqi, mpc", self.realtime)
         object.__setattr__(self, "realtime", tuple(self.realtime))
+        _need_eval(isinstance(self.deployed, (list, tuple)) and all(
+            c in ("polynomial", "lqi", "mpc") for c in self.deployed) and len(set(self.deployed)) == len(self.deployed),
+            "deployed", "a list of distinct controllers out of polynomial, lqi, mpc", self.deployed)
+        object.__setattr__(self, "deployed", tuple(self.deployed))
         for profile, sizes in self.sizes.items():
             sizes.check(f"sizes.{profile}")

@@ -16,7 +16,10 @@ a failed build or verification leaves no bundle, never a half one):
 * ``model.onnx``: the trained twin (the nnss model), its one-step map ``(x, u) -> x_next`` (float32,
   batch 1, the weights inside the file; whichever model the designs came from);
 * ``c/``: ``rt_control.h`` and the kernels (``pipeline/control/csrc``) with the generated
-  ``rt_bundle.h`` / ``rt_bundle.c`` (:mod:`pipeline.deploy.codegen`);
+  ``rt_bundle.h`` / ``rt_bundle.c`` (:mod:`pipeline.deploy.codegen`) and the controller-image loader
+  ``rt_image.h`` / ``rt_image.c``;
+* ``images/<controller>.rtci``: each shipped controller as the image ``rigtwin deploy`` uploads
+  (:mod:`pipeline.control.image`; the manifest's ``images`` gives its digest and size);
 * ``test_vectors.npz``: ``model_x``, ``model_u``, ``model_xn`` (one step of the model at seeded
   points) and per controller ``<c>_y``, ``<c>_ref``, ``<c>_u``: a closed-loop run of the Python
   controller on the evaluation's simulation plant (measured outputs, references, inputs).
@@ -26,7 +29,7 @@ missing or unlisted file, a changed byte, a path that leaves the folder, an unkn
 plant or sample period is a :class:`BundleError` naming the file. :func:`c_error` compiles the
 bundle's C in float32 (``gcc -std=c99 -Wall -Wextra -Werror -O2 -DRT_FLOAT``), replays the test
 vectors through it (ctypes) and returns the largest error of each, relative to that signal's largest
-magnitude (per channel); :func:`onnx_error` the same for ``model.onnx`` under onnxruntime.
+magnitude (per channel), and the same for each image loaded by the device's loader (``image_<c>``); :func:`onnx_error` the same for ``model.onnx`` under onnxruntime.
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ import numpy as np
 from pipeline.atomic import write_json
 from pipeline.errors import RigtwinError
 
-__all__ = ["BundleError", "build_bundle", "verify_bundle", "c_error", "onnx_error", "FORMAT", "MANIFEST",
+__all__ = ["BundleError", "build_bundle", "verify_bundle", "c_error", "onnx_error", "meets_thresholds",
+           "thresholds_env", "FORMAT", "MANIFEST",
            "closed_loop_vectors"]
 
 FORMAT = "rigtwin-bundle/1"
@@ -145,6 +149,15 @@ def build_bundle(out: Path, *, model: Any, designs: dict[str, dict[str, Any]], r
             shutil.copyfile(f, c / f.name)
     for fname, text in generate(model, designs, source).items():
         (c / fname).write_text(text, encoding="utf-8")
+    from pipeline.control.image import build_image, image_info
+
+    (tmp / "images").mkdir()
+    images = {}
+    for name, doc in designs.items():
+        blob = build_image(doc, model, plant=plant)
+        (tmp / "images" / f"{name}.rtci").write_bytes(blob)
+        info = image_info(blob)
+        images[name] = {"file": f"images/{name}.rtci", "digest": info["digest"], "bytes": len(blob)}
     arrays = {f"model_{k}": v for k, v in model_points.items()}
     for name, v in vectors.items():
         arrays |= {f"{name}_{k}": np.asarray(a, float) for k, a in v.items()}
@@ -155,9 +168,26 @@ def build_bundle(out: Path, *, model: Any, designs: dict[str, dict[str, Any]], r
              for p in sorted(tmp.rglob("*")) if p.is_file()}
     manifest = {"format": FORMAT, "software": {"rigtwin": __version__, **git_revision(root)}, "plant": plant,
                 **names, "source": source, "controllers": sorted(designs), "refused": refused,
-                "accepted_on": metrics, "inputs": lock, "memory": memory(c), "files": files}
+                "accepted_on": metrics, "inputs": lock, "memory": memory(c), "images": images, "files": files}
     write_json(tmp / MANIFEST, manifest)
     return manifest
+
+
+def thresholds_env(source: str) -> str:
+    """The ``control.json`` column a bundle's designs are judged on: their run on the virtual rig."""
+    return "rig_graybox_design" if source == "gray_box" else "rig"
+
+
+def meets_thresholds(manifest: dict[str, Any], controller: str, thresholds: Any) -> tuple[bool, str]:
+    """Whether ``controller``'s accepted rig figures in ``manifest`` meet ``thresholds`` (``mse_psi``,
+    ``mse_phi`` upper bounds), and the figures in words."""
+    env = thresholds_env(str(manifest.get("source")))
+    m = ((manifest.get("accepted_on") or {}).get("control") or {}).get(controller, {}).get(env) or {}
+    if m.get("mse_psi") is None or m.get("mse_phi") is None:
+        return False, f"no {env} figures in the manifest"
+    ok = m["mse_psi"] <= thresholds.mse_psi and m["mse_phi"] <= thresholds.mse_phi
+    return ok, (f"{env}: MSE psi {m['mse_psi']:.3g} (threshold {thresholds.mse_psi:g}), MSE phi {m['mse_phi']:.3g} "
+                f"(threshold {thresholds.mse_phi:g}) rad^2")
 
 
 def _safe(rel: str, where: str) -> None:
@@ -244,6 +274,14 @@ def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
         if st != 0:
             raise BundleError(f"{path / 'c'}: rt_bundle_{name}_run returned {st}: expected 0 on the test vectors")
         out[name] = _rel_error(got, want)
+    from pipeline.control.image import CImage
+
+    loader = CImage(double=double, werror=True)
+    for name, entry in (manifest.get("images") or {}).items():
+        _safe(str(entry.get("file")), str(path / MANIFEST))
+        loader.load((path / entry["file"]).read_bytes(), plant=str(manifest["plant"]),
+                    ts_us=int(round(float(manifest["ts"]) * 1e6)), where=str(path / entry["file"]))
+        out[f"image_{name}"] = _rel_error(loader.run(v[f"{name}_y"], v[f"{name}_ref"]), v[f"{name}_u"])
     return out
 
 

@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.atomic import atomic_dir
-from pipeline.deploy.bundle import MANIFEST, BundleError, build_bundle, c_error, closed_loop_vectors, onnx_error
+from pipeline.deploy.bundle import (MANIFEST, BundleError, build_bundle, c_error, closed_loop_vectors, meets_thresholds,
+                                    onnx_error, thresholds_env)
 from pipeline.deploy.codegen import CONTROLLERS
 from pipeline.deploy.target import qemu_run
 
@@ -106,10 +107,11 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
     gray_params = load_graybox(graybox_dir)
     ts = float(torch_model.ts)
     if p.source == "black_box":
-        model, folder, env = from_dynamical_model(torch_model), controllers, "rig"
+        model, folder = from_dynamical_model(torch_model), controllers
     else:
         model = GrayBoxControlModel(gray_params, ts=ts, substeps=2)
-        folder, env = controllers / "graybox", "rig_graybox_design"
+        folder = controllers / "graybox"
+    env = thresholds_env(p.source)
     plant = GrayBoxControlModel(gray_params, ts=ts)
     designs, refused = {}, {}
     for name in CONTROLLERS:
@@ -184,14 +186,10 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
         steps = {key: (_step_us(tmp, name, vectors[name]) if name in ship else None)
                  for name, key in STEP_KEYS.items()}
         sha = hashlib.sha256((tmp / MANIFEST).read_bytes()).hexdigest()
-    th = p.thresholds
-    meets = {}
-    for name in ship:
-        m = (control.get(name) or {}).get(env) or {}
-        meets[name] = bool(m.get("mse_psi") is not None and m["mse_psi"] <= th.mse_psi and m["mse_phi"] <= th.mse_phi)
+    meets = {name: meets_thresholds(manifest, name, p.thresholds)[0] for name in ship}
     mem = manifest["memory"]
     return {"bundle_sha256": sha, "c_max_rel_error": worst, "c_errors": measured, "onnx_max_rel_error": onnx,
             "c_step_us": steps, "flash_bytes": mem["flash_bytes"], "ram_bytes": mem["ram_bytes"], "qemu": qemu,
-            "memory": mem, "source": p.source, "controllers": sorted(ship), "refused": {**refused, **why},
+            "memory": mem, "images": manifest["images"], "source": p.source, "controllers": sorted(ship), "refused": {**refused, **why},
             "meets_thresholds": meets, "thresholds_env": env, "test_vector_steps": p.steps,
             "files": len(manifest["files"]) + 1}

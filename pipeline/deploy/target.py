@@ -5,7 +5,8 @@ Contract: :func:`memory` cross-compiles every ``*.c`` of a bundle's ``c/`` folde
 -DRT_FLOAT -Wall -Wextra -Werror``, one object per file in a temporary folder) and sums
 ``arm-none-eabi-size``'s columns: ``flash_bytes`` = text + data (code, constant tables, initialised
 data), ``ram_bytes`` = data + bss (the loops' state and the workspace; no heap, and the stack is not
-counted). Where the cross-compiler is not installed (Debian: ``gcc-arm-none-eabi``,
+counted), and ``image_slots_ram_bytes``: the two ``rt_image`` objects (``c/rt_image.h``) a firmware that
+accepts uploaded controller images keeps (the active one and the one an upload loads into). Where the cross-compiler is not installed (Debian: ``gcc-arm-none-eabi``,
 ``libnewlib-arm-none-eabi``) the figures are None and ``reason`` says so; a compiler that fails is a
 :class:`~pipeline.deploy.bundle.BundleError` with its first message. The objects are not linked: the
 figures are the bundle's own, the firmware's start-up code and newlib's libm are not in them.
@@ -58,9 +59,20 @@ def memory(c_dir: Path) -> dict[str, Any]:
         r = subprocess.run([size, "-t", *objs], capture_output=True, text=True, timeout=60)
         if r.returncode != 0:
             raise BundleError(f"{c_dir}: {ARM_SIZE} failed (exit {r.returncode}): {r.stderr.strip()[:200]}")
+        slots = None
+        if (Path(c_dir) / "rt_image.h").is_file():
+            src = Path(tmp) / "slots.c"
+            src.write_text('#include "rt_image.h"\nrt_image rt_image_slots[2];\n', encoding="utf-8")
+            rs = subprocess.run([cc, *ARM_FLAGS, "-I", str(c_dir), "-c", str(src), "-o", str(src.with_suffix(".o"))],
+                                capture_output=True, text=True, timeout=600)
+            rz = subprocess.run([size, str(src.with_suffix(".o"))], capture_output=True, text=True, timeout=60)
+            if rs.returncode != 0 or rz.returncode != 0:
+                raise BundleError(f"{src}: {ARM_CC} failed: {(rs.stderr or rz.stderr).strip()[:200]}")
+            slots = int(rz.stdout.strip().splitlines()[-1].split()[2])
     total = r.stdout.strip().splitlines()[-1].split()  # text data bss dec hex (TOTALS)
     text, data, bss = (int(v) for v in total[:3])
-    out.update(text=text, data=data, bss=bss, flash_bytes=text + data, ram_bytes=data + bss)
+    out.update(text=text, data=data, bss=bss, flash_bytes=text + data, ram_bytes=data + bss,
+               image_slots_ram_bytes=slots)
     return out
 
 

@@ -11,6 +11,10 @@ built-in designs ``interactions``, ``elevation`` and ``azimuth`` (``pipeline/exp
   input at the lock angle), azimuth tracked; repeated at each angle of ``lock_psi_deg`` because
   the azimuth dynamics depend on the elevation.
 
+A design of mode ``deployed`` has the references of ``interactions`` (both axes free) and no
+data-collection controller: the controller image uploaded with ``rigtwin deploy`` runs on the
+device (protocol mode 4).
+
 :func:`load_design` rejects unknown keys and out-of-range values with the field's path
 (``interactions.yaml: psi.high_deg: expected <= 40.0 (the +45 deg stop less a 5 deg margin),
 got 50.0``). :func:`plan` turns a design into :class:`Segment` s, deterministically for its seed.
@@ -35,7 +39,7 @@ __all__ = ["SignalSpec", "Design", "Segment", "MODES", "BUILTIN", "PSI_LIMIT_DEG
            "load_design", "design_from_mapping", "plan", "design_yaml"]
 
 #: Protocol mode numbers (docs/protocol.md, StartExperiment.mode).
-MODES = {"interactions": 0, "elevation": 1, "azimuth": 2}
+MODES = {"interactions": 0, "elevation": 1, "azimuth": 2, "deployed": 4}
 BUILTIN = ("interactions", "elevation", "azimuth")
 #: Safe reference limits: the mechanical stops (+-45 deg, +-130 deg) less a 5 / 10 deg margin.
 PSI_LIMIT_DEG = 40.0
@@ -94,7 +98,7 @@ class Design:
     """An experiment design (see the module docstring)."""
 
     name: str
-    mode: Literal["interactions", "elevation", "azimuth"]
+    mode: Literal["interactions", "elevation", "azimuth", "deployed"]
     duration_s: float
     ts: float = 0.05
     seed: int = 0

@@ -346,7 +346,7 @@ def parse_control(obj: Any, where: str) -> dict[str, dict[str, dict[str, float |
         for env in _field(obj, (ctrl,), where, "dict"):
             metrics = _field(obj, (ctrl, env), where, "dict")
             out[ctrl][env] = {k: _field(obj, (ctrl, env, k), where, "number", optional=True) for k in metrics
-                              if k not in ("status", "reason", "timing", "recording")}
+                              if k not in ("status", "reason", "timing", "recording", "digest")}
     return out
 
 

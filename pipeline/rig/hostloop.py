@@ -12,6 +12,12 @@ the run ingests and opens in Foxglove like any recording. Returns a :class:`Host
 the arrays of the run (measured angles, applied inputs, references) and the counts the protocol
 gives (samples the device marked HOST_LATE, frames lost, CRC errors).
 
+With ``step=None`` the run is in mode 4 (docs/protocol.md 7.9): the controller image uploaded to the
+device (``rigtwin deploy``) computes the inputs onboard; the device must have the PARAM_BUNDLE
+capability and an active image, whose ParamStatus (controller, digest, size, CRC, whether it was
+forced past the thresholds) goes to the recording's ``deployed`` metadata and to
+``HostLoopResult.deployed``; no Input is sent (``late`` is 0, ``compute_ms`` NaN).
+
 A run that does not finish — the device's watchdog ended it, it stopped for another reason, a
 sample gap, the link lost, Ctrl-C — raises :class:`~pipeline.rig.logger.LoggerError` (the device
 is stopped first) and leaves only ``OUT.part``: a partial run is never reported as complete.
@@ -57,6 +63,7 @@ class HostLoopResult:
     late: int
     compute_ms: float
     stats: LoggerStats
+    deployed: dict[str, str] | None = None
 
 
 class _HostSession(_Session):
@@ -65,24 +72,27 @@ class _HostSession(_Session):
     def __init__(self, port: str, baud: int, out: Path, ts: float, name: str, logs: LogsParams,
                  metadata: dict[str, str], force: bool) -> None:
         self.ts, self.name, self.metadata = ts, name, metadata
+        self.mode_name = "host"  # "deployed": mode 4
         self._init_link(port, baud, out, logs, None, force)
 
     def open_writer(self) -> None:
         w = self._open_streams()
         self.ch_input = w.add_fixed_stream(s.TOPIC_INPUT, s.INPUT)
-        w.add_metadata("experiment", {"name": self.name, "mode": "host", "ts": repr(self.ts), "segments": "1",
+        w.add_metadata("experiment", {"name": self.name, "mode": self.mode_name, "ts": repr(self.ts), "segments": "1",
                                       "source": "rig", **self.metadata})
         w.add_metadata("host", {"host": platform.node(), "rigtwin_version": __version__, "baud": str(self.baud),
                                 "session_id": str(self.session_id)})
 
-    def run(self, step: Step, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, list[float]]:
+    def run(self, step: Step | None, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, list[float]]:
         n = len(ref)
-        if not self.info.capabilities & p.Capability.HOST_INPUT:
-            raise LoggerError(f"{self.port}: the device has no host-input mode (DeviceInfo.capabilities "
-                              f"{self.info.capabilities:#x}: expected the HOST_INPUT bit {int(p.Capability.HOST_INPUT)})")
+        mode, bit = ((p.ExperimentMode.HOST, p.Capability.HOST_INPUT) if step is not None else
+                     (p.ExperimentMode.DEPLOYED, p.Capability.PARAM_BUNDLE))
+        if not self.info.capabilities & bit:
+            raise LoggerError(f"{self.port}: the device cannot run mode {int(mode)} (DeviceInfo.capabilities "
+                              f"{self.info.capabilities:#x}: expected the {bit.name} bit {int(bit)})")
         eid = _experiment_id(0)
         self.experiment_id = eid
-        self.request(p.StartExperiment(experiment_id=eid, mode=int(p.ExperimentMode.HOST),
+        self.request(p.StartExperiment(experiment_id=eid, mode=int(mode),
                                        ts_us=int(round(self.ts * 1e6)), n_samples=n, u_fixed=0.0, lock_angle=0.0),
                      "the host-input experiment")
         sent = min(n, REFERENCE_WINDOW)
@@ -111,6 +121,8 @@ class _HostSession(_Session):
                         late += 1
                     y[msg.k] = self.counts_to_rad(msg.enc_psi, msg.enc_phi)
                     u[msg.k] = (msg.u_m, msg.u_t)
+                    if step is None:
+                        continue
                     t0 = time.perf_counter()
                     cmd = np.asarray(step(y[msg.k].copy(), ref[msg.k]), float)
                     compute.append(time.perf_counter() - t0)
@@ -157,7 +169,7 @@ class _HostSession(_Session):
 
 
 
-def run_host_loop(port: str, step: Step, ref: np.ndarray, out: str | Path, *, ts: float, name: str = "host-loop",
+def run_host_loop(port: str, step: Step | None, ref: np.ndarray, out: str | Path, *, ts: float, name: str = "host-loop",
                   baud: int = 921_600, logs: LogsParams | None = None, metadata: dict[str, str] | None = None,
                   force: bool = False, install_signals: bool = True) -> HostLoopResult:
     """Run ``step`` in closed loop with the rig at ``port`` for ``len(ref)`` samples (module docstring)."""
@@ -169,6 +181,7 @@ def run_host_loop(port: str, step: Step, ref: np.ndarray, out: str | Path, *, ts
         raise LoggerError(f"ts: expected a sample period > 0 s, got {ts}")
     _check_out(out, force)
     session = _HostSession(port, baud, out, ts, name, logs or LogsParams(), metadata or {}, force)
+    session.mode_name = "host" if step is not None else "deployed"
     previous = None
     if install_signals and threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, lambda *_: session.stop_requested.set())
@@ -181,6 +194,7 @@ def run_host_loop(port: str, step: Step, ref: np.ndarray, out: str | Path, *, ts
                 raise LoggerError(f"{port}: the device samples every {session.info.ts_us} us, the controller was "
                                   f"designed for {ts * 1e6:.0f} us")
             session.write_device()
+            deployed = session.deployed() if step is None else None
             y, u, late, compute = session.run(step, ref)
             session.writer.close()
         except (_Stop, KeyboardInterrupt):
@@ -198,4 +212,5 @@ def run_host_loop(port: str, step: Step, ref: np.ndarray, out: str | Path, *, ts
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     return HostLoopResult(path=out, y=y, u=u, ref=ref, late=late,
-                          compute_ms=float(np.median(compute) * 1e3) if compute else math.nan, stats=session.stats)
+                          compute_ms=float(np.median(compute) * 1e3) if compute else math.nan, stats=session.stats,
+                          deployed=deployed)

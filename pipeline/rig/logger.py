@@ -241,6 +241,22 @@ class _Session:
         self.writer.add_metadata("device", {k: str(v) for k, v in dataclasses.asdict(self.info).items()}
                                  | {"port": self.port})
 
+    def deployed(self) -> dict[str, str]:
+        """The device's active controller image (ParamStatus), written to the recording's ``deployed``
+        metadata; none active (or no PARAM_BUNDLE) is a :class:`LoggerError`."""
+        from pipeline.rig.upload import _query
+
+        if not self.info.capabilities & p.Capability.PARAM_BUNDLE:
+            raise LoggerError(f"{self.port}: the device runs no uploaded controllers (no PARAM_BUNDLE capability)")
+        st = _query(self, int(p.ParamKind.BUNDLE))
+        if not st.loaded:
+            raise LoggerError(f"{self.port}: no controller image is active on the device: upload one with "
+                              "rigtwin deploy dist/bundle --port PORT")
+        meta = {"controller": st.label, "digest": st.digest.hex(), "bytes": str(st.length),
+                "crc32": f"{st.crc32:#010x}", "forced": str(bool(st.flags & 1)).lower()}
+        self.writer.add_metadata("deployed", meta)
+        return meta
+
     def counts_to_rad(self, enc_psi: int, enc_phi: int) -> tuple[float, float]:
         info = self.info
         return (2 * math.pi * (enc_psi - info.psi_zero_count) / info.counts_per_rev_psi,
@@ -469,6 +485,8 @@ def record(port: str, design: Design, design_text: str, out: str | Path, *, baud
         try:
             session.info = session.handshake()
             session.write_device()
+            if any(seg.mode == p.ExperimentMode.DEPLOYED for seg in session.segments):
+                session.deployed()  # which image runs: the recording's "deployed" metadata
             for seg in session.segments:
                 session.run_segment(seg, _experiment_id(session.experiment_id))
             session.writer.close()

@@ -3,7 +3,7 @@
 Contract: :func:`start_sim_rig` returns the running process and the port path it printed on its
 first stdout line (a :class:`~pipeline.errors.RigtwinError` with the sim-rig's stderr when it
 printed none); :func:`stop_sim_rig` ends it with SIGTERM (the sim-rig then removes its port),
-SIGKILL after 10 s. Used by the ``record`` stage, the end-to-end tests and ``benchmarks/logger.py``.
+SIGKILL after 10 s; :func:`sim_rig` is the two as a context manager yielding the port. Used by the ``record`` stage, the end-to-end tests and ``benchmarks/logger.py``.
 """
 
 from __future__ import annotations
@@ -11,11 +11,13 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from pipeline.errors import RigtwinError
 
-__all__ = ["start_sim_rig", "stop_sim_rig"]
+__all__ = ["start_sim_rig", "stop_sim_rig", "sim_rig"]
 
 
 def start_sim_rig(seed: int, truth: str | None, speed: float = 0.0, extra: list[str] | None = None,
@@ -47,3 +49,14 @@ def stop_sim_rig(proc: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+@contextmanager
+def sim_rig(seed: int, truth: str | None, speed: float = 0.0, extra: list[str] | None = None,
+            link_dir: Path | None = None) -> Iterator[str]:
+    """A running ``rigtwin sim-rig`` for the ``with`` block: yields its port, stops it on the way out."""
+    proc, port = start_sim_rig(seed, truth, speed=speed, extra=extra, link_dir=link_dir)
+    try:
+        yield port
+    finally:
+        stop_sim_rig(proc)

@@ -67,6 +67,8 @@ __all__ = [
     "ParamBegin",
     "ParamChunk",
     "ParamEnd",
+    "ParamQuery",
+    "ParamStatus",
     "Ack",
     "Nack",
     "Fault",
@@ -85,7 +87,7 @@ __all__ = [
 ]
 
 #: Version of the protocol in docs/protocol.md; both sides must speak the same one.
-PROTOCOL_VERSION: int = 3
+PROTOCOL_VERSION: int = 4
 #: Largest decoded frame (type byte through CRC) in bytes.
 MAX_FRAME: int = 1024
 #: Largest ``ParamChunk.data`` in bytes.
@@ -151,7 +153,7 @@ class Capability(enum.IntFlag):
     LOCK_PSI = 1  #: the device can lock the elevation axis (Lock axis 0, mode 2)
     LOCK_PHI = 2  #: the device can lock the azimuth axis (Lock axis 1, mode 1)
     PARAM_GAINS = 4  #: accepts parameter uploads of kind 0 (controller gains)
-    PARAM_BUNDLE = 8  #: accepts parameter uploads of kind 1 (controller bundle)
+    PARAM_BUNDLE = 8  #: accepts controller images (upload kind 1) and runs them onboard (mode 4)
     PARAM_PLANT = 16  #: accepts parameter uploads of kind 2 (plant/truth; virtual rigs)
     VIRTUAL = 32  #: the device is a simulation, not hardware
     HOST_INPUT = 64  #: runs experiments in mode 3 (the host computes the inputs: Input messages)
@@ -175,6 +177,7 @@ class ExperimentMode(enum.IntEnum):
     ELEVATION = 1  #: elevation controlled, azimuth locked; tail-rotor input fixed at u_fixed
     AZIMUTH = 2  #: azimuth controlled, elevation locked at lock_angle; main-rotor input u_fixed
     HOST = 3  #: both axes free, the inputs come from the host (Input messages), the onboard controller is off
+    DEPLOYED = 4  #: both axes free, the uploaded controller image runs on the device (docs/protocol.md 7.9)
 
 
 class StopReason(enum.IntEnum):
@@ -207,7 +210,7 @@ class ParamKind(enum.IntEnum):
     """``ParamBegin.kind``."""
 
     GAINS = 0  #: controller gains
-    BUNDLE = 1  #: controller bundle
+    BUNDLE = 1  #: a controller image (docs/deploy.md): the deployed controller
     PLANT = 2  #: plant / truth parameters (virtual rig)
 
 
@@ -363,6 +366,31 @@ class ParamEnd:
 
 
 @dataclass(frozen=True, slots=True)
+class ParamQuery:
+    """Host -> device: which parameters of ``kind`` are active? Answered by ParamStatus."""
+
+    TYPE: ClassVar[int] = 0x33
+    _LAYOUT: ClassVar[str] = "B"
+    kind: int  #: :class:`ParamKind`
+
+
+@dataclass(frozen=True, slots=True)
+class ParamStatus:
+    """Device -> host: the answer to ParamQuery ``query_seq``: the active parameters of ``kind``."""
+
+    TYPE: ClassVar[int] = 0x34
+    _LAYOUT: ClassVar[str] = "HBBIIIDS"
+    query_seq: int  #: seq of the ParamQuery answered
+    kind: int  #: :class:`ParamKind`
+    loaded: int  #: 1: parameters of this kind are active; 0: none (the other fields are 0 / empty)
+    length: int  #: [bytes] of the active blob
+    crc32: int  #: CRC-32/ISO-HDLC of the active blob
+    flags: int  #: kind 1: the image's header flags (bit 0: uploaded with --force)
+    digest: bytes  #: kind 1: the image's digest (its header bytes 32..63); other kinds: SHA-256 of the blob
+    label: str = ""  #: kind 1: the controller ("lqi"); free text otherwise
+
+
+@dataclass(frozen=True, slots=True)
 class Ack:
     """Both ways (in version 1 only device -> host): the frame ``ack_seq`` was accepted."""
 
@@ -411,10 +439,11 @@ class Heartbeat:
 
 
 Message = Union[Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Input, Lock, Sample,
-                ParamBegin, ParamChunk, ParamEnd, Ack, Nack, Fault, Heartbeat]
+                ParamBegin, ParamChunk, ParamEnd, ParamQuery, ParamStatus, Ack, Nack, Fault, Heartbeat]
 
 _CLASSES: tuple[type, ...] = (Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Input, Lock,
-                              Sample, ParamBegin, ParamChunk, ParamEnd, Ack, Nack, Fault, Heartbeat)
+                              Sample, ParamBegin, ParamChunk, ParamEnd, ParamQuery, ParamStatus, Ack, Nack, Fault,
+                              Heartbeat)
 #: Type code -> message class.
 MESSAGE_TYPES: dict[int, type] = {cls.TYPE: cls for cls in _CLASSES}
 

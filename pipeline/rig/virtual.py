@@ -4,7 +4,15 @@ It behaves like the rig's microcontroller as docs/protocol.md describes it: answ
 handshake with its DeviceInfo, runs the truth plant (:class:`~pipeline.plants.ce150.TruthRig`)
 and the onboard data-collection controller at Ts, streams a Sample per period while an
 experiment runs, obeys Lock/Unlock and Start/Stop, accepts chunked parameter uploads (controller
-gains as JSON), and sends a Heartbeat every 0.5 s.
+gains as JSON; controller images, checked by the device's own loader before they replace the
+active one), answers ParamQuery with the active parameters, and sends a Heartbeat every 0.5 s.
+
+Deployed controller (mode 4, docs/protocol.md 7.9): an uploaded controller image runs onboard
+through the device's loader and kernels compiled in float32 — ``SimOptions.image_loader``, a
+factory of loaders with ``load(blob, plant=, ts_us=, where=)``, ``reset()``, ``step(y, ref)``;
+``rigtwin sim-rig`` passes :class:`pipeline.control.image.CImage` (``csrc/rt_image.c``, the C a
+Cortex-M4F runs) — its output from sample ``k`` applied from ``k + 1``. Without a loader (or a
+C compiler to build it) the device lacks the PARAM_BUNDLE capability.
 
 Pacing: ``speed`` K > 0 runs K times faster than real time; ``speed`` 0 runs as fast as the host
 keeps up — a sample k is computed as soon as the host's Reference for k has arrived (the logger
@@ -43,7 +51,8 @@ import tty
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from collections.abc import Callable
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -55,6 +64,8 @@ __all__ = ["VirtualRig", "SimOptions"]
 log = logging.getLogger(__name__)
 
 HEARTBEAT_S = 0.5
+MAX_UPLOAD = 256 * 1024  # bytes the virtual device stages (ParamBegin.total_len above: Nack LENGTH)
+FAULT_CONTROLLER = 7  # Fault code: the deployed controller failed (docs/protocol.md 7.9)
 HOST_LOST_S = 10.0
 MAX_RATE_HZ = 2000  # samples/s the simulated device can stream (speed x 1/Ts)
 OUT_HIGH_WATER = 32 * 1024  # bytes queued for the host before speed-0 pacing waits
@@ -70,6 +81,8 @@ class SimOptions:
     drop_pause_s: float = 2.0
     link_path: Path | None = None  # where the stable symlink to the pty goes
     ts: float = 0.05
+    #: a factory of controller-image loaders (module docstring); None: no PARAM_BUNDLE
+    image_loader: Callable[[], Any] | None = None
 
 
 @dataclass
@@ -87,6 +100,8 @@ class _Experiment:
     held: tuple[float, float] = (0.0, 0.0)
     late_run: int = 0
     late: int = 0
+    #: mode 4: the deployed controller's output for the next sample
+    onboard_next: tuple[float, float] = (0.0, 0.0)
 
 
 class VirtualRig:
@@ -113,7 +128,10 @@ class VirtualRig:
         self.exp: _Experiment | None = None
         self.last_ref = (0.0, 0.0)
         self.uploads: dict[int, dict] = {}
+        self.closed: dict[int, tuple[int, str]] = {}  # upload_id -> its ParamEnd answer (0: Ack)
         self.stored: dict[int, bytes] = {}
+        self.images = self._image_loaders(options.image_loader)  # [active, staging]; None: no PARAM_BUNDLE
+        self.image_info: dict | None = None
         self._stop = False
         self._t0 = time.monotonic()
         self._last_heard = time.monotonic()
@@ -131,6 +149,18 @@ class VirtualRig:
         #: drawn at every start (not from the seed: a restarted rig must look restarted)
         self.boot_id = int.from_bytes(os.urandom(4), "little") or 1
         self.session_id = 0  # NO_SESSION
+
+    @staticmethod
+    def _image_loaders(factory: Callable[[], Any] | None) -> list | None:
+        from pipeline.errors import RigtwinError
+
+        if factory is None:
+            return None
+        try:
+            return [factory(), factory()]
+        except (RigtwinError, OSError) as exc:
+            log.warning("no controller images on this virtual rig (no PARAM_BUNDLE): %s", exc)
+            return None
 
     def _lock(self, axis: str, angle: float | None) -> None:
         self.rig.lock(axis, angle)
@@ -172,7 +202,8 @@ class VirtualRig:
             phi_zero_count=self.rig.phi_zero_count,
             max_rate_hz=MAX_RATE_HZ,
             capabilities=int(p.Capability.LOCK_PSI | p.Capability.LOCK_PHI | p.Capability.PARAM_GAINS
-                             | p.Capability.VIRTUAL | p.Capability.HOST_INPUT),
+                             | p.Capability.VIRTUAL | p.Capability.HOST_INPUT
+                             | (p.Capability.PARAM_BUNDLE if self.images else 0)),
             boot_id=self.boot_id,
             experiment_id=self.exp.experiment_id if self.exp is not None else 0,
         )
@@ -263,17 +294,13 @@ class VirtualRig:
             self._lock("psi" if msg.axis == 0 else "phi", msg.angle if msg.locked else None)
             self._ack(seq)
         elif isinstance(msg, p.ParamBegin):
-            self.uploads[msg.upload_id] = {"kind": msg.kind, "total": msg.total_len, "crc": msg.crc32, "data": bytearray()}
-            self._ack(seq)
+            self._begin_upload(msg, seq)
         elif isinstance(msg, p.ParamChunk):
-            up = self.uploads.get(msg.upload_id)
-            if up is None or msg.offset != len(up["data"]):
-                self._nack(seq, p.NackCode.BAD_STATE, f"upload {msg.upload_id}: unexpected chunk at offset {msg.offset}")
-                return
-            up["data"] += msg.data
-            self._ack(seq)
+            self._chunk(msg, seq)
         elif isinstance(msg, p.ParamEnd):
             self._finish_upload(msg, seq)
+        elif isinstance(msg, p.ParamQuery):
+            self._status(msg, seq)
         else:
             self._nack(seq, p.NackCode.UNSUPPORTED, f"{type(msg).__name__} is not accepted by the device")
 
@@ -289,8 +316,13 @@ class VirtualRig:
         if self.exp is not None and self.exp.experiment_id == msg.experiment_id:
             self._ack(seq)  # a resent start (its Ack was lost): already running
             return
-        if msg.mode not in (0, 1, 2, 3):
-            self._nack(seq, p.NackCode.UNSUPPORTED, f"mode {msg.mode}: expected 0, 1, 2 or 3")
+        if msg.mode not in (0, 1, 2, 3, 4):
+            self._nack(seq, p.NackCode.UNSUPPORTED, f"mode {msg.mode}: expected 0, 1, 2, 3 or 4")
+            return
+        if msg.mode == p.ExperimentMode.DEPLOYED and self.image_info is None:
+            self._nack(seq, p.NackCode.BAD_STATE if self.images else p.NackCode.UNSUPPORTED,
+                       "mode 4: no controller image is active (upload one: rigtwin deploy)" if self.images else
+                       "mode 4: this virtual rig has no C compiler for controller images")
             return
         if msg.ts_us != int(round(self.opt.ts * 1e6)):
             self._nack(seq, p.NackCode.BAD_VALUE, f"ts_us {msg.ts_us}: this device runs at {int(round(self.opt.ts * 1e6))}")
@@ -305,6 +337,8 @@ class VirtualRig:
             self._lock("psi", None)
             self._lock("phi", None)
         self.controller.reset()
+        if msg.mode == p.ExperimentMode.DEPLOYED:
+            self.images[0].reset()
         self.exp = _Experiment(msg.experiment_id, msg.mode, msg.n_samples, msg.u_fixed, msg.lock_angle,
                                started_wall=time.monotonic())
         self._ack(seq)
@@ -325,29 +359,93 @@ class VirtualRig:
             exp.host_input = (float(msg.u_m), float(msg.u_t))
         # an older k is late: discarded (its sample already held the previous input)
 
+    def _begin_upload(self, msg: p.ParamBegin, seq: int) -> None:
+        """ParamBegin (docs/protocol.md 7.6): IDLE only; aborts an unfinished upload."""
+        if self.exp is not None:
+            self._nack(seq, p.NackCode.BAD_STATE, "ParamBegin: an experiment is running (uploads in IDLE only)")
+            return
+        if msg.kind not in (0, 1) or (msg.kind == 1 and not self.images):
+            self._nack(seq, p.NackCode.UNSUPPORTED, f"ParamBegin: parameter kind {msg.kind} is not accepted by this device")
+            return
+        if not 0 < msg.total_len <= MAX_UPLOAD:
+            self._nack(seq, p.NackCode.LENGTH, f"ParamBegin: total_len {msg.total_len}: expected 1..{MAX_UPLOAD} bytes")
+            return
+        self.uploads = {msg.upload_id: {"kind": msg.kind, "total": msg.total_len, "crc": msg.crc32,
+                                        "data": bytearray(msg.total_len), "received": 0}}
+        self.closed.pop(msg.upload_id, None)
+        self._ack(seq)
+
+    def _chunk(self, msg: p.ParamChunk, seq: int) -> None:
+        up = self.uploads.get(msg.upload_id)
+        if up is None:
+            self._nack(seq, p.NackCode.BAD_STATE, f"upload {msg.upload_id}: no such upload in progress")
+            return
+        end = msg.offset + len(msg.data)
+        if msg.offset > up["received"] or end > up["total"]:
+            self._nack(seq, p.NackCode.LENGTH, f"upload {msg.upload_id}: chunk {msg.offset}..{end} leaves a gap after "
+                       f"{up['received']} bytes or passes total_len {up['total']}")
+            return
+        up["data"][msg.offset:end] = msg.data  # a retransmitted chunk is written again
+        up["received"] = max(up["received"], end)
+        self._ack(seq)
+
     def _finish_upload(self, msg: p.ParamEnd, seq: int) -> None:
+        if msg.upload_id in self.closed:  # a retransmitted ParamEnd: the same answer again
+            code, detail = self.closed[msg.upload_id]
+            self._ack(seq) if code == 0 else self._nack(seq, code, detail)
+            return
         up = self.uploads.pop(msg.upload_id, None)
         if up is None:
             self._nack(seq, p.NackCode.BAD_STATE, f"upload {msg.upload_id} was never begun")
             return
+        code, detail = self._accept(up)
+        self.closed = {msg.upload_id: (code, detail)}
+        self._ack(seq) if code == 0 else self._nack(seq, code, detail)
+
+    def _accept(self, up: dict) -> tuple[int, str]:
+        """Check a complete upload and make it active: ``(0, "")`` or the Nack's code and detail."""
         data = bytes(up["data"])
-        if len(data) != up["total"]:
-            self._nack(seq, p.NackCode.LENGTH, f"upload {msg.upload_id}: expected {up['total']} bytes, got {len(data)}")
-            return
+        if up["received"] != up["total"]:
+            return p.NackCode.LENGTH, f"expected {up['total']} bytes, got {up['received']}"
         if zlib.crc32(data) != up["crc"]:
-            self._nack(seq, p.NackCode.CRC, f"upload {msg.upload_id}: blob CRC mismatch")
-            return
+            return p.NackCode.CRC, "blob CRC mismatch"
         if up["kind"] == 0:
             try:
                 from pipeline.config import from_mapping
 
                 gains = from_mapping(self._gains_cls, json.loads(data), "controller gains")
             except Exception as exc:  # noqa: BLE001 - any bad blob is the host's error
-                self._nack(seq, p.NackCode.BAD_VALUE, f"controller gains: {exc}")
-                return
+                return p.NackCode.BAD_VALUE, f"controller gains: {exc}"
             self.controller = self._make_controller(gains)
+        elif up["kind"] == 1:
+            from pipeline.errors import RigtwinError
+
+            staging = self.images[1]
+            try:  # the device's own loader, into the idle image: the active one is untouched
+                info = staging.load(data, plant="ce150", ts_us=int(round(self.opt.ts * 1e6)), where="image")
+            except RigtwinError as exc:
+                return p.NackCode.BAD_VALUE, str(exc)
+            self.images.reverse()
+            self.image_info = info
+            log.info("controller image %s (%s, %d bytes) is active", info["digest"][:12], info["controller"], len(data))
         self.stored[up["kind"]] = data
-        self._ack(seq)
+        return 0, ""
+
+    def _status(self, msg: p.ParamQuery, seq: int) -> None:
+        import hashlib
+
+        data = self.stored.get(msg.kind)
+        if data is None:
+            self.send(p.ParamStatus(query_seq=seq, kind=msg.kind, loaded=0, length=0, crc32=0, flags=0, digest=b"",
+                                    label=""))
+            return
+        if msg.kind == 1:
+            info = self.image_info
+            digest, flags, label = bytes.fromhex(info["digest"]), info["flags"], info["controller"]
+        else:
+            digest, flags, label = hashlib.sha256(data).digest(), 0, "controller gains" if msg.kind == 0 else ""
+        self.send(p.ParamStatus(query_seq=seq, kind=msg.kind, loaded=1, length=len(data), crc32=zlib.crc32(data),
+                                flags=flags, digest=digest, label=label))
 
     # --- the control period ----------------------------------------------------------------
     def _sample(self) -> None:
@@ -377,6 +475,8 @@ class VirtualRig:
                     self._end(p.StopReason.WATCHDOG)
                     return
             exp.held = (u_m, u_t)
+        elif exp.mode == p.ExperimentMode.DEPLOYED:
+            u_m, u_t = exp.onboard_next  # computed at k - 1 (0 MU at k = 0), docs/protocol.md 7.9
         else:
             u_m, u_t = self.controller.step(psi, phi, psi_ref, phi_ref, exp.mode, exp.u_fixed)
         applied = self.rig.apply(np.array([u_m, u_t]))
@@ -396,11 +496,29 @@ class VirtualRig:
         self.send(p.Sample(k=k, device_time_us=int(round(k * self.opt.ts * 1e6)), enc_psi=enc_psi, enc_phi=enc_phi,
                            u_m=float(applied[0]), u_t=float(applied[1]), psi_ref=psi_ref, phi_ref=phi_ref,
                            flags=int(flags), experiment_id=exp.experiment_id))
+        if exp.mode == p.ExperimentMode.DEPLOYED and not self._onboard_step(exp, psi, phi, psi_ref, phi_ref):
+            return
         self.samples_sent += 1
         self.rig.advance()
         exp.k += 1
         if exp.n_samples and exp.k >= exp.n_samples:
             self._end(p.StopReason.COMPLETED)
+
+    def _onboard_step(self, exp: _Experiment, psi: float, phi: float, psi_ref: float, phi_ref: float) -> bool:
+        """Mode 4: the deployed controller on sample k; a failure is a fault (inputs off, the experiment ends)."""
+        from pipeline.errors import RigtwinError
+
+        try:
+            u = self.images[0].step((psi, phi), (psi_ref, phi_ref))
+        except RigtwinError as exc:
+            u, why = None, str(exc)
+        if u is None or not np.isfinite(u).all():
+            why = why if u is None else f"the deployed controller's output is not finite: {u.tolist()}"
+            self.send(p.Fault(code=FAULT_CONTROLLER, detail=why[:200]))
+            self._end(p.StopReason.FAULT)
+            return False
+        exp.onboard_next = (float(u[0]), float(u[1]))
+        return True
 
     def _due(self, now: float) -> bool:
         exp = self.exp

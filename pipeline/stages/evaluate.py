@@ -32,8 +32,12 @@ that does not complete (the controller's input not finite, the device's watchdog
 ``status: failed`` with the reason, no figures. The controllers of ``design.evaluate.realtime``
 (default: the MPC) run once more on ``rig.truth`` in **real time** (``--speed 1``: ``rig_realtime``,
 ``rig_realtime_graybox_design``; a command later than its sample is applied late and counted in
-``deadline_misses``, docs/protocol.md 7.8). Traces and recordings hold the settling too
-(``t < 0`` in ``traces.parquet``).
+``deadline_misses``, docs/protocol.md 7.8). Every accepted design of ``design.evaluate.deployed`` (default: all) then runs **deployed**
+(``deployed``, ``deployed_graybox_design``, on ``rig.truth`` in lockstep): its controller image — the
+bytes the deploy bundle ships — uploaded to a fresh virtual rig over the protocol's parameter upload
+and run onboard in mode 4 through the device's float32 C (:func:`pipeline.control.on_rig.run_deployed`;
+``replay_max_abs`` checks that the inputs the device applied are the C's). Traces and recordings hold
+the settling too (``t < 0`` in ``traces.parquet``).
 """
 
 from __future__ import annotations
@@ -150,25 +154,31 @@ def _on_the_rig(params: Path, paths: Paths, p: Any, ref: Any, settle: int, desig
     if p.evaluate.realtime:
         frames += _rig_runs("_realtime", rig.truth, paths, p, ref, settle, designs, black, gray, metrics, tmp,
                             speed=1.0, controllers=p.evaluate.realtime)
+    if p.evaluate.deployed:
+        frames += _rig_runs("", rig.truth, paths, p, ref, settle, designs, black, gray, metrics, tmp, deployed=True,
+                            controllers=p.evaluate.deployed)
     return frames
 
 
 def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, settle: int, designs: dict, black: Any,
               gray: Any, metrics: dict, tmp: Path, *, speed: float = 0.0,
-              controllers: tuple[str, ...] = CONTROLLERS) -> list:
+              controllers: tuple[str, ...] = CONTROLLERS, deployed: bool = False) -> list:
     """Every accepted design of ``controllers`` on one virtual rig (the truth ``truth``; ENV names end in
-    ``suffix``) at ``speed`` (0: lockstep, 1: real time)."""
+    ``suffix``) at ``speed`` (0: lockstep, 1: real time); ``deployed``: run onboard from its uploaded
+    image (ENV ``deployed...``), not host in the loop."""
     import numpy as np
     import polars as pl
 
     from pipeline.control.model import ControlError
-    from pipeline.control.on_rig import run_on_rig
+    from pipeline.control.on_rig import run_deployed, run_on_rig
     from pipeline.rig.logger import LoggerError
-    from pipeline.rig.process import start_sim_rig, stop_sim_rig
+    from pipeline.rig.process import sim_rig
 
     frames = []
-    for env, folder, model in ((f"rig{suffix}", paths.controllers, black),
-                               (f"rig{suffix}_graybox_design", paths.controllers / "graybox", gray)):
+    prefix = "deployed" if deployed else f"rig{suffix}"
+    run = run_deployed if deployed else run_on_rig
+    for env, folder, model in ((prefix, paths.controllers, black),
+                               (f"{prefix}_graybox_design", paths.controllers / "graybox", gray)):
         for name in controllers:
             doc = designs[folder][name]
             if doc.get("status") != "accepted":
@@ -176,26 +186,27 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, se
                 continue
             out = tmp / env / f"{name}.mcap"
             out.parent.mkdir(parents=True, exist_ok=True)
-            proc, port = start_sim_rig(p.evaluate.seed, truth, speed=speed)  # each run from rest, the same noise
+            extra = {} if deployed else {"install_signals": False}
             try:
-                m, res = run_on_rig(doc, model, port, out, ref, settle, name=f"{name}-{env}", install_signals=False,
-                                    metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
+                with sim_rig(p.evaluate.seed, truth, speed=speed) as port:  # each run from rest, the same noise
+                    m, res = run(doc, model, port, out, ref, settle, name=f"{name}-{env}", **extra,
+                                 metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
             except (ControlError, LoggerError) as exc:
                 metrics.setdefault(name, {})[env] = {"status": "failed", "reason": str(exc)}
                 print(f"evaluate: {name} ({env}): failed: {exc}", flush=True)
                 for stale in out.parent.glob(f"{name}.mcap*"):
                     stale.unlink()
                 continue
-            finally:
-                stop_sim_rig(proc)
             m = m | {"timing": "real time" if speed else "lockstep", "recording": f"{paths.closed_loop_dir.as_posix()}/{env}/{name}.mcap"}
             metrics.setdefault(name, {})[env] = m | {"status": "accepted"}
             frames.append(pl.DataFrame({"controller": name, "env": env, "t": (np.arange(len(ref)) - settle) * black.ts,
                                         "psi_ref": res.ref[:, 0], "phi_ref": res.ref[:, 1], "psi": res.y[:, 0],
                                         "phi": res.y[:, 1], "u_m": res.u[:, 0], "u_t": res.u[:, 1]}))
+            where = (f"float32 C on the device, replayed within {m['replay_max_abs']:.2g}" if deployed else
+                     f"host, {res.late} late")
             print(f"evaluate: {name} ({env}): MSE psi {m['mse_psi']:.3e} phi {m['mse_phi']:.3e} rad^2 (measured "
-                  f"angles), V_E(du) {m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.2f} ms per step on the "
-                  f"host, {res.late} late", flush=True)
+                  f"angles), V_E(du) {m['ve_um']:.3g} / {m['ve_ut']:.3g}, {m['step_ms']:.3f} ms per step, {where}",
+                  flush=True)
     return frames
 
 
