@@ -45,7 +45,7 @@ def _trace(doc, model, plant, steps: int, seed: int = 0):
     t0 = time.perf_counter()
     v = closed_loop_vectors(doc, model, plant, ref, noise_std=(0.000886, 0.000886), seed=seed, u_low=(-1.0, -1.0),
                             u_high=(1.0, 1.0))
-    return v["y"], ref, v["u"], (time.perf_counter() - t0) / len(ref) * 1e6
+    return v["y"], v["ref"], v["u"], (time.perf_counter() - t0) / len(ref) * 1e6
 
 
 def main() -> int:

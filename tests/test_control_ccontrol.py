@@ -46,7 +46,8 @@ def test_the_c_controller_gives_the_python_inputs_over_2000_closed_loop_steps(gr
     # the point at psi = 0.1 rad while the reference starts at 0: the lift-off saturates the inputs
     v = closed_loop_vectors(doc, model, GrayBoxControlModel(), ref, noise_std=(0.000886, 0.000886), seed=0,
                             u_low=(-1.0, -1.0), u_high=(1.0, 1.0), x0=doc["operating_points"][3]["x0"])
-    Y, U = v["y"], np.array([cc.step(y, r) for y, r in zip(v["y"], ref)])   # the C one fed the same measurements
+    Y, ref = v["y"], v["ref"]  # the measurements and references the Python controller was given (float32 values)
+    U = np.array([cc.step(y, r) for y, r in zip(Y, ref)])   # the C one fed the same
     worst = float(np.abs(U - v["u"]).max())
     saturated = int(np.sum(np.any(np.abs(v["u"]) == 1.0, axis=1)))
     assert len(ref) >= 2000 and worst <= 1e-7, worst

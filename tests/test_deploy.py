@@ -5,10 +5,10 @@ Designs from the datasheet gray box (two samples of loop delay, as the pipeline'
 a closed loop of 2,000 samples with the gray box (RK4 in 10 steps) as the plant. The generated tables
 built with ``rt_real`` = double reproduce the Python model and controllers to rounding (1e-11 of each
 signal's range): the generator writes the same numbers the host's ctypes wrappers use. In float32 the
-model and the EKF + LQI stay within 1e-4 (deploy.max_rel_error); the polynomial controller and the MPC do not
-(docs/deploy.md: the polynomial's numerator amplifies float32 rounding of the measurement by its
-|q|_1, ~5e3 on the azimuth loop; the DDP's float32 solution is ~1e-3 off) and are measured, not
-shipped, by the deploy stage. Where the Debian cross-compiler and QEMU are installed the bundle
+model, the EKF + LQI and the polynomial controller (whose tables and arithmetic are double in every
+build: its numerator's coefficients cancel) stay within 1e-4 (deploy.max_rel_error); the MPC does not
+(docs/deploy.md: the DDP's float32 solution is ~1e-3 off) and is measured, not shipped, by the deploy
+stage. Where the Debian cross-compiler and QEMU are installed the bundle
 builds for a Cortex-M4F (its flash and RAM reported) and its vectors run on QEMU's mps2-an386 with
 the host's float32 accuracy. A changed byte, a missing or unlisted file, a path out of the folder,
 another plant or sample period: refused, naming the file.
@@ -76,15 +76,16 @@ def test_the_generated_tables_reproduce_python_in_double(built):
     errors = c_error(built[0], double=True)
     assert set(errors) == {"model", "polynomial", "lqi", "mpc", "image_polynomial", "image_lqi", "image_mpc"}
     assert max(v for k, v in errors.items() if not k.startswith("image_")) <= 1e-11, errors
-    # the images hold float32 tables (a Cortex-M4F's numbers): in double they are that rounding off
-    assert errors["image_lqi"] <= 1e-5 and errors["image_polynomial"] < 1e-2 and errors["image_mpc"] < 1e-2, errors
+    # the images hold float32 tables (a Cortex-M4F's numbers; the polynomial's are float64): in double they
+    # are that rounding off
+    assert errors["image_lqi"] <= 1e-5 and errors["image_polynomial"] <= 1e-11 and errors["image_mpc"] < 1e-5, errors
 
 
-def test_float32_model_and_lqi_within_1e4_polynomial_and_mpc_measured(built):
+def test_float32_model_lqi_and_polynomial_within_1e4_mpc_measured(built):
     e = c_error(built[0])
-    assert e["model"] <= 1e-6 and e["lqi"] <= 1e-4, e
+    assert e["model"] <= 1e-6 and e["lqi"] <= 1e-4 and e["polynomial"] <= 1e-6, e
     # not shipped at deploy.max_rel_error = 1e-4 (module docstring); the bound catches a broken float build
-    assert 1e-4 < e["polynomial"] < 2e-2 and e["mpc"] < 2e-2, e
+    assert 1e-4 < e["mpc"] < 2e-2, e
 
 
 def test_the_onnx_model_equals_torch(built):
@@ -190,6 +191,9 @@ def test_qemu_missing_says_why(built, monkeypatch):
 # ---------------------------------------------------------------------------------------------------
 # The controller image: what `rigtwin deploy` uploads and the device's loader checks (docs/deploy.md)
 
+TYPES = {1: "<i4", 2: "<f4", 3: "<f8"}
+
+
 def _parse(blob: bytes):
     """(header fields, [(name, type, values)]) of an image, by docs/deploy.md's layout."""
     head = struct.unpack_from("<4sHBBII16s32sHH", blob)
@@ -198,9 +202,9 @@ def _parse(blob: bytes):
         n = blob[at]
         name = blob[at + 1:at + 1 + n].decode()
         typ, count = struct.unpack_from("<BI", blob, at + 1 + n)
-        vals = np.frombuffer(blob, "<i4" if typ == 1 else "<f4", count, at + 6 + n).copy()
+        vals = np.frombuffer(blob, TYPES[typ], count, at + 6 + n).copy()
         recs.append((name, typ, vals))
-        at += 6 + n + 4 * count
+        at += 6 + n + np.dtype(TYPES[typ]).itemsize * count
     assert at == len(blob) - 4
     return head, recs
 
@@ -208,7 +212,7 @@ def _parse(blob: bytes):
 def _craft(recs, *, magic=b"RTCI", version=1, controller=2, model=2, ts_us=50_000, flags=0, plant=b"ce150"):
     """An image from records, written from docs/deploy.md's layout (not by pipeline.control.image)."""
     body = b"".join(struct.pack("<B", len(n)) + n.encode() + struct.pack("<BI", t, len(v))
-                    + np.asarray(v, "<i4" if t == 1 else "<f4").tobytes() for n, t, v in recs)
+                    + np.asarray(v, TYPES[t]).tobytes() for n, t, v in recs)
     blob = struct.pack("<4sHBBII16s32sHH", magic, version, controller, model, ts_us, flags, plant,
                        hashlib.sha256(body).digest(), len(recs), 0) + body
     return blob + struct.pack("<I", zlib.crc32(blob))
@@ -239,6 +243,8 @@ def test_the_images_follow_the_documented_layout_and_are_the_bundles(built, imag
         assert (out / manifest["images"][name]["file"]).read_bytes() == blob  # deterministic: the bundle's bytes
         assert manifest["images"][name]["digest"] == head[7].hex()
     assert {r[0] for r in _parse(images["lqi"])[1]} >= {"gray.a1", "lqi.K", "ekf.q_var", "ekf.x_start"}
+    types = {name: t for name, t, _ in _parse(images["polynomial"])[1]}
+    assert types["poly.q"] == 3 and types["poly.n_coef"] == 1  # the polynomial's tables in float64
 
 
 def test_the_loaded_images_run_what_the_generated_c_runs(built):

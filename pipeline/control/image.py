@@ -8,8 +8,9 @@ loader):
   :class:`~pipeline.control.model.GrayBoxControlModel`): a 68-byte header (magic ``RTCI``, version,
   controller, model, Ts in us, flags, plant, the sha256 of the records, their count), one record per
   field of :mod:`pipeline.control.ctables`' tables (``u8`` name length, the name ``struct.field``,
-  ``u8`` type 1 = int32 / 2 = float32, ``u32`` count, the values little-endian), and the CRC-32
-  (ISO-HDLC) of everything before it. The values are float32: the image is what a Cortex-M4F runs.
+  ``u8`` type 1 = int32 / 2 = float32 / 3 = float64, ``u32`` count, the values little-endian), and
+  the CRC-32 (ISO-HDLC) of everything before it. The values are float32 — what a Cortex-M4F runs —
+  except the polynomial controllers' (``poly.*``: float64, as ``rt_poly``'s ``rt_wide`` tables).
   Deterministic: the same design gives the same bytes.
 * :func:`image_info` — the header of an image as a dict (controller, model, ts_us, flags, plant,
   digest, forced); a blob that is not an image is an :class:`ImageError`.
@@ -101,11 +102,12 @@ def _records(doc: dict[str, Any], model: Any) -> tuple[int, list[tuple[str, np.n
         a = np.asarray(v)
         if a.dtype.kind in "iub":
             recs.append((key, np.ascontiguousarray(a.ravel(), dtype="<i4")))
-        else:
-            f = np.ascontiguousarray(a.ravel(), dtype="<f4")
-            if not np.isfinite(f).all():
-                raise ImageError(f"image: {key}: expected finite float32 values, got {a.ravel()[~np.isfinite(f)][:3]}")
-            recs.append((key, f))
+            continue
+        f = np.ascontiguousarray(a.ravel(), dtype="<f8" if key.startswith("poly.") else "<f4")
+        if not np.isfinite(f).all():
+            raise ImageError(f"image: {key}: expected finite {'float64' if f.itemsize == 8 else 'float32'} values, "
+                             f"got {a.ravel()[~np.isfinite(f)][:3]}")
+        recs.append((key, f))
     return model_code, recs
 
 
@@ -115,7 +117,8 @@ def build_image(doc: dict[str, Any], model: Any, *, plant: str = PLANT, flags: i
     body = bytearray()
     for key, a in recs:
         name = key.encode("ascii")
-        body += struct.pack("<B", len(name)) + name + struct.pack("<BI", 1 if a.dtype.kind == "i" else 2, a.size)
+        kind = 1 if a.dtype.kind == "i" else (3 if a.dtype.itemsize == 8 else 2)
+        body += struct.pack("<B", len(name)) + name + struct.pack("<BI", kind, a.size)
         body += a.tobytes()
     ts_us = int(round(float(doc["ts"]) * 1e6))
     plant_b = plant.encode("ascii")

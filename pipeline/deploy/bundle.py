@@ -85,15 +85,20 @@ def closed_loop_vectors(doc: dict[str, Any], model: Any, plant: Any, ref: np.nda
                         u_low: Any, u_high: Any, x0: Any = None) -> dict[str, np.ndarray]:
     """``{"y", "ref", "u"}``: the Python controller of ``doc`` (on ``model``) in closed loop with ``plant``
     over ``ref`` (:func:`pipeline.control.closed_loop.run_closed_loop`), the measurements it was given;
-    the plant starts at ``x0`` (default: the middle operating point at the reference's first elevation)."""
+    the plant starts at ``x0`` (default: the middle operating point at the reference's first elevation).
+    Measurements and references are float32 values (the device's input type: it gets its angles from
+    encoder counts in float32), so the Python controller and the C see the same inputs and a difference
+    is the C's arithmetic, not the rounding of its input."""
     from pipeline.control.closed_loop import make_controller, run_closed_loop
 
     law = make_controller(doc, model)
     seen: list[np.ndarray] = []
+    ref = np.asarray(ref, np.float32).astype(float)
 
     def recording(y: np.ndarray, r: np.ndarray) -> np.ndarray:
-        seen.append(np.array(y, float))
-        return law(y, r)
+        y32 = np.asarray(y, np.float32).astype(float)
+        seen.append(y32)
+        return law(y32, r)
 
     if x0 is None:
         x0 = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)

@@ -49,20 +49,22 @@ class _Writer:
         self.names: set[str] = set()
         self.digest = hashlib.sha256()
 
-    def array(self, name: str, a: np.ndarray) -> str:
-        ctype = "int" if a.dtype == np.intc else "rt_real"
+    def array(self, name: str, a: np.ndarray, real: str = "rt_real") -> str:
+        ctype = "int" if a.dtype == np.intc else real
         body = ", ".join(_lit(v, name) for v in np.asarray(a).ravel())
         self.digest.update(f"{name}={body};".encode())
         self.lines.append(f"static const {ctype} {name}[{max(a.size, 1)}] = {{{body or '0'}}};")
         return name
 
-    def struct(self, ctype: str, name: str, table: dict[str, Any], links: dict[str, str] | None = None) -> str:
+    def struct(self, ctype: str, name: str, table: dict[str, Any], links: dict[str, str] | None = None,
+               real: str = "rt_real") -> str:
+        """``real``: the C type of its real arrays (``rt_wide``: double in every build, rt_poly's)."""
         fields = []
         for key, v in table.items():
             if v is None:
                 fields.append(f".{key} = NULL")
             elif isinstance(v, np.ndarray):
-                fields.append(f".{key} = {self.array(f'{name}_{key}', v)}")
+                fields.append(f".{key} = {self.array(f'{name}_{key}', v, real)}")
             else:
                 lit = _lit(v, f"{name}.{key}")
                 self.digest.update(f"{name}.{key}={lit};".encode())
@@ -118,7 +120,7 @@ def generate(model: Any, designs: dict[str, dict[str, Any]], source: str) -> dic
             continue
         if name == "polynomial":
             t = poly_table(doc)
-            w.struct("rt_poly", "POLY", t)
+            w.struct("rt_poly", "POLY", t, real="rt_wide")
             w.lines.append("static rt_poly_state POLY_STATE;")
             reset = "rt_poly_reset(&POLY_STATE);"
             step = "rt_poly_step(&POLY, &POLY_STATE, y, ref, u);\n    return 0;"

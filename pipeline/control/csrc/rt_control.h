@@ -172,16 +172,21 @@ int rt_lqi_loop_run(const rt_lqi *c, const rt_model *base, const rt_ekf_noise *n
 
 /* The scheduled polynomial controllers (eq. 13): per loop and operating point the controller's
  * denominator p and numerator q (n_coef each, zero-padded), scheduled on the measured output `sched`;
- * per input a feedforward polynomial in it (ff_n coefficients, highest power first). */
+ * per input a feedforward polynomial in it (ff_n coefficients, highest power first).
+ * Tables, state and arithmetic are rt_wide = double in every build, float32 ones too: a numerator's
+ * coefficients (to ~2e3) cancel to a sum of ~0.06, so rounding them to float32 alone moves the
+ * controller's output by ~3e-3 of its range; on a Cortex-M4F (single-precision FPU) this is software
+ * double, ~100 operations per sample (a few thousand cycles against the 50 ms period). */
+typedef double rt_wide;
 #define RT_MAX_LOOPS 8
 #define RT_MAX_COEF 16
 typedef struct {
     int n_points, n_loops, n_coef, nu, ny, sched, ff_n;
-    const rt_real *grid, *p, *q, *ff, *u_low, *u_high; /* p, q: (n_loops, n_points, n_coef); ff: (nu, ff_n) */
+    const rt_wide *grid, *p, *q, *ff, *u_low, *u_high; /* p, q: (n_loops, n_points, n_coef); ff: (nu, ff_n) */
     const int *loop_out, *loop_in;
 } rt_poly;
 typedef struct {
-    rt_real e[RT_MAX_LOOPS * RT_MAX_COEF], ufb[RT_MAX_LOOPS * RT_MAX_COEF]; /* errors, applied feedback: newest first */
+    rt_wide e[RT_MAX_LOOPS * RT_MAX_COEF], ufb[RT_MAX_LOOPS * RT_MAX_COEF]; /* errors, applied feedback: newest first */
 } rt_poly_state;
 void rt_poly_reset(rt_poly_state *s);
 void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt_real *ref, rt_real *u);

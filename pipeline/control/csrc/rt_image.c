@@ -17,7 +17,7 @@ static unsigned long u32le(const unsigned char *p) {
     return (unsigned long)p[0] | ((unsigned long)p[1] << 8) | ((unsigned long)p[2] << 16) | ((unsigned long)p[3] << 24);
 }
 
-enum { T_I32 = 1, T_F32 = 2 };
+enum { T_I32 = 1, T_F32 = 2, T_F64 = 3 };
 
 typedef struct {
     const unsigned char *name, *data;
@@ -77,6 +77,33 @@ static const rt_real *reals(parser *p, const char *name, size_t count) {
     }
     p->img->n_reals += count;
     return out;
+}
+
+/* `count` doubles of `name` (rt_poly's rt_wide tables), into the image's wide arena */
+static const rt_wide *wides(parser *p, const char *name, size_t count) {
+    if (p->err) return NULL;
+    const rec *r = find(p, name, T_F64);
+    if (!r) return NULL;
+    if (r->count != count) return fail(p, RT_IMAGE_E_COUNT, name), (const rt_wide *)NULL;
+    if (p->img->n_wides + count > RT_IMAGE_MAX_WIDE) return fail(p, RT_IMAGE_E_CAPACITY, name), (const rt_wide *)NULL;
+    rt_wide *out = p->img->wides + p->img->n_wides;
+    for (size_t i = 0; i < count; i++) {
+        const unsigned char *b = r->data + 8 * i;
+        unsigned long long bits = 0;
+        for (int k = 7; k >= 0; k--) bits = (bits << 8) | b[k];
+        memcpy(&out[i], &bits, sizeof out[i]);
+        if (!(out[i] == out[i] && out[i] - out[i] == 0)) return fail(p, RT_IMAGE_E_RANGE, name), (const rt_wide *)NULL;
+    }
+    p->img->n_wides += count;
+    return out;
+}
+
+static void increasing_wide(parser *p, const char *name, const rt_wide *g, int n) {
+    for (int i = 1; g && i < n; i++)
+        if (!(g[i] > g[i - 1])) {
+            fail(p, RT_IMAGE_E_RANGE, name);
+            return;
+        }
 }
 
 static rt_real real(parser *p, const char *name) {
@@ -179,13 +206,13 @@ static void load_poly(parser *p, rt_poly *c) {
     c->ff_n = int1(p, "poly.ff_n", 1, 17);
     if (p->err) return;
     const size_t table = (size_t)c->n_loops * c->n_points * c->n_coef;
-    c->grid = reals(p, "poly.grid", (size_t)c->n_points);
-    increasing(p, "poly.grid", c->grid, c->n_points);
-    c->p = reals(p, "poly.p", table);
-    c->q = reals(p, "poly.q", table);
-    c->ff = reals(p, "poly.ff", (size_t)c->nu * c->ff_n);
-    c->u_low = reals(p, "poly.u_low", (size_t)c->nu);
-    c->u_high = reals(p, "poly.u_high", (size_t)c->nu);
+    c->grid = wides(p, "poly.grid", (size_t)c->n_points);
+    increasing_wide(p, "poly.grid", c->grid, c->n_points);
+    c->p = wides(p, "poly.p", table);
+    c->q = wides(p, "poly.q", table);
+    c->ff = wides(p, "poly.ff", (size_t)c->nu * c->ff_n);
+    c->u_low = wides(p, "poly.u_low", (size_t)c->nu);
+    c->u_high = wides(p, "poly.u_high", (size_t)c->nu);
     c->loop_out = ints(p, "poly.loop_out", (size_t)c->n_loops, 0, c->ny);
     c->loop_in = ints(p, "poly.loop_in", (size_t)c->n_loops, 0, c->nu);
 }
@@ -265,8 +292,8 @@ size_t rt_image_size(void) { return sizeof(rt_image); }
 
 static int load(rt_image *img, const unsigned char *data, size_t n, const char *plant, unsigned long ts_us) {
     static parser p; /* the record index (~2 KiB) is no stack variable: one load at a time */
-    memset(img, 0, sizeof *img - sizeof img->reals - sizeof img->ints - sizeof img->work);
-    img->n_reals = img->n_ints = 0;
+    memset(img, 0, sizeof *img - sizeof img->reals - sizeof img->ints - sizeof img->wides - sizeof img->work);
+    img->n_reals = img->n_ints = img->n_wides = 0;
     memset(&p, 0, sizeof p);
     p.img = img;
     if (n < RT_IMAGE_HEADER + 4) return fail(&p, RT_IMAGE_E_LENGTH, "length");
@@ -298,12 +325,13 @@ static int load(rt_image *img, const unsigned char *data, size_t n, const char *
         r->type = data[at + 1 + r->name_len];
         r->count = u32le(data + at + 2 + r->name_len);
         r->data = data + at + 6 + r->name_len;
-        if (r->type != T_I32 && r->type != T_F32) return fail(&p, RT_IMAGE_E_RECORD, "records");
-        if (r->count > (end - (at + 6 + r->name_len)) / 4) return fail(&p, RT_IMAGE_E_LENGTH, "records");
+        if (r->type != T_I32 && r->type != T_F32 && r->type != T_F64) return fail(&p, RT_IMAGE_E_RECORD, "records");
+        const size_t size = r->type == T_F64 ? 8 : 4;
+        if (r->count > (end - (at + 6 + r->name_len)) / size) return fail(&p, RT_IMAGE_E_LENGTH, "records");
         for (int k = 0; k < i; k++)
             if (p.r[k].name_len == r->name_len && memcmp(p.r[k].name, r->name, r->name_len) == 0)
                 return fail(&p, RT_IMAGE_E_RECORD, "records");
-        at += 6 + r->name_len + 4 * (size_t)r->count;
+        at += 6 + r->name_len + size * (size_t)r->count;
         p.n = i + 1;
     }
     if (at != end) return fail(&p, RT_IMAGE_E_LENGTH, "records");

@@ -25,6 +25,9 @@
 #ifndef RT_IMAGE_MAX_INTS
 #define RT_IMAGE_MAX_INTS 128
 #endif
+#ifndef RT_IMAGE_MAX_WIDE
+#define RT_IMAGE_MAX_WIDE 1024 /* the polynomial controllers' double tables (8 KiB) */
+#endif
 #ifndef RT_IMAGE_WORK_REALS
 #define RT_IMAGE_WORK_REALS 6144 /* the kernels' workspace (the nnss MPC takes 4.3k) */
 #endif
@@ -72,9 +75,10 @@ typedef struct {
     rt_poly_state poly_state;
     rt_lqi_loop lqi_loop;
     rt_mpc_loop mpc_loop;
-    size_t n_reals, n_ints, work_reals;
+    size_t n_reals, n_ints, n_wides, work_reals;
     rt_real reals[RT_IMAGE_MAX_REALS];
     int ints[RT_IMAGE_MAX_INTS];
+    rt_wide wides[RT_IMAGE_MAX_WIDE];
     rt_real work[RT_IMAGE_WORK_REALS];
 } rt_image;
 

@@ -152,32 +152,45 @@ int rt_lqi_loop_step(const rt_lqi *c, const rt_model *base, const rt_ekf_noise *
 
 void rt_poly_reset(rt_poly_state *s) { memset(s, 0, sizeof *s); }
 
-void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt_real *ref, rt_real *u) {
+static rt_wide polyval_wide(const rt_wide *c, int n, rt_wide s) {
+    rt_wide v = 0;
+    for (int k = 0; k < n; k++) v = v * s + c[k];
+    return v;
+}
+
+void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt_real *ref, rt_real *u_out) {
     const int G = c->n_points, L = c->n_loops, n = c->n_coef, nu = c->nu;
-    const rt_real sv = y[c->sched];
-    int i, j;
-    rt_real w, ff[RT_MAX_NU];
-    rt_schedule_weights(c->grid, G, sv, &i, &j, &w);
-    const rt_real sc = sv < c->grid[0] ? c->grid[0] : (sv > c->grid[G - 1] ? c->grid[G - 1] : sv);
-    for (int r = 0; r < nu; r++) u[r] = ff[r] = rt_polyval(c->ff + r * c->ff_n, c->ff_n, sc); /* feedforward */
+    const rt_wide sv = (rt_wide)y[c->sched];
+    rt_wide w = 0, ff[RT_MAX_NU], u[RT_MAX_NU];
+    int i = 0, j = 0;
+    const rt_wide sc = sv < c->grid[0] ? c->grid[0] : (sv > c->grid[G - 1] ? c->grid[G - 1] : sv);
+    if (G > 1) { /* rt_schedule_weights in double: searchsorted(grid, s) - 1, clamped to [0, G - 2] */
+        int k = 0;
+        while (k < G && c->grid[k] < sc) k++;
+        k -= 1;
+        k = k < 0 ? 0 : (k > G - 2 ? G - 2 : k);
+        i = k, j = k + 1, w = (sc - c->grid[k]) / (c->grid[k + 1] - c->grid[k]);
+    }
+    for (int r = 0; r < nu; r++) u[r] = ff[r] = polyval_wide(c->ff + r * c->ff_n, c->ff_n, sc); /* feedforward */
     for (int l = 0; l < L; l++) {
-        const rt_real *pi = c->p + ((size_t)l * G + i) * n, *pj = c->p + ((size_t)l * G + j) * n;
-        const rt_real *qi = c->q + ((size_t)l * G + i) * n, *qj = c->q + ((size_t)l * G + j) * n;
-        rt_real *e = s->e + l * RT_MAX_COEF, *ufb = s->ufb + l * RT_MAX_COEF;
+        const rt_wide *pi = c->p + ((size_t)l * G + i) * n, *pj = c->p + ((size_t)l * G + j) * n;
+        const rt_wide *qi = c->q + ((size_t)l * G + i) * n, *qj = c->q + ((size_t)l * G + j) * n;
+        rt_wide *e = s->e + l * RT_MAX_COEF, *ufb = s->ufb + l * RT_MAX_COEF;
         const int o = c->loop_out[l];
         for (int k = n - 1; k > 0; k--) e[k] = e[k - 1];
-        e[0] = ref[o] - y[o];
-        rt_real fb = 0;
+        e[0] = (rt_wide)ref[o] - (rt_wide)y[o];
+        rt_wide fb = 0;
         for (int k = 0; k < n; k++) fb += ((1 - w) * qi[k] + w * qj[k]) * e[k];
         for (int k = 1; k < n; k++) fb -= ((1 - w) * pi[k] + w * pj[k]) * ufb[k - 1];
         u[c->loop_in[l]] += fb;
     }
     for (int r = 0; r < nu; r++) u[r] = u[r] < c->u_low[r] ? c->u_low[r] : (u[r] > c->u_high[r] ? c->u_high[r] : u[r]);
     for (int l = 0; l < L; l++) { /* anti-windup: the feedback that was applied */
-        rt_real *ufb = s->ufb + l * RT_MAX_COEF;
+        rt_wide *ufb = s->ufb + l * RT_MAX_COEF;
         for (int k = n - 1; k > 0; k--) ufb[k] = ufb[k - 1];
         ufb[0] = u[c->loop_in[l]] - ff[c->loop_in[l]];
     }
+    for (int r = 0; r < nu; r++) u_out[r] = (rt_real)u[r];
 }
 
 int rt_lqi_loop_run(const rt_lqi *c, const rt_model *base, const rt_ekf_noise *nz, rt_lqi_loop *s, int steps,
