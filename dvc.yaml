@@ -60,6 +60,7 @@ stages:
       - pipeline/config.py
       - pipeline/errors.py
       - pipeline/experiments/__init__.py
+      - pipeline/experiments/controller.py
       - pipeline/experiments/designs
       - pipeline/experiments/designs.py
       - pipeline/experiments/excitation.py
@@ -83,6 +84,7 @@ stages:
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
       - pipeline/rig/upload.py
+      - pipeline/rig/virtual.py
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/record.py
@@ -539,6 +541,7 @@ stages:
       - pipeline/estimation/runs.py
       - pipeline/estimation/tables.py
       - pipeline/experiments/__init__.py
+      - pipeline/experiments/controller.py
       - pipeline/experiments/designs
       - pipeline/experiments/designs.py
       - pipeline/experiments/excitation.py
@@ -556,15 +559,7 @@ stages:
       - pipeline/logs/writer.py
       - pipeline/models
       - pipeline/plants
-      - pipeline/rig/__init__.py
-      - pipeline/rig/hostloop.py
-      - pipeline/rig/link.py
-      - pipeline/rig/logger.py
-      - pipeline/rig/params.py
-      - pipeline/rig/process.py
-      - pipeline/rig/protocol.py
-      - pipeline/rig/streams.py
-      - pipeline/rig/upload.py
+      - pipeline/rig
       - pipeline/signals
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py

@@ -237,6 +237,7 @@ def sim_rig(
     corrupt_rate: Annotated[float, typer.Option(help="Probability of flipping a bit in each outgoing byte.")] = 0.0,
     drop_after: Annotated[Optional[float], typer.Option(help="Simulate a cable pull this many seconds after the experiment starts.")] = None,
     drop_pause: Annotated[float, typer.Option(help="How long the cable stays pulled (s).")] = 2.0,
+    drop_after_chunks: Annotated[Optional[int], typer.Option(help="Simulate a cable pull after acknowledging this many chunks of a parameter upload.")] = None,
     link: Annotated[Optional[Path], typer.Option(help="Where to put the port's stable path (a symlink to the pty).")] = None,
 ) -> None:
     """Run the virtual CE 150 rig behind a pseudo-terminal; the first stdout line is its port."""
@@ -254,7 +255,8 @@ def sim_rig(
     from pipeline.control.image import CImage  # the deployed controller runs through the device's C loader
 
     rig = VirtualRig(SimOptions(truth_path=truth, seed=seed, speed=speed, corrupt_rate=corrupt_rate,
-                                drop_after_s=drop_after, drop_pause_s=drop_pause, link_path=link, image_loader=CImage))
+                                drop_after_s=drop_after, drop_pause_s=drop_pause, link_path=link, image_loader=CImage,
+                                drop_after_chunks=drop_after_chunks))
     raise typer.Exit(rig.run())
 
 

@@ -3,7 +3,9 @@
 Contract: :func:`code_files` walks the ``import`` statements of a ``pipeline`` module — at any
 depth of the file, function-level (lazy) imports included — and of every ``pipeline`` module they
 name, transitively, with each package's ``__init__.py``; it returns their paths relative to the
-repository root (``pipeline/training/population.py``), sorted. Non-Python files the code reads
+repository root (``pipeline/training/population.py``), sorted. A module-level
+``__runs__ = ("pipeline.x", ...)`` names modules a module runs in a subprocess (``rigtwin sim-rig``
+behind :mod:`pipeline.rig.process`): they count as imported. Non-Python files the code reads
 as part of a package come along: C sources and headers beside a loaded module
 (``population_kernel.c``) and every file in a data folder without ``__init__.py`` inside a loaded
 package (``pipeline/experiments/designs/*.yaml``). It reads files as text (``ast``), imports
@@ -48,6 +50,9 @@ def _imports(path: Path, module: str) -> set[str]:
                 base = ".".join([*parts, *([base] if base else [])])
             names.add(base)
             names.update(f"{base}.{a.name}" for a in node.names)  # a submodule, or a name in base
+        elif (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__runs__" for t in node.targets)
+              and isinstance(node.value, (ast.Tuple, ast.List))):
+            names.update(e.value for e in node.value.elts if isinstance(e, ast.Constant) and isinstance(e.value, str))
     return {n for n in names if n == "pipeline" or n.startswith("pipeline.")}
 
 

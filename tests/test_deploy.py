@@ -439,3 +439,31 @@ def test_mode_4_without_an_image_and_a_controller_the_bundle_does_not_ship_are_r
                        capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert "controller 'mpc': expected one the bundle ships, ['lqi'] (not shipped: float32 C within 0.001" in r.stderr
+
+
+@pytest.mark.slow
+def test_a_cable_pulled_mid_upload_is_one_error_the_device_keeps_its_controller_and_a_retry_succeeds(images,
+                                                                                                     tmp_path):
+    import os
+    import time
+
+    from pipeline.rig.process import sim_rig
+    from pipeline.rig.upload import UploadError, query, upload
+
+    # the sim-rig pulls its cable after acknowledging the 3rd chunk of an upload (the 4th of the session:
+    # the first upload, of the LQI's 4 chunks, is the 1st..4th; so: the 1st chunk of the MPC's upload)
+    with sim_rig(0, None, speed=0.0, link_dir=tmp_path, extra=["--drop-after-chunks", "5",
+                                                                  "--drop-pause", "1.0"]) as port:
+        link = os.lstat(port)
+        first = (link.st_ino, link.st_ctime_ns)  # the symlink sim-rig re-creates when the cable is back
+        upload(port, images["lqi"])
+        lqi = query(port).digest
+        with pytest.raises(UploadError, match=r"the upload was interrupted|no acknowledgement for chunk 2"):
+            upload(port, images["mpc"])
+        deadline = time.monotonic() + 30
+        while not (os.path.lexists(port) and (os.lstat(port).st_ino, os.lstat(port).st_ctime_ns) != first):
+            assert time.monotonic() < deadline, "the sim-rig's port did not come back"  # waits for the new link
+            time.sleep(0.05)
+        assert query(port).digest == lqi  # the previous controller
+        res = upload(port, images["mpc"])
+        assert res.label == "mpc" and query(port).digest.hex() == res.digest

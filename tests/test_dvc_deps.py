@@ -47,6 +47,9 @@ def test_code_files_follows_lazy_imports_and_package_data():
     assert any(f.startswith("pipeline/experiments/designs/") and f.endswith(".yaml") for f in design)
     assert uncovered(["pipeline/a/b.py", "pipeline/c.py"], ["pipeline/a", "pipeline/c.py"]) == []
     assert uncovered(["pipeline/ab/x.py"], ["pipeline/a"]) == ["pipeline/ab/x.py"]  # a prefix is not a folder
+    # the record stage runs the virtual rig in a subprocess (pipeline.rig.process.__runs__): its code is a dep
+    record = code_files("pipeline.stages.record")
+    assert "pipeline/rig/virtual.py" in record and "pipeline/experiments/controller.py" in record
 
 
 #: The layers, bottom first: a module may import its own layer and those below.

@@ -19,6 +19,9 @@ from pipeline.errors import RigtwinError
 
 __all__ = ["start_sim_rig", "stop_sim_rig", "sim_rig"]
 
+#: the code the sim-rig subprocess runs (pipeline.codedeps counts it: a DVC dep of the stages that use it)
+__runs__ = ("pipeline.rig.virtual",)
+
 
 def start_sim_rig(seed: int, truth: str | None, speed: float = 0.0, extra: list[str] | None = None,
                   link_dir: Path | None = None) -> tuple[subprocess.Popen, str]:

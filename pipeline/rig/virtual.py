@@ -27,7 +27,8 @@ row switch the inputs off and end the experiment (reason WATCHDOG). At ``speed``
 
 Faults on purpose: ``corrupt_rate`` flips each outgoing byte's random bit with that
 probability; ``drop_after_s`` closes the port that many seconds after the first experiment
-starts and opens a new one after ``drop_pause_s`` (the printed path is a symlink that then
+starts (``drop_after_chunks``: after acknowledging that many chunks of a parameter upload: a cable
+pulled mid-upload) and opens a new one after ``drop_pause_s`` (the printed path is a symlink that then
 points to the new pty, as a USB-serial device reappears under the same name). The experiment
 keeps running while the link is down (its samples are lost, like on a real cable pull); after
 10 s without hearing the host the device stops it (reason "host lost").
@@ -79,6 +80,7 @@ class SimOptions:
     corrupt_rate: float = 0.0
     drop_after_s: float | None = None
     drop_pause_s: float = 2.0
+    drop_after_chunks: int | None = None
     link_path: Path | None = None  # where the stable symlink to the pty goes
     ts: float = 0.05
     #: a factory of controller-image loaders (module docstring); None: no PARAM_BUNDLE
@@ -137,6 +139,7 @@ class VirtualRig:
         self._last_heard = time.monotonic()
         self._last_heartbeat = 0.0
         self._dropped = False
+        self._chunks_acked = 0
         self._link_down_until: float | None = None
         self.master: int | None = None
         self.slave: int | None = None
@@ -388,6 +391,14 @@ class VirtualRig:
         up["data"][msg.offset:end] = msg.data  # a retransmitted chunk is written again
         up["received"] = max(up["received"], end)
         self._ack(seq)
+        self._chunks_acked += 1
+        if not self._dropped and self._chunks_acked == self.opt.drop_after_chunks:
+            log.info("simulated cable pull after %d upload chunks, for %.1f s", self._chunks_acked,
+                     self.opt.drop_pause_s)
+            self._flush_out()
+            self._dropped = True
+            self._close_pty()
+            self._link_down_until = time.monotonic() + self.opt.drop_pause_s
 
     def _finish_upload(self, msg: p.ParamEnd, seq: int) -> None:
         if msg.upload_id in self.closed:  # a retransmitted ParamEnd: the same answer again
@@ -593,9 +604,9 @@ class VirtualRig:
             time.sleep(timeout)
 
     def _drop_or_restore(self, now: float) -> None:
-        if self.opt.drop_after_s is None:
+        if self.opt.drop_after_s is None and self._link_down_until is None:
             return
-        if (not self._dropped and self.exp is not None
+        if (not self._dropped and self.exp is not None and self.opt.drop_after_s is not None
                 and now - self.exp.started_wall >= self.opt.drop_after_s):
             log.info("simulated cable pull for %.1f s", self.opt.drop_pause_s)
             self._dropped = True
