@@ -83,7 +83,6 @@ stages:
       - pipeline/rig/process.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
-      - pipeline/rig/upload.py
       - pipeline/rig/virtual.py
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py

@@ -9,6 +9,8 @@ Contract (every writer of a finished artefact in the package goes through here):
   (``KeyboardInterrupt`` included) the temporary file is removed and the target is untouched.
 * :func:`atomic_file` is the same around an open file object; :func:`write_text`,
   :func:`write_bytes` and :func:`write_json` write a whole file at once.
+* :func:`read_json` is the reading side: a document of the package's JSON artefacts, one line
+  naming the file when it is unreadable, not JSON or (``fmt``) not of that format.
 * :func:`atomic_dir` yields a temporary sibling folder to fill; on success its files and
   itself are fsynced, it gets ``0o777`` less the umask, and it replaces the target folder (the
   old one is moved aside and removed after the swap); on failure it is removed and the old
@@ -173,6 +175,19 @@ def write_json(path: str | os.PathLike, obj: Any, *, overwrite: bool = True, sor
     """Write ``obj`` as indented JSON (a trailing newline; NaN refused) to ``path`` atomically."""
     text = json.dumps(obj, indent=2, sort_keys=sort_keys, allow_nan=False) + "\n"
     return write_text(path, text, overwrite=overwrite)
+
+
+def read_json(path: str | os.PathLike, *, error: type[Exception], what: str, fmt: str | None = None) -> Any:
+    """The JSON document at ``path``; an unreadable or non-JSON file is ``error("PATH: WHAT: reason")``, and
+    with ``fmt`` a document that is no mapping whose ``format`` is ``fmt`` is ``error("PATH: format: ...")``."""
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: {what}: {exc}") from None
+    if fmt is not None and (not isinstance(doc, dict) or doc.get("format") != fmt):
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise error(f"{path}: format: expected {fmt!r}, got {got!r}")
+    return doc
 
 
 def _fsync_tree(root: Path) -> None:

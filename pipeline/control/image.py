@@ -175,6 +175,12 @@ class CImage:
         lib.rt_image_run.argtypes = [ctypes.c_void_p, ctypes.c_int, self._fp, self._fp, self._fp]
         lib.rt_image_reset.restype = None
         lib.rt_image_reset.argtypes = [ctypes.c_void_p]
+        lib.rt_image_bad_field.restype = ctypes.c_char_p
+        lib.rt_image_bad_field.argtypes = [ctypes.c_void_p]
+        lib.rt_image_dims.restype = None
+        lib.rt_image_dims.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
+        lib.rt_image_usage.restype = None
+        lib.rt_image_usage.argtypes = [ctypes.c_void_p] + [ctypes.POINTER(ctypes.c_size_t)] * 3
         self._mem = ctypes.create_string_buffer(int(lib.rt_image_size()))
         self._ptr = ctypes.cast(self._mem, ctypes.c_void_p)
         self.info: dict[str, Any] | None = None
@@ -196,13 +202,9 @@ class CImage:
         return info
 
     def _bad_field(self) -> str:
-        self.lib.rt_image_bad_field.restype = ctypes.c_char_p
-        self.lib.rt_image_bad_field.argtypes = [ctypes.c_void_p]
         return (self.lib.rt_image_bad_field(self._ptr) or b"").decode("ascii", "replace") or "image"
 
     def _dims(self) -> tuple[int, int]:
-        self.lib.rt_image_dims.restype = None
-        self.lib.rt_image_dims.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int)]
         ny, nu = ctypes.c_int(), ctypes.c_int()
         self.lib.rt_image_dims(self._ptr, ctypes.byref(ny), ctypes.byref(nu))
         return ny.value, nu.value
@@ -210,11 +212,8 @@ class CImage:
     def usage(self) -> dict[str, int]:
         """What the loaded image takes of this build's arenas: ``reals``, ``ints``, ``work`` (reals)."""
         self._loaded()
-        f = self.lib.rt_image_usage
-        f.restype = None
-        f.argtypes = [ctypes.c_void_p] + [ctypes.POINTER(ctypes.c_size_t)] * 3
         vals = [ctypes.c_size_t() for _ in range(3)]
-        f(self._ptr, *(ctypes.byref(v) for v in vals))
+        self.lib.rt_image_usage(self._ptr, *(ctypes.byref(v) for v in vals))
         return dict(zip(("reals", "ints", "work"), (int(v.value) for v in vals)))
 
     def _loaded(self) -> None:

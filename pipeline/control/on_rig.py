@@ -33,12 +33,12 @@ Contract:
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pipeline.atomic import read_json
 from pipeline.control.closed_loop import checked_step, make_controller, reference, tracking_metrics
 from pipeline.control.model import ControlError, GrayBoxControlModel, from_dynamical_model
 
@@ -47,10 +47,7 @@ __all__ = ["read_design", "design_model", "evaluation_reference", "run_on_rig", 
 
 def read_design(path: str | Path, *, accepted: bool = False) -> dict[str, Any]:
     """The design document at ``path`` (module docstring)."""
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ControlError(f"{path}: cannot read the design: {exc}") from None
+    doc = read_json(path, error=ControlError, what="cannot read the design")
     if not isinstance(doc, dict) or not str(doc.get("format", "")).startswith("rigtwin-controller/"):
         raise ControlError(f"{path}: format: expected a design of the design stage (rigtwin-controller/1), got "
                            f"{doc.get('format') if isinstance(doc, dict) else type(doc).__name__!r}")
@@ -91,20 +88,27 @@ def run_on_rig(doc: dict[str, Any], model: Any, port: str, out: str | Path, ref:
     """``(figures, HostLoopResult)`` of ``doc`` run on the rig at ``port`` (module docstring)."""
     from pipeline.rig.hostloop import run_host_loop
 
-    if not 0 <= settle < len(ref) - 1:
-        raise ControlError(f"settle: expected fewer settling samples than the reference's {len(ref)}, got {settle}")
+    _check_settle(settle, ref)
     step = checked_step(make_controller(doc, model), np.asarray(doc["u_low"], float), np.asarray(doc["u_high"], float))
     res = run_host_loop(port, step, ref, out, ts=float(doc["ts"]), name=name, metadata=metadata or {}, force=force,
                         install_signals=install_signals, baud=baud)
-    figures = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
-        "step_ms": res.compute_ms, "deadline_misses": res.late, "frames_lost": res.stats.frames_lost,
-        "crc_errors": res.stats.crc_errors}
-    return figures, res
+    return _figures(res, settle, step_ms=res.compute_ms, deadline_misses=res.late), res
+
+
+def _check_settle(settle: int, ref: np.ndarray) -> None:
+    if not 0 <= settle < len(ref) - 1:
+        raise ControlError(f"settle: expected fewer settling samples than the reference's {len(ref)}, got {settle}")
+
+
+def _figures(res: Any, settle: int, **extra: Any) -> dict[str, Any]:
+    """The seed's figures of a rig run after its settling, the link's counts and ``extra``."""
+    return tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | extra | {
+        "frames_lost": res.stats.frames_lost, "crc_errors": res.stats.crc_errors}
 
 
 def run_deployed(doc: dict[str, Any], model: Any, port: str, out: str | Path, ref: np.ndarray, settle: int, *,
-                 name: str, metadata: dict[str, str] | None = None, force: bool = False, baud: int = 921_600
-                 ) -> tuple[dict[str, Any], Any]:
+                 name: str, metadata: dict[str, str] | None = None, force: bool = False,
+                 install_signals: bool = True, baud: int = 921_600) -> tuple[dict[str, Any], Any]:
     """``(figures, HostLoopResult)`` of ``doc``'s image run onboard the rig at ``port`` (module docstring)."""
     import time
 
@@ -112,13 +116,12 @@ def run_deployed(doc: dict[str, Any], model: Any, port: str, out: str | Path, re
     from pipeline.rig.hostloop import run_host_loop
     from pipeline.rig.upload import upload
 
-    if not 0 <= settle < len(ref) - 1:
-        raise ControlError(f"settle: expected fewer settling samples than the reference's {len(ref)}, got {settle}")
+    _check_settle(settle, ref)
     blob = build_image(doc, model)
     info = image_info(blob)
-    upload(port, blob, kind=1, expect_digest=info["digest"], baud=baud, install_signals=False)
+    upload(port, blob, kind=1, expect_digest=info["digest"], baud=baud, install_signals=install_signals)
     res = run_host_loop(port, None, ref, out, ts=float(doc["ts"]), name=name, metadata=metadata or {}, force=force,
-                        install_signals=False, baud=baud)
+                        install_signals=install_signals, baud=baud)
     loader = CImage()
     loader.load(blob, ts_us=info["ts_us"])
     t0 = time.perf_counter()
@@ -127,8 +130,5 @@ def run_deployed(doc: dict[str, Any], model: Any, port: str, out: str | Path, re
     # the device applies the output of sample k from k + 1 (docs/protocol.md 7.9), clipped to its limits
     lo, hi = np.asarray(doc["u_low"], float), np.asarray(doc["u_high"], float)
     gap = float(np.max(np.abs(res.u[1:] - np.clip(replay[:-1], lo, hi))))
-    figures = tracking_metrics(res.ref[settle:], res.y[settle:], res.u[settle:]) | {
-        "step_ms": step_ms, "deadline_misses": 0, "frames_lost": res.stats.frames_lost,
-        "crc_errors": res.stats.crc_errors, "replay_max_abs": gap, "digest": info["digest"],
-        "image_bytes": len(blob)}
-    return figures, res
+    return _figures(res, settle, step_ms=step_ms, deadline_misses=0, replay_max_abs=gap, digest=info["digest"],
+                    image_bytes=len(blob)), res

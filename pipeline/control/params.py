@@ -191,13 +191,10 @@ class EvaluateParams:
             _need_eval(name in numeric, f"perturbed_scale.{name}", "a float field of the truth (docs/plants.md)", name)
             _need_eval(isinstance(factor, (int, float)) and math.isfinite(factor) and 0 < factor <= 10,
                        f"perturbed_scale.{name}", "a factor in (0, 10]", factor)
-        _need_eval(isinstance(self.realtime, (list, tuple)) and all(
-            c in ("polynomial", "lqi", "mpc") for c in self.realtime) and len(set(self.realtime)) == len(self.realtime),
-            "realtime", "a list of distinct controllers out of polynomial, lqi, mpc", self.realtime)
-        object.__setattr__(self, "realtime", tuple(self.realtime))
-        _need_eval(isinstance(self.deployed, (list, tuple)) and all(
-            c in ("polynomial", "lqi", "mpc") for c in self.deployed) and len(set(self.deployed)) == len(self.deployed),
-            "deployed", "a list of distinct controllers out of polynomial, lqi, mpc", self.deployed)
-        object.__setattr__(self, "deployed", tuple(self.deployed))
+        for key in ("realtime", "deployed"):  # lists of controllers
+            v = getattr(self, key)
+            _need_eval(isinstance(v, (list, tuple)) and all(c in ("polynomial", "lqi", "mpc") for c in v)
+                       and len(set(v)) == len(v), key, "a list of distinct controllers out of polynomial, lqi, mpc", v)
+            object.__setattr__(self, key, tuple(v))
         for profile, sizes in self.sizes.items():
             sizes.check(f"sizes.{profile}")

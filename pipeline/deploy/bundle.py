@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import json
 import shutil
 import subprocess
 from pathlib import Path, PurePosixPath
@@ -44,11 +43,11 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.atomic import write_json
+from pipeline.atomic import read_json, write_json
 from pipeline.errors import RigtwinError
 
 __all__ = ["BundleError", "build_bundle", "verify_bundle", "c_error", "onnx_error", "meets_thresholds",
-           "thresholds_env", "FORMAT", "MANIFEST",
+           "thresholds_env", "rel_error", "FORMAT", "MANIFEST",
            "closed_loop_vectors"]
 
 FORMAT = "rigtwin-bundle/1"
@@ -207,13 +206,7 @@ def verify_bundle(path: Path, *, plant: str | None = None, ts: float | None = No
     mf = path / MANIFEST
     if not mf.is_file():
         raise BundleError(f"{mf}: no such file: expected a bundle folder with {MANIFEST} (make repro writes dist/bundle)")
-    try:
-        manifest = json.loads(mf.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise BundleError(f"{mf}: not a JSON manifest: {exc}") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        got = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
-        raise BundleError(f"{mf}: format: expected {FORMAT!r}, got {got!r}")
+    manifest = read_json(mf, error=BundleError, what="not a JSON manifest", fmt=FORMAT)
     files = manifest.get("files")
     if not isinstance(files, dict) or not files:
         raise BundleError(f"{mf}: files: expected the table of the bundle's files, got {files!r}")
@@ -237,7 +230,7 @@ def verify_bundle(path: Path, *, plant: str | None = None, ts: float | None = No
     return manifest
 
 
-def _rel_error(got: np.ndarray, want: np.ndarray) -> float:
+def rel_error(got: np.ndarray, want: np.ndarray) -> float:
     """Largest |got - want| of each channel (last axis) over that channel's largest |want|."""
     want = np.asarray(want, float).reshape(len(want), -1)
     got = np.asarray(got, float).reshape(want.shape)
@@ -268,7 +261,7 @@ def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
     lib.rt_bundle_model_step.argtypes = [fp, fp, fp]
     for k in range(len(X)):
         lib.rt_bundle_model_step(ptr(X[k]), ptr(U[k]), XN[k].ctypes.data_as(fp))
-    out = {"model": _rel_error(XN, v["model_xn"])}
+    out = {"model": rel_error(XN, v["model_xn"])}
     for name in manifest["controllers"]:
         Y, REF, want = f32(v[f"{name}_y"]), f32(v[f"{name}_ref"]), v[f"{name}_u"]
         got = np.zeros((len(Y), want.shape[1]), dtype=real)
@@ -278,7 +271,7 @@ def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
         st = fn(len(Y), ptr(Y), ptr(REF), got.ctypes.data_as(fp))
         if st != 0:
             raise BundleError(f"{path / 'c'}: rt_bundle_{name}_run returned {st}: expected 0 on the test vectors")
-        out[name] = _rel_error(got, want)
+        out[name] = rel_error(got, want)
     from pipeline.control.image import CImage
 
     loader = CImage(double=double, werror=True)
@@ -286,7 +279,7 @@ def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
         _safe(str(entry.get("file")), str(path / MANIFEST))
         loader.load((path / entry["file"]).read_bytes(), plant=str(manifest["plant"]),
                     ts_us=int(round(float(manifest["ts"]) * 1e6)), where=str(path / entry["file"]))
-        out[f"image_{name}"] = _rel_error(loader.run(v[f"{name}_y"], v[f"{name}_ref"]), v[f"{name}_u"])
+        out[f"image_{name}"] = rel_error(loader.run(v[f"{name}_y"], v[f"{name}_ref"]), v[f"{name}_u"])
     return out
 
 
@@ -305,4 +298,4 @@ def onnx_error(path: Path, torch_model: Any) -> float:
             xs, us = x[None].astype(np.float32), u[None].astype(np.float32)
             got.append(sess.run(None, {"x": xs, "u": us})[0][0])
             want.append(ref.step(torch.from_numpy(xs).double(), torch.from_numpy(us).double()).numpy()[0])
-    return _rel_error(np.array(got), np.array(want))
+    return rel_error(np.array(got), np.array(want))

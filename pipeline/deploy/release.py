@@ -7,11 +7,13 @@ never shipped; none accepted is a :class:`~pipeline.deploy.bundle.BundleError`),
 vectors (each controller in closed loop with the evaluation's simulation plant, the identified gray box
 at 10 RK4 steps per sample, over ``deploy.steps`` samples of a reference of seed ``deploy.seed``;
 ``deploy.model_points`` seeded one-step points of the model), writes the bundle
-(:func:`~pipeline.deploy.bundle.build_bundle`) into ``out`` atomically and, before the folder appears,
+(:func:`~pipeline.deploy.bundle.build_bundle`) into ``out`` atomically — of the accepted designs those
+whose float32 C, measured first through their controller images (:class:`~pipeline.control.image.CImage`:
+the bundle's float32 C, bit for bit), is within ``deploy.max_rel_error`` — and, before the folder appears,
 verifies it: the manifest's hashes, the float32 C against every vector (largest relative error at most
 ``deploy.max_rel_error``, else a BundleError and no bundle) and ``model.onnx`` under onnxruntime
 against torch. Returns ``deploy.json`` (CONTRACTS): ``bundle_sha256`` (of ``manifest.json``),
-``c_max_rel_error`` (and ``c_errors`` per vector), ``onnx_max_rel_error``, ``c_step_us`` (``ekf_lqi``,
+``c_max_rel_error`` (and ``c_errors`` per vector; a design not shipped has its image's), ``onnx_max_rel_error``, ``c_step_us`` (``ekf_lqi``,
 ``ekf_mpc``, ``polynomial``: the median float32 C step on this machine over the vectors; None for a
 controller not shipped), ``flash_bytes``, ``ram_bytes`` (the Cortex-M4F build; None without the
 cross-compiler), ``qemu`` (each shipped controller's vectors on QEMU's mps2-an386 Cortex-M4F: error,
@@ -24,7 +26,6 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -32,8 +33,9 @@ from typing import Any
 import numpy as np
 
 from pipeline.atomic import atomic_dir
-from pipeline.deploy.bundle import (MANIFEST, BundleError, build_bundle, c_error, closed_loop_vectors, meets_thresholds,
-                                    onnx_error, thresholds_env)
+from pipeline.control.image import CImage, build_image
+from pipeline.deploy.bundle import (MANIFEST, BundleError, rel_error, build_bundle, c_error, closed_loop_vectors,
+                                    meets_thresholds, onnx_error, thresholds_env)
 from pipeline.deploy.codegen import CONTROLLERS
 from pipeline.deploy.target import qemu_run
 
@@ -150,16 +152,13 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
                             root=root)
 
     progress("deploy: the float32 C against the test vectors")
-    with tempfile.TemporaryDirectory(prefix="rigtwin-bundle-") as scratch:  # every design once, to measure
-        build(Path(scratch), list(designs), {})
-        measured = c_error(Path(scratch))
-    if measured["model"] > p.max_rel_error:
-        raise BundleError(f"deploy: the float32 C model differs from Python by {measured['model']:.3g} of its range on "
-                          f"the test vectors: expected at most deploy.max_rel_error = {p.max_rel_error:g}; no bundle "
-                          "written")
+    loader = CImage(werror=True)  # each design's image: the bundle's float32 C, bit for bit (tests/test_deploy.py)
+    measured = {}
+    for name, doc in designs.items():
+        loader.load(build_image(doc, model, plant="ce150"), ts_us=int(round(ts * 1e6)))
+        measured[name] = rel_error(loader.run(vectors[name]["y"], vectors[name]["ref"]), vectors[name]["u"])
     why = {k: (f"float32 C within {e:.3g} of Python on the test vectors (of each input's range): expected at most "
-               f"deploy.max_rel_error = {p.max_rel_error:g}") for k, e in measured.items()
-           if k in designs and e > p.max_rel_error}
+               f"deploy.max_rel_error = {p.max_rel_error:g}") for k, e in measured.items() if e > p.max_rel_error}
     ship = [k for k in designs if k not in why]
     if not ship:
         raise BundleError("deploy: no design's float32 C reproduces Python: " + "; ".join(f"{k}: {v}"
@@ -169,8 +168,12 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
     with atomic_dir(out) as tmp:
         manifest = build(tmp, ship, why)
         errors = c_error(tmp)
+        if errors["model"] > p.max_rel_error:
+            raise BundleError(f"deploy: the float32 C model differs from Python by {errors['model']:.3g} of its range "
+                              f"on the test vectors: expected at most deploy.max_rel_error = {p.max_rel_error:g}; no "
+                              "bundle written")
         worst = max(errors.values())
-        if worst > p.max_rel_error:  # the same sources and vectors as measured: cannot happen, never shipped if so
+        if worst > p.max_rel_error:  # the same C and vectors as measured: cannot happen, never shipped if so
             raise BundleError(f"deploy: the shipped bundle's C differs from Python by {worst:.3g}; no bundle written")
         onnx = onnx_error(tmp, torch_model)
         if onnx > 1e-5:
@@ -188,7 +191,9 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
         sha = hashlib.sha256((tmp / MANIFEST).read_bytes()).hexdigest()
     meets = {name: meets_thresholds(manifest, name, p.thresholds)[0] for name in ship}
     mem = manifest["memory"]
-    return {"bundle_sha256": sha, "c_max_rel_error": worst, "c_errors": measured, "onnx_max_rel_error": onnx,
+    c_errors = {**{k: e for k, e in measured.items() if k in why}, **{f"image_{k}": e for k, e in measured.items()},
+                **errors}  # the refused designs' through their images
+    return {"bundle_sha256": sha, "c_max_rel_error": worst, "c_errors": c_errors, "onnx_max_rel_error": onnx,
             "c_step_us": steps, "flash_bytes": mem["flash_bytes"], "ram_bytes": mem["ram_bytes"], "qemu": qemu,
             "memory": mem, "images": manifest["images"], "source": p.source, "controllers": sorted(ship), "refused": {**refused, **why},
             "meets_thresholds": meets, "thresholds_env": env, "test_vector_steps": p.steps,

@@ -146,7 +146,7 @@ def qemu_run(bundle: Path, steps: int | None = None, timeout_s: float = 600.0) -
     ns, counted by SysTick around each step). ``{"reason": ...}`` where the cross-compiler or QEMU is missing."""
     import numpy as np
 
-    from pipeline.deploy.bundle import BundleError, _rel_error, verify_bundle
+    from pipeline.deploy.bundle import BundleError, rel_error, verify_bundle
 
     cc, qemu = shutil.which(ARM_CC), shutil.which(QEMU)
     if cc is None or qemu is None:
@@ -190,6 +190,6 @@ def qemu_run(bundle: Path, steps: int | None = None, timeout_s: float = 600.0) -
         if len(got[name]) != n or name not in ticks:
             raise BundleError(f"{bundle}: QEMU returned {len(got[name])} of {n} samples of {name}")
         instr = ticks[name] * TICK_INSTRUCTIONS / n
-        out[name] = {"max_rel_error": _rel_error(np.array(got[name]), x["u"][:n]), "instructions_per_step": instr,
+        out[name] = {"max_rel_error": rel_error(np.array(got[name]), x["u"][:n]), "instructions_per_step": instr,
                      "ms_at_168mhz": instr / 168e6 * 1e3, "steps": n}
     return out

@@ -35,7 +35,6 @@ key).
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
 import os
@@ -46,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.atomic import write_json
+from pipeline.atomic import read_json, write_json
 from pipeline.errors import ConfigError, RigtwinError
 from pipeline.identification.joint import fit_projected, fit_states, parameter_covariance
 from pipeline.identification.params import LINEAR_SCALE, IdentifyParams, IdentifySizes
@@ -332,15 +331,9 @@ def save_graybox(result: Identification, directory: str | os.PathLike) -> Path:
 def load_graybox(directory: str | os.PathLike) -> CE150Params:
     """The identified :class:`CE150Params` of ``DIRECTORY/graybox.json`` (checked)."""
     path = Path(directory) / GRAYBOX_FILE
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise IdentificationError(f"{path}: no such file (run the identify stage)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise IdentificationError(f"{path}: cannot read the gray box: {exc}") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise IdentificationError(f"{path}: format: expected {FORMAT!r}, got {got!r}")
+    if not path.exists():
+        raise IdentificationError(f"{path}: no such file (run the identify stage)")
+    doc = read_json(path, error=IdentificationError, what="cannot read the gray box", fmt=FORMAT)
     values = doc.get("parameters")
     known = {f.name for f in dataclasses.fields(CE150Params)}
     if not isinstance(values, dict) or set(values) - known:

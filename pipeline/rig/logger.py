@@ -189,6 +189,13 @@ class _Session:
     def request(self, msg: p.Message, what: str, tries: int = 3) -> None:
         """Send ``msg`` and wait for its Ack, resending up to ``tries`` times (a noisy line can
         eat the Ack; every request is idempotent on the device). A Nack raises naming ``what``."""
+        self.ask(msg, what, lambda reply, seq: isinstance(reply, p.Ack) and reply.ack_seq == seq, "acknowledgement",
+                 tries)
+
+    def ask(self, msg: p.Message, what: str, answers: Callable[[p.Message, int], bool], answer_name: str,
+            tries: int = 3) -> p.Message:
+        """Send ``msg`` and return the first reply ``answers(reply, seq)`` accepts, resending up to
+        ``tries`` times; a Nack of it raises naming ``what``; the other frames that arrive are kept."""
         for _attempt in range(tries):
             seq = self.send(msg)
             deadline = time.monotonic() + HANDSHAKE_TIMEOUT_S / tries
@@ -197,15 +204,20 @@ class _Session:
                     raise _Stop
                 batch = self._read_link(0.05)
                 for i, (reply, rseq) in enumerate(batch):
-                    if isinstance(reply, p.Ack) and reply.ack_seq == seq:
-                        self._pending.extend(batch[i + 1:])  # what came with the Ack is kept
-                        return
+                    if answers(reply, seq):
+                        self._pending.extend(batch[i + 1:])  # what came with the answer is kept
+                        return reply
                     if isinstance(reply, p.Nack) and reply.nack_seq == seq:
                         self.event("nack", f"{what}: {reply.detail}")
                         raise LoggerError(
                             f"{self.port}: the device refused {what}: {p.NackCode(reply.code).name}: {reply.detail}")
                     self._pending.append((reply, rseq))
-        raise LoggerError(f"{self.port}: no acknowledgement for {what} within {HANDSHAKE_TIMEOUT_S:g} s")
+        raise LoggerError(f"{self.port}: no {answer_name} for {what} within {HANDSHAKE_TIMEOUT_S:g} s")
+
+    def param_status(self, kind: int) -> p.ParamStatus:
+        """The device's active parameters of ``kind``: ParamQuery, answered by ParamStatus."""
+        return self.ask(p.ParamQuery(kind=kind), f"ParamQuery({kind})",
+                        lambda reply, seq: isinstance(reply, p.ParamStatus) and reply.query_seq == seq, "ParamStatus")
 
     # --- recording -------------------------------------------------------------------------
     def event(self, kind: str, detail: str, k: int = -1, segment: int = -1, count: int = 0) -> None:
@@ -244,11 +256,9 @@ class _Session:
     def deployed(self) -> dict[str, str]:
         """The device's active controller image (ParamStatus), written to the recording's ``deployed``
         metadata; none active (or no PARAM_BUNDLE) is a :class:`LoggerError`."""
-        from pipeline.rig.upload import _query
-
         if not self.info.capabilities & p.Capability.PARAM_BUNDLE:
             raise LoggerError(f"{self.port}: the device runs no uploaded controllers (no PARAM_BUNDLE capability)")
-        st = _query(self, int(p.ParamKind.BUNDLE))
+        st = self.param_status(int(p.ParamKind.BUNDLE))
         if not st.loaded:
             raise LoggerError(f"{self.port}: no controller image is active on the device: upload one with "
                               "rigtwin deploy dist/bundle --port PORT")

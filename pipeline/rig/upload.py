@@ -12,7 +12,8 @@ Contract:
   raise :class:`UploadError` saying the device keeps the parameters it ran before (it switches only
   after an acknowledged ParamEnd), so running the upload again is the remedy. ``progress(i, n)`` is
   called after each acknowledged chunk.
-* :func:`query` — the device's active parameters of ``kind`` (:class:`~pipeline.rig.protocol.ParamStatus`).
+* :func:`query` — the device's active parameters of ``kind`` (:class:`~pipeline.rig.protocol.ParamStatus`;
+  a Nack or no answer is a :class:`~pipeline.rig.logger.LoggerError`).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pathlib import Path
 from pipeline.logs.params import LogsParams
 from pipeline.rig import protocol as p
 from pipeline.rig.link import LinkLost, SerialLink
-from pipeline.rig.logger import HANDSHAKE_TIMEOUT_S, LoggerError, _Session, _Stop
+from pipeline.rig.logger import LoggerError, _Session, _Stop
 
 __all__ = ["UploadError", "UploadResult", "upload", "query"]
 
@@ -71,27 +72,11 @@ def _open(port: str, baud: int) -> _UploadSession:
     return session
 
 
-def _query(session: _UploadSession, kind: int, tries: int = 3) -> p.ParamStatus:
-    for _attempt in range(tries):
-        seq = session.send(p.ParamQuery(kind=kind))
-        deadline = time.monotonic() + HANDSHAKE_TIMEOUT_S / tries
-        while time.monotonic() < deadline:
-            if session.stop_requested.is_set():
-                raise _Stop
-            for msg, _seq in session._read_link(0.05):
-                if isinstance(msg, p.ParamStatus) and msg.query_seq == seq:
-                    return msg
-                if isinstance(msg, p.Nack) and msg.nack_seq == seq:
-                    raise UploadError(f"{session.port}: the device refused ParamQuery({kind}): "
-                                      f"{p.NackCode(msg.code).name}: {msg.detail}")
-    raise UploadError(f"{session.port}: no ParamStatus for ParamQuery({kind}) within {HANDSHAKE_TIMEOUT_S:g} s")
-
-
 def query(port: str, kind: int = 1, *, baud: int = 921_600) -> p.ParamStatus:
     """The device's active parameters of ``kind`` (module docstring)."""
     session = _open(port, baud)
     try:
-        return _query(session, kind)
+        return session.param_status(kind)
     finally:
         session.link.release()
 
@@ -127,7 +112,7 @@ def upload(port: str, blob: bytes, *, kind: int = 1, expect_digest: str | None =
             if progress is not None:
                 progress(i + 1, n)
         session.request(p.ParamEnd(upload_id=upload_id), "the uploaded parameters")
-        status = _query(session, kind)
+        status = session.param_status(kind)
     except (_Stop, KeyboardInterrupt):
         raise UploadError(f"{port}: the upload was stopped by the user; {keeps}") from None
     except LinkLost as exc:

@@ -9,7 +9,8 @@ active one), answers ParamQuery with the active parameters, and sends a Heartbea
 
 Deployed controller (mode 4, docs/protocol.md 7.9): an uploaded controller image runs onboard
 through the device's loader and kernels compiled in float32 — ``SimOptions.image_loader``, a
-factory of loaders with ``load(blob, plant=, ts_us=, where=)``, ``reset()``, ``step(y, ref)``;
+factory of loaders with ``load(blob, plant=, ts_us=, where=)``, ``info`` (the loaded image's header,
+None when none), ``reset()``, ``step(y, ref)``;
 ``rigtwin sim-rig`` passes :class:`pipeline.control.image.CImage` (``csrc/rt_image.c``, the C a
 Cortex-M4F runs) — its output from sample ``k`` applied from ``k + 1``. Without a loader (or a
 C compiler to build it) the device lacks the PARAM_BUNDLE capability.
@@ -50,9 +51,9 @@ import tempfile
 import time
 import tty
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Callable
 from typing import Any, TextIO
 
 import numpy as np
@@ -133,7 +134,6 @@ class VirtualRig:
         self.closed: dict[int, tuple[int, str]] = {}  # upload_id -> its ParamEnd answer (0: Ack)
         self.stored: dict[int, bytes] = {}
         self.images = self._image_loaders(options.image_loader)  # [active, staging]; None: no PARAM_BUNDLE
-        self.image_info: dict | None = None
         self._stop = False
         self._t0 = time.monotonic()
         self._last_heard = time.monotonic()
@@ -164,6 +164,11 @@ class VirtualRig:
         except (RigtwinError, OSError) as exc:
             log.warning("no controller images on this virtual rig (no PARAM_BUNDLE): %s", exc)
             return None
+
+    @property
+    def image_info(self) -> dict | None:
+        """The active controller image's header (None: none is active)."""
+        return self.images[0].info if self.images else None
 
     def _lock(self, axis: str, angle: float | None) -> None:
         self.rig.lock(axis, angle)
@@ -393,12 +398,8 @@ class VirtualRig:
         self._ack(seq)
         self._chunks_acked += 1
         if not self._dropped and self._chunks_acked == self.opt.drop_after_chunks:
-            log.info("simulated cable pull after %d upload chunks, for %.1f s", self._chunks_acked,
-                     self.opt.drop_pause_s)
-            self._flush_out()
-            self._dropped = True
-            self._close_pty()
-            self._link_down_until = time.monotonic() + self.opt.drop_pause_s
+            self._flush_out()  # the chunk's Ack goes out before the cable does
+            self._pull_cable(time.monotonic(), f"after {self._chunks_acked} upload chunks")
 
     def _finish_upload(self, msg: p.ParamEnd, seq: int) -> None:
         if msg.upload_id in self.closed:  # a retransmitted ParamEnd: the same answer again
@@ -436,8 +437,7 @@ class VirtualRig:
                 info = staging.load(data, plant="ce150", ts_us=int(round(self.opt.ts * 1e6)), where="image")
             except RigtwinError as exc:
                 return p.NackCode.BAD_VALUE, str(exc)
-            self.images.reverse()
-            self.image_info = info
+            self.images.reverse()  # the staging loader becomes the active one
             log.info("controller image %s (%s, %d bytes) is active", info["digest"][:12], info["controller"], len(data))
         self.stored[up["kind"]] = data
         return 0, ""
@@ -603,15 +603,19 @@ class VirtualRig:
         except (OSError, ValueError):
             time.sleep(timeout)
 
+    def _pull_cable(self, now: float, when: str) -> None:
+        """The port goes away (the samples of a running experiment are lost) until ``drop_pause_s`` later."""
+        log.info("simulated cable pull %s, for %.1f s", when, self.opt.drop_pause_s)
+        self._dropped = True
+        self._close_pty()
+        self._link_down_until = now + self.opt.drop_pause_s
+
     def _drop_or_restore(self, now: float) -> None:
         if self.opt.drop_after_s is None and self._link_down_until is None:
             return
         if (not self._dropped and self.exp is not None and self.opt.drop_after_s is not None
                 and now - self.exp.started_wall >= self.opt.drop_after_s):
-            log.info("simulated cable pull for %.1f s", self.opt.drop_pause_s)
-            self._dropped = True
-            self._close_pty()
-            self._link_down_until = now + self.opt.drop_pause_s
+            self._pull_cable(now, f"{self.opt.drop_after_s:g} s into the experiment")
         elif self._link_down_until is not None and now >= self._link_down_until:
             self._link_down_until = None
             self._open_pty()

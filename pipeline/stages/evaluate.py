@@ -186,10 +186,9 @@ def _rig_runs(suffix: str, truth: str | None, paths: Paths, p: Any, ref: Any, se
                 continue
             out = tmp / env / f"{name}.mcap"
             out.parent.mkdir(parents=True, exist_ok=True)
-            extra = {} if deployed else {"install_signals": False}
             try:
                 with sim_rig(p.evaluate.seed, truth, speed=speed) as port:  # each run from rest, the same noise
-                    m, res = run(doc, model, port, out, ref, settle, name=f"{name}-{env}", **extra,
+                    m, res = run(doc, model, port, out, ref, settle, name=f"{name}-{env}", install_signals=False,
                                  metadata={"controller": name, "designed_from": env, "seed": str(p.evaluate.seed)})
             except (ControlError, LoggerError) as exc:
                 metrics.setdefault(name, {})[env] = {"status": "failed", "reason": str(exc)}

@@ -57,21 +57,28 @@ static const rec *find(parser *p, const char *name, int type) {
     return NULL;
 }
 
-static int finite(rt_real v) { return v == v && v - v == 0; }
+static int finite(double v) { return v == v && v - v == 0; }
+
+/* the record `name` of `type`, holding `count` values that fit an arena of `capacity` with `used` taken;
+ * NULL (the error set) otherwise */
+static const rec *take(parser *p, const char *name, int type, size_t count, size_t used, size_t capacity) {
+    if (p->err) return NULL;
+    const rec *r = find(p, name, type);
+    if (!r) return NULL;
+    if (r->count != count) return fail(p, RT_IMAGE_E_COUNT, name), (const rec *)NULL;
+    if (used + count > capacity) return fail(p, RT_IMAGE_E_CAPACITY, name), (const rec *)NULL;
+    return r;
+}
 
 /* `count` reals of field `name`, copied into the image's arena; NULL after an error */
 static const rt_real *reals(parser *p, const char *name, size_t count) {
-    if (p->err) return NULL;
-    const rec *r = find(p, name, T_F32);
+    const rec *r = take(p, name, T_F32, count, p->img->n_reals, RT_IMAGE_MAX_REALS);
     if (!r) return NULL;
-    if (r->count != count) return fail(p, RT_IMAGE_E_COUNT, name), (const rt_real *)NULL;
-    if (p->img->n_reals + count > RT_IMAGE_MAX_REALS) return fail(p, RT_IMAGE_E_CAPACITY, name), (const rt_real *)NULL;
     rt_real *out = p->img->reals + p->img->n_reals;
     for (size_t i = 0; i < count; i++) {
-        const unsigned long bits = u32le(r->data + 4 * i);
+        const unsigned int bits = (unsigned int)u32le(r->data + 4 * i);
         float f;
-        unsigned int b32 = (unsigned int)bits;
-        memcpy(&f, &b32, sizeof f);
+        memcpy(&f, &bits, sizeof f);
         out[i] = (rt_real)f;
         if (!finite(out[i])) return fail(p, RT_IMAGE_E_RANGE, name), (const rt_real *)NULL;
     }
@@ -81,29 +88,18 @@ static const rt_real *reals(parser *p, const char *name, size_t count) {
 
 /* `count` doubles of `name` (rt_poly's rt_wide tables), into the image's wide arena */
 static const rt_wide *wides(parser *p, const char *name, size_t count) {
-    if (p->err) return NULL;
-    const rec *r = find(p, name, T_F64);
+    const rec *r = take(p, name, T_F64, count, p->img->n_wides, RT_IMAGE_MAX_WIDE);
     if (!r) return NULL;
-    if (r->count != count) return fail(p, RT_IMAGE_E_COUNT, name), (const rt_wide *)NULL;
-    if (p->img->n_wides + count > RT_IMAGE_MAX_WIDE) return fail(p, RT_IMAGE_E_CAPACITY, name), (const rt_wide *)NULL;
     rt_wide *out = p->img->wides + p->img->n_wides;
     for (size_t i = 0; i < count; i++) {
         const unsigned char *b = r->data + 8 * i;
         unsigned long long bits = 0;
         for (int k = 7; k >= 0; k--) bits = (bits << 8) | b[k];
         memcpy(&out[i], &bits, sizeof out[i]);
-        if (!(out[i] == out[i] && out[i] - out[i] == 0)) return fail(p, RT_IMAGE_E_RANGE, name), (const rt_wide *)NULL;
+        if (!finite(out[i])) return fail(p, RT_IMAGE_E_RANGE, name), (const rt_wide *)NULL;
     }
     p->img->n_wides += count;
     return out;
-}
-
-static void increasing_wide(parser *p, const char *name, const rt_wide *g, int n) {
-    for (int i = 1; g && i < n; i++)
-        if (!(g[i] > g[i - 1])) {
-            fail(p, RT_IMAGE_E_RANGE, name);
-            return;
-        }
 }
 
 static rt_real real(parser *p, const char *name) {
@@ -113,11 +109,8 @@ static rt_real real(parser *p, const char *name) {
 
 /* `count` ints of `name`, each in [lo, hi) */
 static const int *ints(parser *p, const char *name, size_t count, long lo, long hi) {
-    if (p->err) return NULL;
-    const rec *r = find(p, name, T_I32);
+    const rec *r = take(p, name, T_I32, count, p->img->n_ints, RT_IMAGE_MAX_INTS);
     if (!r) return NULL;
-    if (r->count != count) return fail(p, RT_IMAGE_E_COUNT, name), (const int *)NULL;
-    if (p->img->n_ints + count > RT_IMAGE_MAX_INTS) return fail(p, RT_IMAGE_E_CAPACITY, name), (const int *)NULL;
     int *out = p->img->ints + p->img->n_ints;
     for (size_t i = 0; i < count; i++) {
         const unsigned long bits = u32le(r->data + 4 * i);
@@ -134,13 +127,15 @@ static int int1(parser *p, const char *name, long lo, long hi) {
     return v ? *v : 0;
 }
 
-static void increasing(parser *p, const char *name, const rt_real *g, int n) {
-    for (int i = 1; g && i < n; i++)
-        if (!(g[i] > g[i - 1])) {
-            fail(p, RT_IMAGE_E_RANGE, name);
-            return;
-        }
-}
+/* a schedule grid (rt_real or rt_wide) increases strictly: the schedule divides by its steps */
+#define INCREASING(p, name, g, n)                                          \
+    do {                                                                   \
+        for (int i_ = 1; (g) && i_ < (n); i_++)                            \
+            if (!((g)[i_] > (g)[i_ - 1])) {                                \
+                fail((p), RT_IMAGE_E_RANGE, (name));                       \
+                break;                                                     \
+            }                                                              \
+    } while (0)
 
 static void load_mlp(parser *p, rt_mlp *m) {
     m->nx = int1(p, "mlp.nx", 1, RT_MAX_STATE + 1);
@@ -207,7 +202,7 @@ static void load_poly(parser *p, rt_poly *c) {
     if (p->err) return;
     const size_t table = (size_t)c->n_loops * c->n_points * c->n_coef;
     c->grid = wides(p, "poly.grid", (size_t)c->n_points);
-    increasing_wide(p, "poly.grid", c->grid, c->n_points);
+    INCREASING(p, "poly.grid", c->grid, c->n_points);
     c->p = wides(p, "poly.p", table);
     c->q = wides(p, "poly.q", table);
     c->ff = wides(p, "poly.ff", (size_t)c->nu * c->ff_n);
@@ -229,7 +224,7 @@ static void load_lqi(parser *p, rt_image *img) {
     if (!p->err && c->nx > RT_MAX_STATE) fail(p, RT_IMAGE_E_RANGE, "lqi.nx");
     if (p->err) return;
     c->grid = reals(p, "lqi.grid", (size_t)c->n_points);
-    increasing(p, "lqi.grid", c->grid, c->n_points);
+    INCREASING(p, "lqi.grid", c->grid, c->n_points);
     c->K = reals(p, "lqi.K", (size_t)c->n_points * nu * (c->nx + c->ny));
     c->x0 = reals(p, "lqi.x0", (size_t)c->n_points * c->nx);
     c->u0 = reals(p, "lqi.u0", (size_t)c->n_points * nu);
@@ -276,7 +271,7 @@ static void load_mpc(parser *p, rt_image *img) {
     c->ff_n = int1(p, "mpc.ff_n", 1, 17);
     if (p->err) return;
     c->grid = reals(p, "mpc.grid", (size_t)c->n_points);
-    increasing(p, "mpc.grid", c->grid, c->n_points);
+    INCREASING(p, "mpc.grid", c->grid, c->n_points);
     c->ff = reals(p, "mpc.ff", (size_t)nu * c->ff_n);
     c->P_T = NULL;
     if (int1(p, "mpc.terminal", 0, 2))
