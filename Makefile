@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 PROFILE ?=
 CASE    ?= ce150
 
-.PHONY: repro test venv clean-venv bench study
+.PHONY: repro test venv clean-venv bench study peers-venv
 
 venv: $(STAMP)
 
@@ -20,13 +20,18 @@ $(STAMP): requirements.lock pyproject.toml
 	@touch $(STAMP)
 
 PROFILES := quick standard paper
-CASES    := ce150
+CASES    := ce150 benchmarks
+# each case's params file and DVC pipeline (docs/benchmarks.md for the benchmarks case)
+PARAMS_ce150      := params.yaml
+PIPELINE_ce150    :=
+PARAMS_benchmarks := cases/benchmarks/params.yaml
+PIPELINE_benchmarks := cases/benchmarks/dvc.yaml
 
 repro: $(STAMP)
 	@case " $(PROFILES)  " in *" $(PROFILE) "*) ;; *) echo "make repro: PROFILE=$(PROFILE): expected one of $(PROFILES)"; exit 2;; esac
-	@case " $(CASES) " in *" $(CASE) "*) ;; *) echo "make repro: CASE=$(CASE): expected one of $(CASES) (the other cases arrive with later issues)"; exit 2;; esac
-	$(if $(PROFILE),$(BIN)/python -m pipeline.profile params.yaml $(PROFILE))
-	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro
+	@case " $(CASES) " in *" $(CASE) "*) ;; *) echo "make repro: CASE=$(CASE): expected one of $(CASES) (flight and manipulator arrive with later issues)"; exit 2;; esac
+	$(if $(PROFILE),$(BIN)/python -m pipeline.profile $(PARAMS_$(CASE)) $(PROFILE))
+	PATH="$(abspath $(BIN)):$$PATH" DVC_NO_ANALYTICS=1 $(BIN)/dvc repro $(PIPELINE_$(CASE))
 
 # The validation study (docs/validation.md): record -> validate for every truth x seed of
 # studies/ce150.yaml (work in studies/runs/, resumable), then reports/metrics/study.json and the report.
@@ -42,6 +47,15 @@ BENCHES ?= ingest ekf tuning
 
 bench: $(STAMP)
 	set -e; for b in $(BENCHES); do $(BIN)/python benchmarks/$$b.py $(if $(QUICK),--quick,); done
+
+# The peers of benchmarks/sysid_peers.py (deepSI, SysIdentPy) in their own environment: they pin
+# older nonlinear-benchmarks and numpy than rigtwin (benchmarks/peers-requirements.txt).
+peers-venv: .venv-peers/.installed
+
+.venv-peers/.installed: benchmarks/peers-requirements.txt
+	@test -x .venv-peers/bin/python || $(PYTHON) -m venv .venv-peers
+	.venv-peers/bin/python -m pip install --quiet -r benchmarks/peers-requirements.txt
+	@touch $@
 
 clean-venv:
 	rm -rf $(VENV)

@@ -13,7 +13,7 @@ one is refused unless ``--force``; an input is never an output, not even with ``
 Commands (docs/reference.md): ``logs info``, ``logs export``, ``logs recover``, ``logs import``,
 ``sim-rig`` (the virtual rig), ``log`` (record an experiment), ``control`` (a designed controller
 on the rig, host in the loop), ``deploy`` (a bundle's controller onto the rig), ``model info``,
-``report``.
+``report``, ``benchmarks list`` / ``benchmarks fetch`` (the system-identification benchmarks' files).
 """
 
 from __future__ import annotations
@@ -46,6 +46,9 @@ logs_app = typer.Typer(help="Inspect, export and recover MCAP log files.", no_ar
 app.add_typer(logs_app, name="logs")
 model_app = typer.Typer(help="Inspect trained model folders.", no_args_is_help=True)
 app.add_typer(model_app, name="model")
+bench_app = typer.Typer(help="The public system-identification benchmarks' data (docs/benchmarks.md).",
+                        no_args_is_help=True)
+app.add_typer(bench_app, name="benchmarks")
 
 
 _out = Console(soft_wrap=True)
@@ -226,6 +229,57 @@ def model_info_cmd(
     for key in ("family", "parameters", "states", "inputs", "outputs", "ts"):
         value = info.get(key)
         _out.print(f"{key:>10}: {', '.join(value) if isinstance(value, (list, tuple)) else value}", highlight=False)
+
+
+@bench_app.command("list")
+def benchmarks_list_cmd(
+    data: Annotated[Optional[Path], typer.Option("--data", help="The data folder (default $RIGTWIN_DATA/sysid).")] = None,
+) -> None:
+    """Each benchmark's files: found where (loader or flat layout), and whether their SHA-256 is the expected one.
+
+    Exit status 1 when a file is missing or differs."""
+    from pipeline.sysid.catalog import BENCHMARKS
+    from pipeline.sysid.source import BenchmarkDataError, default_root, find_file, read_verified
+
+    root = default_root() if data is None else data
+    bad = 0
+    for b in BENCHMARKS.values():
+        for f in b.files:
+            path = find_file(root, f)
+            if path is None:
+                state, bad = "missing", bad + 1
+            else:
+                try:
+                    read_verified(path, f)
+                    state = f"ok  {path}"
+                except BenchmarkDataError as exc:
+                    state, bad = f"differs: {exc}", bad + 1
+            _out.print(f"{b.name:>15}  {f.mirror_path:<34} {state}", highlight=False, markup=False)
+    if bad:
+        _warn(f"rigtwin: {bad} file(s) missing or different under {root}: `rigtwin benchmarks fetch --from FOLDER` "
+              "copies and checks them (docs/benchmarks.md)")
+        raise typer.Exit(1)
+
+
+@bench_app.command("fetch")
+def benchmarks_fetch_cmd(
+    names: Annotated[Optional[list[str]], typer.Argument(help="Benchmarks (default all: silverbox, cascaded_tanks, emps).")] = None,
+    source: Annotated[Optional[Path], typer.Option("--from", help="A local folder holding the files (either layout); "
+                                                   "without it the official loader downloads them.")] = None,
+    to: Annotated[Optional[Path], typer.Option("--to", help="The data folder to fill (default $RIGTWIN_DATA/sysid).")] = None,
+    force: Force = False,
+) -> None:
+    """Copy (or download) the benchmarks' files into the data folder, each verified against its SHA-256."""
+    from pipeline.sysid.source import default_root, fetch
+
+    dest = default_root() if to is None else to
+    result = fetch(names, dest, source, force=force)
+    for p in result.copied:
+        _out.print(f"copied   {p}", highlight=False, markup=False)
+    for p in result.present:
+        _out.print(f"present  {p}", highlight=False, markup=False)
+    _out.print(f"{len(result.copied)} copied, {len(result.present)} already present, all verified -> {dest}",
+               highlight=False, markup=False)
 
 
 @app.command("sim-rig")

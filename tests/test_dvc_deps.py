@@ -61,7 +61,7 @@ LAYERS = [
     {"models", "training"},
     {"validation", "tuning", "identification", "control"},
     {"deploy"},
-    {"reports"},
+    {"reports", "sysid"},
     {"stages", "cli", "profile", "__main__"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}

@@ -1,0 +1,17 @@
+# The benchmarks case (docs/benchmarks.md): the public system-identification benchmarks through
+# rigtwin's pipeline. `make repro CASE=benchmarks [PROFILE=quick|standard|paper]` runs it.
+profile: standard
+benchmarks:
+  data: null              # the data folder; null: $RIGTWIN_DATA/sysid (docs/benchmarks.md, Data)
+  seeds: [0, 1, 2]
+  threads: 1
+  val_every: 100
+  # chosen on the validation records (the end of each training record), never on a test set
+  setup:
+    cascaded_tanks: {n_past: 10, nx: 2, hidden: [32], horizon: 150, batch_size: 64, lr: 0.001, val_fraction: 0.2, increments: true}
+    silverbox: {n_past: 20, nx: 4, hidden: [64, 64], horizon: 50, batch_size: 256, lr: 0.001, val_fraction: 0.1, increments: false}
+    emps: {n_past: 20, nx: 4, hidden: [64, 64], horizon: 300, batch_size: 64, lr: 0.001, val_fraction: 0.2, increments: true}
+  sizes:
+    quick: {benchmarks: [cascaded_tanks], families: [nnss], iterations: 300}
+    standard: {benchmarks: [cascaded_tanks, silverbox, emps], families: [nnss, narx, gru], iterations: 1000}
+    paper: {benchmarks: [cascaded_tanks, silverbox, emps], families: [nnss, narx, gru], iterations: 10000}

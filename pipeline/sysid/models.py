@@ -1,0 +1,254 @@
+"""The model families rigtwin fits to input/output benchmark data (only ``u`` and ``y`` are measured).
+
+Contract
+--------
+Every family is an :class:`IOModel`: a ``torch.nn.Module`` in **physical units** at both ends
+(normalisation inside, from the training data, stored in its config) with
+
+- ``n_past``: how many past samples of ``u`` and ``y`` its initial state needs;
+- ``initial_state(u_past (B, n_past, nu), y_past (B, n_past, ny)) -> x (B, nx)``: the state at
+  the first predicted sample ``k`` from ``u(k-n_past .. k-1)``, ``y(k-n_past .. k-1)``;
+- ``simulate(x, u (B, T, nu)) -> y (B, T, ny)``: the free-run (simulation) prediction of
+  ``y(k .. k+T-1)`` from ``u(k .. k+T-1)``, the model fed its own predictions;
+- ``config()`` (JSON) / :func:`from_config`; the weights are the ``state_dict`` (safetensors).
+
+Families (:data:`FAMILIES`):
+
+- ``nnss``: the neural state-space model with an encoder (the SUBNET structure of Beintema,
+  Schoukens & Tóth 2023): ``[x(j+1); y(j+1)] = W [x(j); u(j)] + MLP([x(j); u(j)])`` (a linear map
+  beside a tanh MLP, in normalised units; one evaluation gives the next state and output, so
+  ``y(j+1)`` depends on ``x(j), u(j)`` only), ``x(k-1) = encoder(u_past, y_past)`` (linear map plus a
+  tanh MLP).
+- ``narx``: the tapped-delay model of :class:`pipeline.models.narx.NARXModel` (seed 001's
+  Narendra model), trained here on its simulation error; its state is the delay lines, filled from
+  the measured past (no encoder).
+- ``gru``: a GRU cell as the state update, ``y = C x + c``, the same encoder as ``nnss``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from pipeline.models.base import ModelError, Normaliser, check_hidden, check_int
+from pipeline.models.narx import NARXModel
+
+__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "FAMILIES", "build", "from_config"]
+
+
+def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for n in hidden:
+        layers += [nn.Linear(n_in, n), nn.Tanh()]
+        n_in = n
+    layers.append(nn.Linear(n_in, n_out))
+    return nn.Sequential(*layers)
+
+
+class _ResNet(nn.Module):
+    """``W v + MLP(v)``: a linear map beside a tanh MLP (SUBNET's ``MLP_res_net``)."""
+
+    def __init__(self, n_in: int, hidden: Sequence[int], n_out: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(n_in, n_out, bias=False)
+        self.net = _mlp(n_in, hidden, n_out)
+
+    def forward(self, v: Tensor) -> Tensor:
+        return self.linear(v) + self.net(v)
+
+
+class IOModel(nn.Module):
+    """Base of the input/output families: names, normalisers and the shared checks."""
+
+    family: ClassVar[str] = ""
+
+    def __init__(self, *, ts: float, n_past: int, normalisation: dict | None = None) -> None:
+        super().__init__()
+        who = type(self).__name__
+        if not isinstance(ts, (int, float)) or isinstance(ts, bool) or not ts > 0:
+            raise ModelError(f"{who}: ts: expected a number > 0 s, got {ts!r}")
+        self.ts = float(ts)
+        self.n_past = check_int(who, "n_past", n_past, 1)
+        norm = dict(normalisation or {})
+        unknown = sorted(set(norm) - {"u", "y"})
+        if unknown:
+            raise ModelError(f"{who}: normalisation: unknown key {unknown[0]!r}; expected 'u' and 'y'")
+        self.norm_u = Normaliser(1, **norm.get("u", {}), who=f"{who}: normalisation.u")
+        self.norm_y = Normaliser(1, **norm.get("y", {}), who=f"{who}: normalisation.y")
+
+    def set_normalisation(self, u: Tensor, y: Tensor) -> None:
+        """Zero mean, unit std of ``u`` and ``y`` (training data, physical units)."""
+        for key, v in (("u", u), ("y", y)):
+            std = float(v.std())
+            setattr(self, f"norm_{key}", Normaliser(1, [float(v.mean())], [std if std > 1e-12 else 1.0]))
+
+    def structure(self) -> dict:
+        raise NotImplementedError
+
+    def config(self) -> dict:
+        return {"family": self.family, "ts": self.ts, "n_past": self.n_past, "structure": self.structure(),
+                "normalisation": {"u": self.norm_u.to_config(), "y": self.norm_y.to_config()}}
+
+    def _check(self, name: str, v: Tensor, length: int | None) -> None:
+        if v.ndim != 3 or v.shape[2] != 1 or (length is not None and v.shape[1] != length):
+            want = f"(B, {length if length is not None else 'T'}, 1)"
+            raise ModelError(f"{type(self).__name__}: {name}: expected shape {want}, got {tuple(v.shape)}")
+
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+class _EncodedStateSpace(IOModel):
+    """Encoder + a state update that also gives the next output (the ``nnss`` and ``gru`` families).
+
+    The encoder estimates ``x(k-1)`` from the past window; each step maps ``(x(j), u(j))`` to
+    ``(x(j+1), y(j+1))``, so the first step uses the last past input ``u(k-1)`` and the prediction of
+    ``y(k .. k+T-1)`` uses ``u(k-1 .. k+T-2)`` (strictly proper: ``y(j)`` never sees ``u(j)``).
+    One network evaluation per step gives both (half the work of separate ``f`` and ``h``)."""
+
+    def __init__(self, *, ts: float, n_past: int = 20, nx: int = 4, hidden: Sequence[int] = (64, 64),
+                 normalisation: dict | None = None) -> None:
+        super().__init__(ts=ts, n_past=n_past, normalisation=normalisation)
+        who = type(self).__name__
+        self.nx = check_int(who, "nx", nx, 1)
+        self.hidden = check_hidden(who, hidden)
+        self.encoder = _ResNet(2 * self.n_past, self.hidden, self.nx)
+
+    def structure(self) -> dict:
+        return {"nx": self.nx, "hidden": list(self.hidden)}
+
+    def initial_state(self, u_past: Tensor, y_past: Tensor) -> Tensor:
+        """``[x(k-1), u(k-1)]`` (normalised): the encoder's state and the input still to apply."""
+        self._check("u_past", u_past, self.n_past)
+        self._check("y_past", y_past, self.n_past)
+        un = self.norm_u(u_past)
+        z = torch.cat([un.flatten(1), self.norm_y(y_past).flatten(1)], dim=1)
+        return torch.cat([self.encoder(z), un[:, -1]], dim=1)
+
+    def step(self, x: Tensor, un: Tensor) -> tuple[Tensor, Tensor]:
+        """``(x(j+1), y(j+1))`` (normalised) from ``x(j)`` and the normalised ``u(j)``."""
+        raise NotImplementedError
+
+    def simulate(self, x: Tensor, u: Tensor) -> Tensor:
+        self._check("u", u, None)
+        un = self.norm_u(u)
+        state, pending = x[:, :-1], x[:, -1:]
+        out = []
+        for k in range(u.shape[1]):
+            state, y = self.step(state, pending)
+            out.append(y)
+            pending = un[:, k]
+        return self.norm_y.inverse(torch.stack(out, dim=1))
+
+
+class NNSSEncoder(_EncodedStateSpace):
+    """``nnss``: ``[x(j+1); y(j+1)] = W [x; u] + MLP([x; u])`` (see the module docstring); with
+    ``increments`` the network gives ``x(j+1) - x(j)`` (an integrator is then the zero map: the form for
+    finely sampled plants whose state moves little per sample)."""
+
+    family = "nnss"
+
+    def __init__(self, *, increments: bool = False, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        if not isinstance(increments, bool):
+            raise ModelError(f"NNSSEncoder: increments: expected a bool, got {increments!r}")
+        self.increments = increments
+        self.f = _ResNet(self.nx + 1, self.hidden, self.nx + 1)
+        if increments:   # start near the identity map: a long free run of the fresh model stays finite
+            with torch.no_grad():
+                self.f.linear.weight[: self.nx].zero_()
+                self.f.net[-1].weight[: self.nx].mul_(0.01)
+                self.f.net[-1].bias[: self.nx].zero_()
+
+    def structure(self) -> dict:
+        return {**super().structure(), "increments": self.increments}
+
+    def step(self, x: Tensor, un: Tensor) -> tuple[Tensor, Tensor]:
+        o = self.f(torch.cat([x, un], dim=1))
+        nxt = x + o[:, : self.nx] if self.increments else o[:, : self.nx]
+        return nxt, o[:, self.nx:]
+
+
+class GRUEncoder(_EncodedStateSpace):
+    """``gru``: ``x(j+1) = GRUCell(u(j), x(j))``, ``y(j+1) = C x(j+1) + c`` (see the module docstring)."""
+
+    family = "gru"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.cell = nn.GRUCell(1, self.nx)
+        self.head = nn.Linear(self.nx, 1)
+
+    def step(self, x: Tensor, un: Tensor) -> tuple[Tensor, Tensor]:
+        x = self.cell(un, x)
+        return x, self.head(x)
+
+
+class NARXIO(IOModel):
+    """``narx``: :class:`~pipeline.models.narx.NARXModel` on the benchmark's signals (module docstring)."""
+
+    family = "narx"
+
+    def __init__(self, *, ts: float, n_past: int = 10, n_u_past: int | None = None, hidden: Sequence[int] = (64, 64),
+                 normalisation: dict | None = None) -> None:
+        super().__init__(ts=ts, n_past=n_past, normalisation=normalisation)
+        self.hidden = check_hidden(type(self).__name__, hidden)
+        self.n_u_past = self.n_past - 1 if n_u_past is None else check_int("NARXIO", "n_u_past", n_u_past, 0,
+                                                                            self.n_past - 1)
+        self.net = NARXModel(ts=self.ts, names={"inputs": ["u"], "outputs": ["y"]}, n_u_past=self.n_u_past,
+                             n_y_past=self.n_past, hidden=self.hidden, activation="tanh")
+
+    def structure(self) -> dict:
+        return {"n_u_past": self.n_u_past, "hidden": list(self.hidden)}
+
+    def _sync_norm(self) -> None:
+        for key, mine in (("inputs", self.norm_u), ("outputs", self.norm_y)):
+            self.net.set_normalisation(key, mine.mean.tolist(), mine.std.tolist())
+
+    def set_normalisation(self, u: Tensor, y: Tensor) -> None:
+        super().set_normalisation(u, y)
+        self._sync_norm()
+
+    def initial_state(self, u_past: Tensor, y_past: Tensor) -> Tensor:
+        """The delay lines at ``k - 1``: ``y(k-1) .. y(k-n_past)``, ``u(k-2) .. u(k-1-n_u_past)``; the
+        last past input ``u(k-1)`` is kept as the first input of :meth:`simulate`'s sequence."""
+        self._check("u_past", u_past, self.n_past)
+        self._check("y_past", y_past, self.n_past)
+        x = self.net.delay_state(y_past, u_past[:, :-1]) if self.n_u_past else self.net.delay_state(
+            y_past, u_past[:, :0])
+        return torch.cat([x, u_past[:, -1]], dim=1)          # the pending input u(k-1) rides along
+
+    def simulate(self, x: Tensor, u: Tensor) -> Tensor:
+        self._check("u", u, None)
+        state, pending = x[:, :-1], x[:, -1:]
+        out = []
+        for k in range(u.shape[1]):
+            state = self.net.step(state, pending)          # y(k) from y(k-1..), u(k-1..)
+            out.append(state[:, :1])
+            pending = u[:, k]
+        return torch.stack(out, dim=1)
+
+
+FAMILIES: dict[str, type[IOModel]] = {"nnss": NNSSEncoder, "narx": NARXIO, "gru": GRUEncoder}
+
+
+def build(family: str, ts: float, structure: dict, n_past: int, normalisation: dict | None = None) -> IOModel:
+    """A fresh model of ``family`` (one of :data:`FAMILIES`)."""
+    if family not in FAMILIES:
+        raise ModelError(f"family: expected one of {sorted(FAMILIES)}, got {family!r}")
+    return FAMILIES[family](ts=ts, n_past=n_past, normalisation=normalisation, **structure)
+
+
+def from_config(cfg: dict) -> IOModel:
+    """The model a :meth:`IOModel.config` describes (weights not included)."""
+    try:
+        model = build(cfg["family"], cfg["ts"], cfg["structure"], cfg["n_past"], cfg.get("normalisation"))
+    except KeyError as exc:
+        raise ModelError(f"model config: expected key {exc.args[0]!r}") from None
+    except TypeError as exc:
+        raise ModelError(f"model config: structure: {exc}") from None
+    if isinstance(model, NARXIO):
+        model._sync_norm()
+    return model
