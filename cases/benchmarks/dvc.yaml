@@ -187,5 +187,4 @@ stages:
       - pipeline/validation/nstep.py
       - pipeline/validation/study.py
     outs:
-      - reports/benchmarks.html:
-          cache: false
+      - reports/benchmarks.html
