@@ -32,7 +32,9 @@ stages:
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -75,7 +77,9 @@ stages:
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/link.py
       - pipeline/rig/logger.py
@@ -182,7 +186,9 @@ stages:
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -265,7 +271,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -326,7 +334,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -372,7 +382,9 @@ stages:
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -421,7 +433,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/params.py
       - pipeline/rig/protocol.py
@@ -486,7 +500,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py
       - pipeline/rig/streams.py
@@ -557,7 +573,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig
       - pipeline/signals
       - pipeline/stages/__init__.py
@@ -634,7 +652,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/rig/__init__.py
       - pipeline/rig/hostloop.py
       - pipeline/rig/link.py
@@ -683,7 +703,9 @@ stages:
       - pipeline/codedeps.py
       - pipeline/config.py
       - pipeline/errors.py
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/reports
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py

@@ -4,8 +4,8 @@ Errors that rigtwin raises on purpose (:class:`~pipeline.errors.RigtwinError`) a
 line on stderr, ``rigtwin: error: <file>: <what is wrong>``, with exit status 2; ``--debug``
 shows the traceback instead. Usage errors exit 2 as well (click's convention). Exit status 3 is a
 partial result that the command says on stderr (``logs export`` / ``logs recover`` of a damaged
-file); exit status 1 is a check that failed (``logs info --check`` finding damage) or, for
-``logs recover``, nothing recoverable.
+file, ``logs import`` of a truncated or corrupt ULog); exit status 1 is a check that failed
+(``logs info --check`` finding damage) or, for ``logs recover``, nothing recoverable.
 
 Outputs (``-o``) are checked before any work (:func:`pipeline.atomic.check_output`): an existing
 one is refused unless ``--force``; an input is never an output, not even with ``--force``.
@@ -180,24 +180,44 @@ def logs_recover(
 
 @logs_app.command("import")
 def logs_import(
-    file: Annotated[Path, typer.Argument(help="A CSV (header row) or MATLAB .mat file.")],
+    file: Annotated[Path, typer.Argument(help="A CSV (header row), MATLAB .mat or PX4 ULog (.ulg) file.")],
     out: Annotated[Path, typer.Option("-o", "--output", help="The MCAP file to write.")],
-    fmt: Annotated[str, typer.Option("--format", "-f", help="csv or mat.")],
-    time: Annotated[str, typer.Option("--time", help="Name of the time column / variable.")] = "t",
-    time_unit: Annotated[str, typer.Option(help="Unit of the time column: s, ms, us or ns.")] = "s",
-    topic: Annotated[str, typer.Option(help="Topic of the imported stream.")] = "/import/data",
-    column: Annotated[Optional[list[str]], typer.Option("--column", "-c", help="Columns to import (repeatable; default all).")] = None,
-    unit: Annotated[Optional[list[str]], typer.Option("--unit", help="COLUMN=UNIT (repeatable).")] = None,
-    missing: Annotated[str, typer.Option("--missing", help="Empty or NaN cells: error (default), drop (their rows) or keep-nan.")] = "error",
+    fmt: Annotated[str, typer.Option("--format", "-f", help="csv, mat or ulog.")],
+    time: Annotated[str, typer.Option("--time", help="Name of the time column / variable (csv, mat).")] = "t",
+    time_unit: Annotated[str, typer.Option(help="Unit of the time column: s, ms, us or ns (csv, mat).")] = "s",
+    topic: Annotated[Optional[list[str]], typer.Option(
+        "--topic", help="csv, mat: the topic of the imported stream (one; default /import/data). "
+                        "ulog: a uORB topic to import (repeatable; default all).")] = None,
+    column: Annotated[Optional[list[str]], typer.Option("--column", "-c", help="Columns to import (repeatable; default all; csv, mat).")] = None,
+    unit: Annotated[Optional[list[str]], typer.Option("--unit", help="COLUMN=UNIT (repeatable; csv, mat).")] = None,
+    missing: Annotated[str, typer.Option("--missing", help="Empty or NaN cells: error (default), drop (their rows) or keep-nan (csv, mat).")] = "error",
     force: Force = False,
 ) -> None:
-    """Convert a time-series table to MCAP with rigtwin's conventions (one fixed-layout topic)."""
+    """Convert a time-series table or a PX4 flight log to MCAP with rigtwin's conventions.
+
+    csv, mat: one fixed-layout topic. ulog: one fixed-layout topic per uORB topic instance
+    (/px4/<name>[_<multi_id>], docs/formats.md). Exit status: 0; 3 when the ULog is truncated or
+    corrupt: its readable part is written and stderr says what was lost.
+    """
+    if fmt not in ("csv", "mat", "ulog"):
+        raise typer.BadParameter(f"expected csv, mat or ulog, got {fmt!r}", param_hint="--format")
+    if fmt == "ulog":
+        given = [name for name, used in (("--time", time != "t"), ("--time-unit", time_unit != "s"),
+                                         ("--column", bool(column)), ("--unit", bool(unit)),
+                                         ("--missing", missing != "error")) if used]
+        if given:
+            raise OptionError(f"{', '.join(given)}: apply to --format csv and mat only, not ulog "
+                              "(--topic selects uORB topics)")
+        check_output(out, force=force, inputs=(file,))
+        _import_ulog(file, out, topic or None, force)
+        return
     from pipeline.logs.importer import MISSING, import_table
 
-    if fmt not in ("csv", "mat"):
-        raise typer.BadParameter(f"expected csv or mat, got {fmt!r}", param_hint="--format")
     if missing not in MISSING:
         raise OptionError(f"--missing: expected one of {', '.join(MISSING)}, got {missing!r}")
+    if topic is not None and len(topic) > 1:
+        raise OptionError(f"--topic: --format {fmt} writes one topic, expected at most one --topic, got {len(topic)}: "
+                          f"{', '.join(topic)}")
     check_output(out, force=force, inputs=(file,))
     units = {}
     for item in unit or []:
@@ -205,13 +225,27 @@ def logs_import(
             raise typer.BadParameter(f"expected COLUMN=UNIT, got {item!r}", param_hint="--unit")
         k, v = item.split("=", 1)
         units[k] = v
-    res = import_table(file, out, fmt, time_column=time, time_unit=time_unit, topic=topic,
-                       columns=column or None, units=units, missing=missing)
+    res = import_table(file, out, fmt, time_column=time, time_unit=time_unit,
+                       topic=topic[0] if topic else "/import/data", columns=column or None, units=units,
+                       missing=missing)
     _out.print(f"imported {res.rows} rows x {len(res.fields)} columns into {res.path} ({res.topic})", highlight=False)
     if res.dropped:
         _out.print(f"dropped {res.dropped} rows with an empty or NaN cell (--missing drop)", highlight=False)
     if res.skipped:
         _out.print(f"skipped (not numeric or not of the time vector's length): {', '.join(res.skipped)}", highlight=False)
+
+
+def _import_ulog(file: Path, out: Path, topics: list[str] | None, force: bool) -> None:
+    """``logs import --format ulog``: the summary on stdout, what was lost or skipped on stderr."""
+    from pipeline.logs.ulog import import_ulog
+
+    res = import_ulog(file, out, topics=topics, force=force)
+    _out.print(res.summary(), highlight=False, markup=False)
+    for p in res.problems:
+        _warn(f"problem: {p}")
+    if res.partial:
+        _warn(f"rigtwin: warning: {file}: damaged ULog: imported its readable part, {res.messages} messages")
+        raise typer.Exit(PARTIAL)
 
 
 @model_app.command("info")

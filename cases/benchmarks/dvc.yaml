@@ -26,7 +26,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/sysid_import.py
@@ -63,7 +65,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/sysid_split.py
@@ -105,7 +109,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/sysid_train.py
@@ -146,7 +152,9 @@ stages:
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
       - pipeline/models
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
       - pipeline/stages/sysid_evaluate.py
@@ -174,7 +182,9 @@ stages:
       - pipeline/codedeps.py
       - pipeline/config.py
       - pipeline/errors.py
-      - pipeline/plants
+      - pipeline/plants/__init__.py
+      - pipeline/plants/base.py
+      - pipeline/plants/ce150
       - pipeline/reports
       - pipeline/stages/__init__.py
       - pipeline/stages/common.py
