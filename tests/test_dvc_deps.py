@@ -55,13 +55,13 @@ def test_code_files_follows_lazy_imports_and_package_data():
 #: The layers, bottom first: a module may import its own layer and those below.
 LAYERS = [
     {"errors", "atomic", "codedeps", "machine"},
-    {"signals", "config", "cbuild"},
+    {"signals", "config", "cbuild", "caseparams"},
     {"logs", "plants"},
     {"rig", "experiments", "datasets", "estimation"},
     {"models", "training"},
     {"validation", "tuning", "identification", "control"},
     {"deploy"},
-    {"reports", "sysid"},
+    {"reports", "sysid", "flight"},
     {"stages", "cli", "profile", "__main__"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}

@@ -1,0 +1,81 @@
+"""Benchmark: one training epoch of seed 001's flight networks, the fast free run against the family's ``step``.
+
+For the Narendra (11-20-2) and the Memory Neuron (3-10-2) networks of the flight case, on the
+simulated Lynx's two ±5 % longitudinal-cyclic steps (156 samples each, docs/flight.md), times one
+epoch — the free-run loss over both records and its gradient — computed two ways in the same
+process: ``step`` (the family's :meth:`step` in a loop, what :func:`pipeline.flight.fit._run` does
+and what the pipeline did first) and ``fast`` (:func:`pipeline.flight.fit._fast_free_run`, the
+training path). One torch thread, float64, the median of ``--repeats`` epochs after one warm-up.
+Checks that both give the same predictions. ``--quick``: 5 repeats (< 1 minute). Prints a table
+and, as the last line, one JSON object ``{"bench": "flight_fit", "cpu", "narx": {"step_ms",
+"fast_ms", "ratio"}, "mnn": {...}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+import torch
+
+from pipeline.flight import fit as F
+from pipeline.flight.params import FlightParams
+from pipeline.plants.hover import simulate
+
+
+def _cpu() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _epoch_ms(model, fn, repeats: int) -> float:
+    times = []
+    for i in range(repeats + 1):
+        model.zero_grad(set_to_none=True)
+        t0 = time.perf_counter()
+        loss = (fn() ** 2).mean()
+        loss.backward()
+        if i:
+            times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    repeats = 5 if a.quick else a.repeats
+    torch.set_num_threads(1)
+    recs = [simulate(name, None, seed) for seed, name in enumerate(("lon_step_p5", "lon_step_m5"))]
+    train = [(r.controls["d_beta_pct"].reshape(-1, 1), np.stack([r.channels["q"], r.channels["theta"]], 1))
+             for r in recs]
+    params = FlightParams()
+    k0 = F.start_index([(f, s.structure) for f, s in params.families.items()])
+    names = {"inputs": ["d_beta_pct"], "outputs": ["q", "theta"]}
+    result: dict = {"bench": "flight_fit", "cpu": _cpu(), "threads": 1, "repeats": repeats}
+    print(f"{'family':8} {'step [ms/epoch]':>16} {'fast [ms/epoch]':>16} {'ratio':>7}   ({result['cpu']})")
+    for family, setup in params.families.items():
+        torch.manual_seed(0)
+        model = F.build_network(family, dict(setup.structure), names, 1 / 26, train).double()
+        (u, y), = F._tensors(train)
+        slow = lambda: model.norm_outputs(F._run(model, u, y, k0, False))   # noqa: E731
+        fast = lambda: F._fast_free_run(model, u, y, k0)                     # noqa: E731
+        with torch.no_grad():
+            assert torch.allclose(slow(), fast(), atol=1e-12, rtol=0), "the two paths differ"
+        s_ms, f_ms = _epoch_ms(model, slow, repeats), _epoch_ms(model, fast, repeats)
+        result[family] = {"step_ms": s_ms, "fast_ms": f_ms, "ratio": s_ms / f_ms}
+        print(f"{family:8} {s_ms:16.1f} {f_ms:16.1f} {s_ms / f_ms:7.2f}")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

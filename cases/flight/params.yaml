@@ -1,0 +1,33 @@
+# The flight case (docs/flight.md): seed 001's Narendra and Memory Neuron networks of a helicopter's
+# longitudinal (N1) and lateral (N2) dynamics, on a simulated Westland Lynx in hover and on a real
+# PX4 flight log. `make repro CASE=flight [PROFILE=quick|standard|paper]` runs it.
+profile: standard
+flight:
+  mode: simulation        # the loss: simulation (free run, BPTT) or series_parallel (one step, measured outputs fed back)
+  threads: 1
+  val_every: 10           # epochs between two validation checks (sources with validation records: px4)
+  families:               # seed 001 Table 1
+    narx: {lr: 0.01, structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid}}
+    mnn: {lr: 0.03, structure: {hidden: 10, n_out_memory: 2, activation: sigmoid}}
+  networks:               # N1: longitudinal, N2: lateral (seed 001 section 3.2)
+    hover:
+      N1: {input: d_beta_pct, outputs: [q, theta]}
+      N2: {input: d_alpha_pct, outputs: [p, phi]}
+    px4:
+      N1: {input: pitch_cmd, outputs: [q, theta]}
+      N2: {input: roll_cmd, outputs: [p, phi]}
+  hover:
+    seed: 0
+    train: [lon_step_p5, lon_step_m5, lat_step_p5, lat_step_m5]   # +-5 % cyclic steps from trim
+    test: [lon_doublet, lat_doublet]                              # 5 % doublets
+    plant: {}             # overrides of the plant's parameters (docs/hover.md); empty: its defaults
+  px4:
+    log: null             # null: $RIGTWIN_DATA/ulog/sample_log_small.ulg
+    sha256: null          # null: the catalog's digest (pipeline/flight/catalog.py)
+    rate_hz: 50.0
+    window_s: 1.0
+    fractions: [0.6, 0.2, 0.2]   # train, val, test windows in time order
+  sizes:
+    quick: {sources: [hover], epochs: 200, seeds: [0]}
+    standard: {sources: [hover, px4], epochs: 1000, seeds: [0, 1, 2]}
+    paper: {sources: [hover, px4], epochs: 1000, seeds: [0, 1, 2]}

@@ -1,0 +1,334 @@
+"""The flight case's steps (cases/flight/dvc.yaml): generate, import, ingest, train, validate.
+
+Contract
+--------
+- :func:`generate_hover`: every hover experiment the params name (seed 001's protocol: +-5 %
+  cyclic steps to train, 5 % doublets to test) simulated on the Lynx hover model
+  (:mod:`pipeline.plants.hover`) and written by its flight data recorder, one MCAP per
+  experiment, and ``manifest.json`` (records, role, samples, seed, SHA-256 of every file); one folder,
+  written atomically. Without ``hover`` in the profile's sources: a manifest saying so.
+- :func:`import_px4`: the configured PX4 log, verified by SHA-256 (:func:`~pipeline.flight.catalog.locate_log`),
+  imported to ``log.mcap`` (:func:`pipeline.logs.ulog.import_ulog`) with ``manifest.json``.
+- :func:`ingest`: the networks' records. ``hover``: per network its input and outputs from each
+  recorder file (the manifest's digests checked first); ``px4``: the log's channels on one grid
+  (:func:`~pipeline.flight.px4.px4_channels`), cut into consecutive windows, the first windows
+  train, the next validate, the last test (time order, never shuffled). ``records.npz`` (keys
+  ``SOURCE/NET/ROLE/I/u`` and ``.../y``) and ``data.json`` (what each record is, the PX4 log's
+  flight states and how much each channel moves).
+- :func:`train_all`: every (source, network, family, seed) of the profile trained by
+  :func:`~pipeline.flight.fit.fit_network` on its training records (the validation records, where
+  there are, pick the weights); ``OUT/SOURCE/NET/FAMILY/seedK/`` (the model folder of
+  :func:`pipeline.models.io.save_model`, whose metrics.json holds the fit) and ``OUT/timing.json``.
+- :func:`validate_all`: each model on its training and test records, free run and one step;
+  ``reports/metrics/flight.json`` (docs/flight.md: per family the mean over seeds and each
+  seed's figures) and the predictions (npz) for the report. Test records are read here only.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.atomic import atomic_dir, read_json, write_bytes, write_json
+from pipeline.datasets.dataset import file_sha256
+from pipeline.flight.catalog import FlightDataError, locate_log
+from pipeline.flight.fit import FitSettings, build_network, fit_network, predict, scores, start_index, weight_count
+from pipeline.flight.params import FlightParams, FlightSizes
+from pipeline.flight.px4 import excitation, flight_windows, px4_channels
+from pipeline.logs.ulog import import_ulog
+from pipeline.models.io import load_model, save_model
+from pipeline.plants.base import load_params as load_plant_params
+from pipeline.plants.hover import HoverParams, simulate
+from pipeline.plants.hover.recorder import read_fdr, write_fdr
+
+__all__ = ["FORMAT", "generate_hover", "import_px4", "ingest", "train_all", "validate_all", "load_records"]
+
+_log = logging.getLogger(__name__)
+FORMAT = "rigtwin-flight/1"
+
+
+
+def _manifest(folder: Path, what: str) -> dict:
+    return read_json(folder / "manifest.json", error=FlightDataError, what=what, fmt=FORMAT)
+
+
+# -- generate / import -----------------------------------------------------------------------
+
+def generate_hover(params: FlightParams, sizes: FlightSizes, out_dir: str | os.PathLike) -> dict:
+    """The hover experiments as recorder files in ``out_dir`` (module docstring); returns the manifest."""
+    manifest: dict[str, Any] = {"format": FORMAT, "source": "hover", "records": {}}
+    with atomic_dir(out_dir) as tmp:
+        if "hover" in sizes.sources:
+            plant = load_plant_params(HoverParams, dict(params.hover.plant), where="flight.hover.plant")
+            names = [*params.hover.train, *params.hover.test]
+            for i, name in enumerate(names):
+                seed = params.hover.seed * 1000 + i          # one noise realisation per experiment
+                rec = simulate(name, plant, seed)
+                path = write_fdr(rec, tmp / f"{name}.mcap")
+                role = "train" if name in params.hover.train else "test"
+                manifest["records"][name] = {"file": path.name, "role": role, "samples": len(rec.t), "seed": seed,
+                                             "sha256": file_sha256(path)}
+        else:
+            manifest["skipped"] = "hover is not a source of this profile"
+        write_json(tmp / "manifest.json", manifest)
+    return manifest
+
+
+def import_px4(params: FlightParams, sizes: FlightSizes, out_dir: str | os.PathLike) -> dict:
+    """The PX4 log, verified and imported to ``out_dir/log.mcap`` (module docstring)."""
+    manifest: dict[str, Any] = {"format": FORMAT, "source": "px4"}
+    with atomic_dir(out_dir) as tmp:
+        if "px4" in sizes.sources:
+            src, digest = locate_log(params.px4.log, params.px4.sha256)
+            res = import_ulog(src, tmp / "log.mcap")
+            manifest.update({"log": src.name, "log_sha256": digest, "file": "log.mcap",
+                             "sha256": file_sha256(tmp / "log.mcap"), "streams": res.streams})
+        else:
+            manifest["skipped"] = "px4 is not a source of this profile"
+        write_json(tmp / "manifest.json", manifest)
+    return manifest
+
+
+# -- ingest ----------------------------------------------------------------------------------
+
+def _checked(folder: Path, entry: dict) -> Path:
+    path = folder / entry["file"]
+    if not path.is_file():
+        raise FlightDataError(f"{path}: file not found (listed in {folder / 'manifest.json'})")
+    got = file_sha256(path)
+    if got != entry["sha256"]:
+        raise FlightDataError(f"{path}: sha256: expected {entry['sha256']} (manifest.json), got {got}")
+    return path
+
+
+def _hover_records(params: FlightParams, folder: Path) -> tuple[dict, dict]:
+    manifest = _manifest(folder, "hover recorder manifest")
+    arrays: dict[str, np.ndarray] = {}
+    about: dict[str, Any] = {"networks": {}, "ts": None}
+    recs = {name: (e["role"], read_fdr(_checked(folder, e))) for name, e in manifest["records"].items()}
+    for net, spec in params.networks["hover"].items():
+        counts = {"train": 0, "test": 0}
+        listing = []
+        for name, (role, rec) in recs.items():
+            chans = {**rec.controls, **rec.channels}
+            missing = [c for c in (spec.input, *spec.outputs) if c not in chans]
+            if missing:
+                raise FlightDataError(f"{folder / manifest['records'][name]['file']}: channel {missing[0]!r}: "
+                                      f"expected it for {net}, got {sorted(chans)}")
+            if not np.any(chans[spec.input] != 0):
+                continue                       # an experiment on another control: not this network's
+            i = counts[role]
+            arrays[f"hover/{net}/{role}/{i}/u"] = np.asarray(chans[spec.input], float).reshape(-1, 1)
+            arrays[f"hover/{net}/{role}/{i}/y"] = np.stack([np.asarray(chans[o], float) for o in spec.outputs], axis=1)
+            counts[role] += 1
+            listing.append({"record": name, "role": role, "index": i, "samples": len(rec.t)})
+            about["ts"] = rec.ts
+        if not counts["train"] or not counts["test"]:
+            raise FlightDataError(f"{folder}: {net}: expected experiments that move {spec.input} to train and to "
+                                  f"test, got {counts['train']} and {counts['test']}")
+        about["networks"][net] = {"input": spec.input, "outputs": list(spec.outputs), "records": listing}
+    return arrays, about
+
+
+def _px4_records(params: FlightParams, folder: Path) -> tuple[dict, dict]:
+    manifest = _manifest(folder, "PX4 import manifest")
+    path = _checked(folder, manifest)
+    p = params.px4
+    flight = px4_channels(path, p.rate_hz)
+    windows = flight_windows(flight, p.window_s)
+    n = len(windows)
+    n_train = max(1, int(round(n * p.fractions[0])))
+    n_val = int(round(n * p.fractions[1]))
+    n_test = n - n_train - n_val
+    if n_test < 1:
+        raise FlightDataError(f"{path}: {n} windows of {p.window_s} s: expected at least one for each of train and "
+                              f"test with fractions {list(p.fractions)}")
+    roles = ["train"] * n_train + ["val"] * n_val + ["test"] * n_test
+    arrays: dict[str, np.ndarray] = {}
+    about: dict[str, Any] = {"log": manifest["log"], "log_sha256": manifest["log_sha256"], "ts": 1.0 / p.rate_hz,
+                             "rate_hz": p.rate_hz, "window_s": p.window_s, "grid_samples": len(flight.t),
+                             "duration_s": float(len(flight.t) / p.rate_hz), "in_air_s": float(flight.in_air.sum() / p.rate_hz),
+                             "topics": flight.topics, "interpolated": flight.interpolated,
+                             "excitation": excitation(flight), "span_s": list(flight.span_s),
+                             "windows": [{**w, "role": r} for w, r in zip(windows, roles)], "networks": {}}
+    for net, spec in params.networks["px4"].items():
+        missing = [c for c in (spec.input, *spec.outputs) if c not in flight.channels]
+        if missing:
+            raise FlightDataError(f"{path}: channel {missing[0]!r}: expected one of {sorted(flight.channels)} for {net}")
+        counts = {"train": 0, "val": 0, "test": 0}
+        for w, role in zip(windows, roles):
+            sl = slice(w["start"], w["stop"])
+            i = counts[role]
+            arrays[f"px4/{net}/{role}/{i}/u"] = flight.channels[spec.input][sl].reshape(-1, 1)
+            arrays[f"px4/{net}/{role}/{i}/y"] = np.stack([flight.channels[o][sl] for o in spec.outputs], axis=1)
+            counts[role] += 1
+        about["networks"][net] = {"input": spec.input, "outputs": list(spec.outputs), "counts": counts}
+    return arrays, about
+
+
+def ingest(params: FlightParams, sizes: FlightSizes, hover_dir: str | os.PathLike, px4_dir: str | os.PathLike,
+           out_dir: str | os.PathLike) -> dict:
+    """``records.npz`` and ``data.json`` in ``out_dir`` (module docstring); returns data.json's document."""
+    arrays: dict[str, np.ndarray] = {}
+    doc: dict[str, Any] = {"format": FORMAT, "sources": {}}
+    if "hover" in sizes.sources:
+        a, about = _hover_records(params, Path(hover_dir))
+        arrays.update(a)
+        doc["sources"]["hover"] = about
+    if "px4" in sizes.sources:
+        a, about = _px4_records(params, Path(px4_dir))
+        arrays.update(a)
+        doc["sources"]["px4"] = about
+    with atomic_dir(out_dir) as tmp:
+        np.savez(tmp / "records.npz", **arrays)
+        write_json(tmp / "data.json", doc)
+    return doc
+
+
+def load_records(folder: str | os.PathLike) -> tuple[dict[str, dict[str, dict[str, list]]], dict]:
+    """``({source: {net: {role: [(u, y), ...]}}}, data.json)`` from an :func:`ingest` folder."""
+    folder = Path(folder)
+    doc = read_json(folder / "data.json", error=FlightDataError, what="flight data description", fmt=FORMAT)
+    out: dict[str, dict[str, dict[str, list]]] = {}
+    with np.load(folder / "records.npz", allow_pickle=False) as z:
+        parts = sorted((k.split("/") for k in z.files), key=lambda p: (p[0], p[1], p[2], int(p[3]), p[4]))
+        for src, net, role, i, what in parts:
+            if what != "u":
+                continue
+            out.setdefault(src, {}).setdefault(net, {}).setdefault(role, []).append(
+                (z[f"{src}/{net}/{role}/{i}/u"], z[f"{src}/{net}/{role}/{i}/y"]))
+    return out, doc
+
+
+# -- train / validate ------------------------------------------------------------------------
+
+def _k0(params: FlightParams) -> int:
+    return start_index([(f, s.structure) for f, s in params.families.items()])
+
+
+def _train_one(job: dict) -> dict:
+    torch.set_num_threads(1)
+    params: FlightParams = job["params"]
+    recs = job["records"]
+    fam = params.families[job["family"]]
+    names = {"inputs": [job["spec"]["input"]], "outputs": list(job["spec"]["outputs"])}
+    model = build_network(job["family"], dict(fam.structure), names, job["ts"], recs["train"])
+    settings = FitSettings(epochs=job["epochs"], lr=fam.lr, mode=params.mode, val_every=params.val_every,
+                           seed=job["seed"], threads=1)
+    label = f"{job['source']}/{job['net']}/{job['family']}/seed{job['seed']}"
+    res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=label)
+    metrics = {"epochs": res.epochs, "seconds": res.seconds, "final_loss": res.final_loss,
+               "best_epoch": res.best_epoch, "best_val_nrmse": res.best_val_nrmse, "diverged": res.diverged,
+               "mode": params.mode, "lr": fam.lr, "k0": job["k0"], "weights": weight_count(model),
+               "parameters": model.parameter_counts(), "history": res.history}
+    save_model(model.float(), job["out"], metrics=metrics)
+    _log.info("%s: %d epochs in %.1f s, loss %.4g", label, res.epochs, res.seconds, res.final_loss)
+    return {"model": label, "seconds": res.seconds}
+
+
+def train_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
+              workers: int | None = None) -> list[dict]:
+    """Every model of the profile (module docstring), on ``workers`` processes (default: the usable CPUs)."""
+    records, doc = load_records(data_dir)
+    k0 = _k0(params)
+    jobs = []
+    with atomic_dir(out_dir) as tmp:
+        for src in sizes.sources:
+            if src not in records:
+                raise FlightDataError(f"{data_dir}: source {src!r}: expected its records (rerun flight_ingest)")
+            for net, spec in params.networks[src].items():
+                for family in params.families:
+                    for seed in sizes.seeds:
+                        jobs.append({"params": params, "records": records[src][net], "family": family, "seed": seed,
+                                     "spec": {"input": spec.input, "outputs": list(spec.outputs)}, "source": src,
+                                     "net": net, "ts": float(doc["sources"][src]["ts"]), "epochs": sizes.epochs,
+                                     "k0": k0, "out": str(tmp / src / net / family / f"seed{seed}")})
+        n = workers or max(1, min(len(os.sched_getaffinity(0)), len(jobs)))
+        t0 = time.monotonic()
+        if n == 1:
+            results = [_train_one(j) for j in jobs]
+        else:
+            with ProcessPoolExecutor(max_workers=n) as pool:
+                results = list(pool.map(_train_one, jobs))
+        write_json(tmp / "timing.json", {"workers": n, "wall_seconds": time.monotonic() - t0, "models": results})
+    return results
+
+
+def _mean(values: list[Any]) -> Any:
+    if isinstance(values[0], list):
+        return [float(np.mean(v)) for v in zip(*values)]
+    return float(np.mean(values))
+
+
+def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, models_dir: str | os.PathLike,
+                 metrics_out: str | os.PathLike, predictions_out: str | os.PathLike) -> dict:
+    """``flight.json`` and the predictions (module docstring); returns the metrics document."""
+    records, _ = load_records(data_dir)
+    models_dir = Path(models_dir)
+    k0 = _k0(params)
+    doc: dict[str, Any] = {}
+    preds: dict[str, np.ndarray] = {}
+    for src in sizes.sources:
+        for net, spec in params.networks[src].items():
+            recs = records[src][net]
+            outputs = list(spec.outputs)
+            for i, (_, y) in enumerate(recs["test"]):
+                preds[f"{src}/{net}/test/{i}/measured"] = y[k0 + 1 :]
+                preds[f"{src}/{net}/test/{i}/u"] = recs["test"][i][0][k0 + 1 :]
+            for family in params.families:
+                per_seed = []
+                for seed in sizes.seeds:
+                    folder = models_dir / src / net / family / f"seed{seed}"
+                    model = load_model(folder)
+                    fit_doc = json.loads((folder / "metrics.json").read_text())
+                    tr = scores(model, recs["train"], k0)
+                    te = scores(model, recs["test"], k0)
+                    one = scores(model, recs["test"], k0, "one_step")
+                    per_seed.append({"seed": seed, "train_nrmse": tr["nrmse"], "test_nrmse": te["nrmse"],
+                                     "test_fit_percent": te["fit_percent"], "test_rmse": te["rmse"],
+                                     "one_step_fit_percent": one["fit_percent"], "one_step_nrmse": one["nrmse"],
+                                     "seconds": fit_doc["seconds"], "diverged": fit_doc["diverged"]})
+                    for i, p in enumerate(predict(model, recs["test"], k0)):
+                        preds[f"{src}/{net}/test/{i}/{family}/seed{seed}"] = p
+                weights = weight_count(load_model(models_dir / src / net / family / f"seed{sizes.seeds[0]}"))
+                m = {k: _mean([s[k] for s in per_seed]) for k in per_seed[0] if k not in ("seed", "diverged")}
+                doc.setdefault(src, {}).setdefault(net, {})[family] = {
+                    "weights": weights,
+                    "train_error": float(np.mean(m["train_nrmse"])),
+                    "test_error": float(np.mean(m["test_nrmse"])),
+                    "fit_percent": dict(zip(outputs, m["test_fit_percent"])),
+                    "nrmse": dict(zip(outputs, m["test_nrmse"])),
+                    "rmse": dict(zip(outputs, m["test_rmse"])),
+                    "one_step": {"fit_percent": dict(zip(outputs, m["one_step_fit_percent"])),
+                                 "nrmse": dict(zip(outputs, m["one_step_nrmse"]))},
+                    "seconds": m["seconds"],
+                    "seeds": per_seed,
+                }
+    doc = _finite(doc)
+    Path(metrics_out).parent.mkdir(parents=True, exist_ok=True)
+    Path(predictions_out).parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez(buf, **preds)
+    write_bytes(predictions_out, buf.getvalue())
+    write_json(metrics_out, doc)
+    return doc
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with every non-finite number as None (a diverged free run; JSON has no inf)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,360 @@
+"""Train seed 001's networks (Narendra ``narx``, Memory Neuron ``mnn``) on flight records and score them.
+
+Contract
+--------
+A *record* is ``(u (N, nu), y (N, ny))`` on one sampling grid, physical units. Every record is
+predicted from sample ``k0`` on (:func:`start_index`: the Narendra model's delay lines need
+``y(k0-n_y_past+1 .. k0)`` and ``u(k0-n_u_past .. k0-1)``); the Memory Neuron Network starts from
+rest at ``y(k0), u(k0)`` (:meth:`~pipeline.models.mnn.MNNModel.initial_state`), so both families are
+scored on exactly the same samples ``y(k0+1 .. N-1)``.
+
+- :func:`build_network`: a fresh :class:`~pipeline.models.narx.NARXModel` or
+  :class:`~pipeline.models.mnn.MNNModel` whose normalisers map the training data's range onto
+  ``[-0.8, 0.8]`` (seed 001, section 3.1: "normalized between +-0.8").
+- :func:`fit_network`: full-batch training, one gradient step per epoch (an epoch is one pass over
+  every training record, seed 001 Table 1), Adam at the seed's learning rate, gradient norm
+  clipped. ``mode="simulation"`` (default) minimises the free-run (parallel-model) error, the
+  gradient taken through the whole record (back-propagation through time);
+  ``mode="series_parallel"`` the one-step error with the measured outputs fed back (the seed's
+  training configuration). The loss is the mean squared error in the normalised units. With
+  ``val`` records the weights with the lowest free-run validation error (checked every
+  ``val_every`` epochs) are kept; without, the weights after the last epoch: no test record is
+  ever seen. Seeded: the same call gives the same weights. A non-finite loss stops training
+  with the best (or initial) weights and ``diverged`` set.
+- :func:`predict`: free-run (``"simulation"``) or one-step (``"one_step"``) predictions of
+  ``y(k0+1 ..)`` per record; :func:`scores`: per output channel, pooled over the records, the
+  RMSE, the normalised RMSE ``RMSE / std(y)`` and the fit percentage
+  ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` (the seed's error measure is undefined, so these
+  are what rigtwin reports).
+- :func:`weight_count`: connection weights without biases by docs/models.md's convention (260
+  for the seed's 11-20-2 Narendra network; 117 for its 3-10-2 MNN: connection weights plus memory
+  coefficients).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from pipeline.errors import RigtwinError
+from pipeline.models.base import DynamicalModel
+from pipeline.models.mnn import MNNModel
+from pipeline.models.narx import NARXModel
+
+__all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "start_index", "build_network",
+           "fit_network", "predict", "scores", "weight_count", "Record", "NORM_RANGE"]
+
+_log = logging.getLogger(__name__)
+
+#: ``(u (N, nu), y (N, ny))``.
+Record = tuple[np.ndarray, np.ndarray]
+#: The networks' families (seed 001, section 2).
+FAMILIES = ("narx", "mnn")
+#: The normalised range of the training data (seed 001, section 3.1).
+NORM_RANGE = 0.8
+#: Seconds between two progress lines.
+PROGRESS_EVERY_S = 10.0
+
+
+class FlightFitError(RigtwinError, ValueError):
+    """Records or settings the flight networks cannot be trained on."""
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """How :func:`fit_network` trains (module docstring)."""
+
+    epochs: int = 1000
+    lr: float = 0.01
+    mode: Literal["simulation", "series_parallel"] = "simulation"
+    grad_clip: float = 10.0
+    val_every: int = 10
+    seed: int = 0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        for name, low in (("epochs", 1), ("val_every", 1), ("seed", 0), ("threads", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise FlightFitError(f"FitSettings.{name}: expected an integer >= {low}, got {v!r}")
+        for name in ("lr", "grad_clip"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise FlightFitError(f"FitSettings.{name}: expected a finite number > 0, got {v!r}")
+        if self.mode not in ("simulation", "series_parallel"):
+            raise FlightFitError(f"FitSettings.mode: expected 'simulation' or 'series_parallel', got {self.mode!r}")
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_network` did."""
+
+    epochs: int
+    seconds: float
+    final_loss: float
+    best_epoch: int
+    best_val_nrmse: float | None = None
+    diverged: bool = False
+    history: list[dict[str, float | int | None]] = field(default_factory=list)
+
+
+def start_index(structures: Sequence[tuple[str, dict]]) -> int:
+    """``k0``: the first predicted-from sample for every ``(family, structure)`` given (module docstring)."""
+    k0 = 0
+    for family, s in structures:
+        if family == "narx":
+            k0 = max(k0, int(s.get("n_y_past", 4)) - 1, int(s.get("n_u_past", 2)))
+    return k0
+
+
+def _check_records(records: Sequence[Record], nu: int, ny: int, k0: int, what: str) -> None:
+    if not records:
+        raise FlightFitError(f"{what}: expected at least one record, got none")
+    for i, (u, y) in enumerate(records):
+        if u.ndim != 2 or y.ndim != 2 or u.shape[1] != nu or y.shape[1] != ny or len(u) != len(y):
+            raise FlightFitError(f"{what}: record {i}: expected u (N, {nu}) and y (N, {ny}), got "
+                                 f"{u.shape} and {y.shape}")
+        if len(u) < k0 + 2:
+            raise FlightFitError(f"{what}: record {i}: expected more than {k0 + 1} samples, got {len(u)}")
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+            raise FlightFitError(f"{what}: record {i}: expected finite samples, got NaN or inf")
+
+
+def _range_norm(v: np.ndarray) -> tuple[list[float], list[float]]:
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    span = np.where(hi - lo > 1e-12, hi - lo, 1.0)
+    return ((hi + lo) / 2).tolist(), (span / (2 * NORM_RANGE)).tolist()
+
+
+def build_network(family: str, structure: dict, names: dict, ts: float, train: Sequence[Record]) -> DynamicalModel:
+    """A fresh network of ``family`` normalised on ``train`` (module docstring)."""
+    if family not in FAMILIES:
+        raise FlightFitError(f"family: expected one of {list(FAMILIES)}, got {family!r}")
+    nu, ny = len(names["inputs"]), len(names["outputs"])
+    _check_records(train, nu, ny, 0, "training records")
+    u = np.concatenate([r[0] for r in train])
+    y = np.concatenate([r[1] for r in train])
+    (mu, su), (my, sy) = _range_norm(u), _range_norm(y)
+    norm = {"inputs": {"mean": mu, "std": su}, "outputs": {"mean": my, "std": sy}}
+    cls = NARXModel if family == "narx" else MNNModel
+    return cls(ts=ts, names={"inputs": list(names["inputs"]), "outputs": list(names["outputs"])},
+               normalisation=norm, **structure)
+
+
+def weight_count(model: DynamicalModel) -> int:
+    """The seed's weight count (module docstring)."""
+    counts = model.parameter_counts()
+    return int(counts.get("weights_seed_convention", counts["connection_weights"]))
+
+
+def _tensors(records: Sequence[Record]) -> list[tuple[Tensor, Tensor]]:
+    """Records grouped into equal-length batches ``(u (B, N, nu), y (B, N, ny))``, float64."""
+    groups: dict[int, list[Record]] = {}
+    for u, y in records:
+        groups.setdefault(len(u), []).append((u, y))
+    return [(torch.as_tensor(np.stack([r[0] for r in g]), dtype=torch.float64),
+             torch.as_tensor(np.stack([r[1] for r in g]), dtype=torch.float64)) for _, g in sorted(groups.items())]
+
+
+def _initial(model: DynamicalModel, u: Tensor, y: Tensor, k: int) -> Tensor:
+    if isinstance(model, NARXModel):
+        return model.delay_state(y[:, : k + 1], u[:, :k]) if model.n_u_past else model.delay_state(
+            y[:, : k + 1], u[:, :0])
+    return model.initial_state(y[:, k], u[:, k])
+
+
+def _run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int, teacher: bool) -> Tensor:
+    """Predictions of ``y(k0+1 .. N-1)`` (B, N-k0-1, ny): free run, or with the measured outputs fed back."""
+    ny = len(model.output_names)
+    if teacher and isinstance(model, NARXModel):
+        # series-parallel Narendra: every prediction from measured delay lines -> one batched net call
+        B, N = u.shape[0], u.shape[1]
+        xs = torch.stack([_initial(model, u, y, k) for k in range(k0, N - 1)], dim=1)       # (B, M, nx)
+        us = u[:, k0 : N - 1]
+        M = xs.shape[1]
+        nxt = model.step(xs.reshape(B * M, -1), us.reshape(B * M, -1))
+        return model.observe(nxt).reshape(B, M, ny)
+    x = _initial(model, u, y, k0)
+    out = []
+    for k in range(k0, u.shape[1] - 1):
+        if teacher:
+            x = torch.cat([y[:, k], x[:, ny:]], dim=1)       # MNN: the measured y(k) at the network input
+        x = model.step(x, u[:, k])
+        out.append(model.observe(x))
+    return torch.stack(out, dim=1)
+
+
+def _narx_free_run(model: NARXModel, un: Tensor, yn: Tensor, k0: int) -> Tensor:
+    """The free run of :meth:`NARXModel.step` in normalised units (``un``, ``yn`` normalised; module
+    docstring of :func:`_fast_free_run`)."""
+    nu, n_u, n_y = model.nu, model.n_u_past, model.n_y_past
+    N = un.shape[1]
+    first = model.net[0]
+    split = nu * (1 + n_u)
+    w_u, w_y = first.weight[:, :split], first.weight[:, split:]
+    # the input part of the first layer for every step at once: [u(k), u(k-1), .., u(k-n_u)]
+    feats = torch.cat([un[:, k0 - j : N - 1 - j] for j in range(n_u + 1)], dim=2)        # (B, M, nu(1+n_u))
+    pre = torch.nn.functional.linear(feats, w_u, first.bias)                             # (B, M, H)
+    rest = model.net[1:]
+    window = [yn[:, k0 - j] for j in range(n_y)]                                         # y(k), y(k-1), ...
+    out = []
+    for m in range(N - 1 - k0):
+        z = pre[:, m] + torch.nn.functional.linear(torch.cat(window, dim=1), w_y)
+        y_next = rest(z)
+        out.append(y_next)
+        window = [y_next, *window[:-1]]
+    return torch.stack(out, dim=1)
+
+
+def _mnn_free_run(model: MNNModel, un: Tensor, yn: Tensor, k0: int) -> Tensor:
+    """The free run of :meth:`MNNModel.step` in normalised units (see :func:`_fast_free_run`)."""
+    nu = model.nu
+    N = un.shape[1]
+    w_hu, w_hy = model.hid.weight[:, :nu], model.hid.weight[:, nu:]
+    pre = torch.nn.functional.linear(un[:, k0 : N - 1], w_hu, model.hid.bias)            # (B, M, H)
+    a_in, a_h, a_out = torch.sigmoid(model.alpha_in), torch.sigmoid(model.alpha_h), torch.sigmoid(model.alpha_out)
+    y = yn[:, k0]
+    s_in = torch.cat([un[:, k0], y], dim=1)
+    v_in = s_in
+    v_h = model.act(model.hid(s_in) + model.hid_mem(s_in))
+    v_out = y.unsqueeze(-1).expand(-1, -1, model.n_out_memory)
+    out = []
+    for m in range(N - 1 - k0):
+        s_in = torch.cat([un[:, k0 + m], y], dim=1)
+        h = model.act(pre[:, m] + torch.nn.functional.linear(y, w_hy) + model.hid_mem(v_in))
+        o = model.out(h) + model.out_mem(v_h) + (model.beta_out * v_out).sum(-1)
+        v_in = v_in + a_in * (s_in - v_in)
+        v_h = v_h + a_h * (h - v_h)
+        v_out = v_out + a_out * (torch.cat([o.unsqueeze(-1), v_out[:, :, :-1]], dim=-1) - v_out)
+        out.append(o)
+        y = o
+    return torch.stack(out, dim=1)
+
+
+def _fast_free_run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int) -> Tensor:
+    """The free run of ``y(k0+1 ..)`` in the network's normalised units, the same arithmetic as the
+    family's ``step`` with the per-step work the sequence allows done once (the input part of the first
+    layer, the memory coefficients, the normalisation): about half the operations per step, which is
+    what training time is made of for networks this small. tests/test_flight.py checks it against
+    ``step`` to 1e-12."""
+    un, yn = model.norm_inputs(u), model.norm_outputs(y)
+    if isinstance(model, NARXModel):
+        return _narx_free_run(model, un, yn, k0)
+    return _mnn_free_run(model, un, yn, k0)
+
+
+def _loss(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], k0: int, teacher: bool) -> Tensor:
+    total, count = None, 0
+    for u, y in batches:
+        if teacher:
+            pred = model.norm_outputs(_run(model, u, y, k0, True))
+        else:
+            pred = _fast_free_run(model, u, y, k0)
+        err = pred - model.norm_outputs(y[:, k0 + 1 :])
+        s = (err**2).sum()
+        total = s if total is None else total + s
+        count += err.numel()
+    return total / count
+
+
+def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSettings, *, k0: int,
+                val: Sequence[Record] | None = None, label: str = "") -> FitResult:
+    """Train ``model`` in place (module docstring); ``model`` comes from :func:`build_network`."""
+    s = settings
+    nu, ny = model.nu, len(model.output_names)
+    _check_records(train, nu, ny, k0, f"{label or model.family}: training records")
+    if val:
+        _check_records(val, nu, ny, k0, f"{label or model.family}: validation records")
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(s.threads)
+    torch.manual_seed(s.seed)
+    try:
+        fresh = type(model).from_config(model.config())           # seeded initial weights, same normalisation
+        model.load_state_dict(fresh.state_dict())
+        model.double()
+        batches = _tensors(train)
+        teacher = s.mode == "series_parallel"
+        opt = torch.optim.Adam(model.parameters(), lr=s.lr)
+        best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
+        history: list[dict[str, float | int | None]] = []
+        t0 = last = time.monotonic()
+        diverged, loss_v, epoch = False, math.nan, 0
+        prev_state = best_state
+        for epoch in range(1, s.epochs + 1):
+            model.train()
+            loss = _loss(model, batches, k0, teacher)
+            if not torch.isfinite(loss):
+                diverged = True
+                if not val:                    # the weights before the step that broke the loss
+                    best_state, best_epoch = prev_state, epoch - 1
+                _log.warning("%s: non-finite loss at epoch %d; keeping the weights of epoch %d",
+                             label or model.family, epoch, best_epoch)
+                break
+            if not val:
+                prev_state = copy.deepcopy(model.state_dict())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
+            opt.step()
+            loss_v = float(loss.detach())
+            if not val:
+                best_epoch = epoch
+            if epoch % s.val_every == 0 or epoch == s.epochs:
+                entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss_v}
+                if val:
+                    v = float(np.mean(scores(model, val, k0)["nrmse"]))
+                    entry["val_nrmse"] = v
+                    if math.isfinite(v) and v < best_val:
+                        best_val, best_epoch, best_state = v, epoch, copy.deepcopy(model.state_dict())
+                history.append(entry)
+            now = time.monotonic()
+            if now - last >= PROGRESS_EVERY_S:
+                _log.info("%s: epoch %d/%d, loss %.4g, ETA %.0f s", label or model.family, epoch, s.epochs,
+                          loss_v, (now - t0) / epoch * (s.epochs - epoch))
+                last = now
+        if val or diverged:
+            model.load_state_dict(best_state)
+        model.eval()
+        return FitResult(epoch, time.monotonic() - t0, loss_v, best_epoch,
+                         best_val if val and math.isfinite(best_val) else None, diverged, history)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+@torch.no_grad()
+def predict(model: DynamicalModel, records: Sequence[Record], k0: int,
+            kind: Literal["simulation", "one_step"] = "simulation") -> list[np.ndarray]:
+    """``yhat(k0+1 .. N-1)`` (N-k0-1, ny) per record, in physical units (module docstring)."""
+    model.eval()
+    dtype = next(model.parameters()).dtype
+    out = []
+    for u, y in records:
+        ut = torch.as_tensor(u[None], dtype=dtype)
+        yt = torch.as_tensor(y[None], dtype=dtype)
+        out.append(_run(model, ut, yt, k0, kind == "one_step")[0].double().numpy())
+    return out
+
+
+def scores(model: DynamicalModel, records: Sequence[Record], k0: int,
+           kind: Literal["simulation", "one_step"] = "simulation") -> dict[str, list[float]]:
+    """Per output channel over ``records`` pooled: ``rmse``, ``nrmse``, ``fit_percent`` (module docstring)."""
+    preds = predict(model, records, k0, kind)
+    y = np.concatenate([r[1][k0 + 1 :] for r in records])
+    yhat = np.concatenate(preds)
+    err = np.linalg.norm(y - yhat, axis=0)
+    spread = np.linalg.norm(y - y.mean(axis=0), axis=0)
+    rmse = err / math.sqrt(len(y))
+    std = y.std(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nrmse = np.where(std > 0, rmse / std, np.inf)
+        fit = np.where(spread > 0, 100.0 * (1.0 - err / spread), -np.inf)
+    return {"rmse": rmse.tolist(), "nrmse": nrmse.tolist(), "fit_percent": fit.tolist()}

@@ -1,0 +1,150 @@
+"""The ``flight`` section of the flight case's params file (cases/flight/params.yaml).
+
+Contract: :func:`load_flight_params` reads that file (:func:`pipeline.caseparams.read_case_file`)
+into :class:`FlightParams` and the :class:`FlightSizes` of its profile; every value is checked on
+construction, an error naming the key's path, the expected and the actual value
+(:class:`~pipeline.errors.ConfigError`).
+
+- ``families``: per family (``narx``, ``mnn``) the learning rate and the network structure — seed
+  001 Table 1: Narendra 11-20-2 (2 past inputs, 4 past outputs, 20 sigmoid hidden, lr 0.01),
+  MNN 3-10-2 with 2 output memory neurons (lr 0.03).
+- ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
+  source: ``hover`` (the simulated Lynx's flight data recorder) and ``px4`` (the PX4 log's grid,
+  :mod:`pipeline.flight.px4`).
+- ``hover``: the recorder's seed, which experiments train and test (seed 001: +-5 % steps train,
+  5 % doublets test), and overrides of the plant's parameters
+  (:class:`pipeline.plants.hover.HoverParams`, empty: its defaults).
+- ``px4``: the log (``null``: ``$RIGTWIN_DATA/ulog/sample_log_small.ulg``), its expected SHA-256
+  (``null``: the catalog's, :data:`pipeline.flight.catalog.LOGS`, for a log it knows), the grid
+  rate, the window length and the time-ordered train/val/test fractions of the windows.
+- ``sizes``: per profile the data sources, epochs and seeds (seed 001: 1000 epochs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pipeline.caseparams import read_case_file
+from pipeline.config import from_mapping, sizes_for
+from pipeline.errors import ConfigError
+
+__all__ = ["SECTION", "FamilySetup", "NetworkSpec", "HoverSetup", "PX4Setup", "FlightSizes", "FlightParams",
+           "load_flight_params", "SOURCES"]
+
+SECTION = "flight"
+SOURCES = ("hover", "px4")
+
+
+def _need(ok: bool, key: str, expected: str, got: object) -> None:
+    if not ok:
+        raise ConfigError(f"{key}: expected {expected}, got {got!r}")
+
+
+@dataclass(frozen=True)
+class FamilySetup:
+    lr: float
+    structure: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    input: str
+    outputs: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class HoverSetup:
+    seed: int = 0
+    train: tuple[str, ...] = ("lon_step_p5", "lon_step_m5", "lat_step_p5", "lat_step_m5")
+    test: tuple[str, ...] = ("lon_doublet", "lat_doublet")
+    plant: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PX4Setup:
+    log: str | None = None
+    sha256: str | None = None
+    rate_hz: float = 50.0
+    window_s: float = 1.0
+    fractions: tuple[float, float, float] = (0.6, 0.2, 0.2)
+
+
+@dataclass(frozen=True)
+class FlightSizes:
+    sources: tuple[str, ...]
+    epochs: int
+    seeds: tuple[int, ...]
+
+
+def _families() -> dict[str, FamilySetup]:
+    return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid"}),
+            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid"})}
+
+
+def _networks() -> dict[str, dict[str, NetworkSpec]]:
+    return {"hover": {"N1": NetworkSpec("d_beta_pct", ("q", "theta")),
+                      "N2": NetworkSpec("d_alpha_pct", ("p", "phi"))},
+            "px4": {"N1": NetworkSpec("pitch_cmd", ("q", "theta")), "N2": NetworkSpec("roll_cmd", ("p", "phi"))}}
+
+
+@dataclass(frozen=True)
+class FlightParams:
+    """The ``flight`` section (module docstring)."""
+
+    mode: Literal["simulation", "series_parallel"] = "simulation"
+    threads: int = 1
+    val_every: int = 10
+    families: dict[str, FamilySetup] = field(default_factory=_families)
+    networks: dict[str, dict[str, NetworkSpec]] = field(default_factory=_networks)
+    hover: HoverSetup = field(default_factory=HoverSetup)
+    px4: PX4Setup = field(default_factory=PX4Setup)
+    sizes: dict[str, FlightSizes] = field(default_factory=lambda: {
+        "quick": FlightSizes(("hover",), 200, (0,)),
+        "standard": FlightSizes(("hover", "px4"), 1000, (0, 1, 2)),
+        "paper": FlightSizes(("hover", "px4"), 1000, (0, 1, 2))})
+
+    def __post_init__(self) -> None:
+        w = SECTION
+        _need(self.threads >= 1, f"{w}.threads", "an int >= 1", self.threads)
+        _need(self.val_every >= 1, f"{w}.val_every", "an int >= 1", self.val_every)
+        bad = sorted(set(self.families) - {"narx", "mnn"})
+        _need(not bad and self.families, f"{w}.families", "keys from ['mnn', 'narx']", bad or list(self.families))
+        for name, f in self.families.items():
+            _need(math.isfinite(f.lr) and f.lr > 0, f"{w}.families.{name}.lr", "a finite number > 0", f.lr)
+        _need(set(self.networks) <= set(SOURCES), f"{w}.networks", f"keys from {list(SOURCES)}", sorted(self.networks))
+        for src, nets in self.networks.items():
+            _need(set(nets) == {"N1", "N2"}, f"{w}.networks.{src}", "exactly the networks N1 and N2", sorted(nets))
+            for net, spec in nets.items():
+                _need(len(spec.outputs) >= 1 and len(set(spec.outputs)) == len(spec.outputs),
+                      f"{w}.networks.{src}.{net}.outputs", "distinct channel names", list(spec.outputs))
+        h = self.hover
+        _need(h.seed >= 0, f"{w}.hover.seed", "an int >= 0", h.seed)
+        _need(bool(h.train) and bool(h.test) and not set(h.train) & set(h.test), f"{w}.hover.train/test",
+              "non-empty, disjoint lists of experiments", [list(h.train), list(h.test)])
+        p = self.px4
+        _need(math.isfinite(p.rate_hz) and p.rate_hz > 0, f"{w}.px4.rate_hz", "a number > 0", p.rate_hz)
+        _need(math.isfinite(p.window_s) and p.window_s > 0, f"{w}.px4.window_s", "a number > 0 s", p.window_s)
+        _need(all(f >= 0 for f in p.fractions) and p.fractions[0] > 0 and p.fractions[2] > 0
+              and abs(sum(p.fractions) - 1) < 1e-9, f"{w}.px4.fractions",
+              "train, val, test fractions >= 0 summing to 1 (train and test > 0)", list(p.fractions))
+        _need(p.sha256 is None or (len(p.sha256) == 64 and all(c in "0123456789abcdef" for c in p.sha256)),
+              f"{w}.px4.sha256", "null or 64 lower-case hex digits", p.sha256)
+        for profile, s in self.sizes.items():
+            where = f"{w}.sizes.{profile}"
+            _need(bool(s.sources) and set(s.sources) <= set(SOURCES) and len(set(s.sources)) == len(s.sources),
+                  f"{where}.sources", f"distinct names from {list(SOURCES)}", list(s.sources))
+            _need(s.epochs >= 1, f"{where}.epochs", "an int >= 1", s.epochs)
+            _need(bool(s.seeds) and all(0 <= k < 2**32 for k in s.seeds) and len(set(s.seeds)) == len(s.seeds),
+                  f"{where}.seeds", "distinct ints in [0, 2**32)", list(s.seeds))
+            missing = [src for src in s.sources if src not in self.networks]
+            _need(not missing, f"{where}.sources", "sources with a networks entry", missing)
+
+
+def load_flight_params(path: str | Path) -> tuple[FlightParams, FlightSizes]:
+    """The ``flight`` section of the case params file at ``path`` and the sizes of its profile."""
+    profile, body = read_case_file(path, SECTION)
+    params = from_mapping(FlightParams, body, f"{path}: {SECTION}")
+    return params, sizes_for(params.sizes, profile, f"{path}: {SECTION}")

@@ -1,0 +1,275 @@
+"""The flight case (pipeline/flight): seed 001's networks, their training and scores, the PX4 log's grid,
+the params, the log catalog, and the whole chain of stages on the hover recorder and the PX4 fixture."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from pipeline.errors import ConfigError
+from pipeline.flight import fit as F
+from pipeline.flight.catalog import LOGS, FlightDataError, locate_log
+from pipeline.flight.params import FlightParams, load_flight_params
+from pipeline.flight.px4 import excitation, flight_windows, px4_channels
+from pipeline.logs.ulog import import_ulog
+
+REPO = Path(__file__).resolve().parents[1]
+ULOG = REPO / "tests" / "fixtures" / "ulog" / "sample_log_small.ulg"
+NARX = {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid"}
+MNN = {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid"}
+NAMES = {"inputs": ["d_beta"], "outputs": ["q", "theta"]}
+TS = 1 / 26
+
+
+def _plant(u: np.ndarray, noise: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A pitch-like second-order plant: q' = -2 q + 3 u, theta' = q (Euler at 26 Hz)."""
+    q = th = 0.0
+    ys = []
+    for uk in u:
+        ys.append((q, th))
+        q, th = q + TS * (-2 * q + 3 * uk), th + TS * q
+    y = np.array(ys) + np.random.default_rng(seed).normal(0.0, noise, (len(u), 2))
+    return u.reshape(-1, 1).astype(float), y
+
+
+def _records(n: int = 60) -> tuple[list, list]:
+    t = np.arange(n) * TS
+    steps = [_plant(np.where(t >= 0.5, a, 0.0)) for a in (0.05, -0.05)]
+    doublet = np.where((t >= 0.5) & (t < 1.0), 0.05, 0.0) - np.where((t >= 1.0) & (t < 1.5), 0.05, 0.0)
+    return steps, [_plant(doublet)]
+
+
+@pytest.mark.parametrize("family, structure", [("narx", NARX), ("mnn", MNN)])
+def test_the_fast_free_run_is_the_familys_step(family, structure):
+    train, _ = _records()
+    model = F.build_network(family, structure, NAMES, TS, train).double()
+    torch.manual_seed(3)
+    with torch.no_grad():                       # away from the initial weights, so every term matters
+        for p in model.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    (u, y), = F._tensors(train)
+    slow = model.norm_outputs(F._run(model, u, y, 3, False))
+    fast = F._fast_free_run(model, u, y, 3)
+    assert slow.shape == fast.shape == (2, len(train[0][0]) - 4, 2)
+    assert torch.allclose(slow, fast, atol=1e-12, rtol=0)
+
+
+def test_weight_counts_and_the_normalised_range_are_the_seeds():
+    train, _ = _records()
+    narx = F.build_network("narx", NARX, NAMES, TS, train)
+    mnn = F.build_network("mnn", MNN, NAMES, TS, train)
+    assert F.weight_count(narx) == 260          # seed 001 Table 2: 11-20-2 Narendra network
+    assert F.weight_count(mnn) == 117           # seed 001 Table 2: 3-10-2 MNN, 2 output memory neurons
+    y = torch.as_tensor(np.concatenate([r[1] for r in train]), dtype=torch.float32)
+    z = narx.norm_outputs(y)
+    assert torch.allclose(z.min(0).values, torch.full((2,), -0.8), atol=1e-5)   # seed 001 §3.1: +-0.8
+    assert torch.allclose(z.max(0).values, torch.full((2,), 0.8), atol=1e-5)
+    assert F.start_index([("narx", NARX), ("mnn", MNN)]) == 3
+    assert F.start_index([("mnn", MNN)]) == 0
+    with pytest.raises(F.FlightFitError, match="family: expected one of"):
+        F.build_network("gru", {}, NAMES, TS, train)
+
+
+@pytest.mark.parametrize("family, structure, lr", [("narx", NARX, 0.01), ("mnn", MNN, 0.03)])
+def test_training_fits_the_plant_and_is_deterministic(family, structure, lr):
+    train, test = _records()
+    s = F.FitSettings(epochs=150, lr=lr, seed=1)
+    fits = []
+    for _ in range(2):
+        model = F.build_network(family, structure, NAMES, TS, train)
+        before = F.scores(model, train, 3)["nrmse"]
+        res = F.fit_network(model, train, s, k0=3)
+        fits.append([p.detach().clone() for p in model.parameters()])
+    assert res.epochs == 150 and not res.diverged and res.best_epoch == 150 and res.best_val_nrmse is None
+    after = F.scores(model, train, 3)["nrmse"]
+    assert np.mean(after) < 0.5 * np.mean(before)
+    assert all(torch.equal(a, b) for a, b in zip(*fits))
+    sc = F.scores(model, test, 3)
+    assert np.allclose(sc["fit_percent"], 100 * (1 - np.array(sc["nrmse"])))   # the two measures, one relation
+
+
+def test_validation_records_pick_the_weights_and_series_parallel_trains_one_step():
+    train, test = _records()
+    model = F.build_network("mnn", MNN, NAMES, TS, train)
+    res = F.fit_network(model, train, F.FitSettings(epochs=40, lr=0.03, val_every=10), k0=3, val=test)
+    assert [h["epoch"] for h in res.history] == [10, 20, 30, 40]
+    best = min(res.history, key=lambda h: h["val_nrmse"])
+    assert res.best_epoch == best["epoch"] and res.best_val_nrmse == pytest.approx(best["val_nrmse"])
+    assert np.mean(F.scores(model, test, 3)["nrmse"]) == pytest.approx(best["val_nrmse"], rel=1e-6)
+    sp = F.build_network("narx", NARX, NAMES, TS, train)
+    before = F.scores(sp, train, 3, "one_step")["nrmse"]
+    F.fit_network(sp, train, F.FitSettings(epochs=100, lr=0.01, mode="series_parallel"), k0=3)
+    assert np.mean(F.scores(sp, train, 3, "one_step")["nrmse"]) < 0.5 * np.mean(before)
+
+
+def test_a_diverging_fit_keeps_finite_weights_and_says_so():
+    train, _ = _records()
+    model = F.build_network("narx", NARX, NAMES, TS, train)
+    res = F.fit_network(model, train, F.FitSettings(epochs=5, lr=1e300), k0=3)   # one step overflows the weights
+    assert res.diverged and res.epochs == 2 and res.best_epoch == 1
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+    assert np.isfinite(F.scores(model, train, 3)["nrmse"]).all()
+
+
+def test_bad_records_and_settings_are_one_line_errors():
+    train, _ = _records()
+    model = F.build_network("narx", NARX, NAMES, TS, train)
+    with pytest.raises(F.FlightFitError, match=r"record 0: expected more than 4 samples, got 3"):
+        F.fit_network(model, [(train[0][0][:3], train[0][1][:3])], F.FitSettings(epochs=1), k0=3)
+    with pytest.raises(F.FlightFitError, match=r"record 0: expected u \(N, 1\) and y \(N, 2\)"):
+        F.fit_network(model, [(train[0][0], train[0][1][:, :1])], F.FitSettings(epochs=1), k0=3)
+    bad = train[0][1].copy()
+    bad[5, 0] = np.nan
+    with pytest.raises(F.FlightFitError, match="NaN or inf"):
+        F.fit_network(model, [(train[0][0], bad)], F.FitSettings(epochs=1), k0=3)
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.epochs: expected an integer >= 1, got 0"):
+        F.FitSettings(epochs=0)
+    with pytest.raises(F.FlightFitError, match="FitSettings.mode"):
+        F.FitSettings(mode="teacher")
+
+
+# -- params and the log catalog ----------------------------------------------------------------
+
+def test_the_case_params_file_holds_the_defaults_and_refuses_unknown_keys(tmp_path):
+    params, sizes = load_flight_params(REPO / "cases" / "flight" / "params.yaml")
+    assert params == FlightParams()
+    assert sizes.epochs == 1000 and sizes.sources == ("hover", "px4")   # seed 001 Table 1: 1000 epochs
+    assert params.families["narx"].lr == 0.01 and params.families["mnn"].lr == 0.03
+    bad = tmp_path / "p.yaml"
+    bad.write_text(yaml.safe_dump({"flight": {"px4": {"window": 2}}}))
+    with pytest.raises(ConfigError, match=r"p.yaml: flight.px4.window: unknown key"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"px4": {"fractions": [0.5, 0.5, 0.0]}}}))
+    with pytest.raises(ConfigError, match=r"flight.px4.fractions: expected train, val, test fractions"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {}, "benchmarks": {}}))
+    with pytest.raises(ConfigError, match=r"p.yaml: benchmarks: unknown key; expected profile and flight"):
+        load_flight_params(bad)
+
+
+def test_the_log_is_found_and_verified(tmp_path, monkeypatch):
+    monkeypatch.delenv("RIGTWIN_DATA", raising=False)
+    with pytest.raises(FlightDataError, match="RIGTWIN_DATA is not set"):
+        locate_log(None, None)
+    monkeypatch.setenv("RIGTWIN_DATA", str(tmp_path))
+    with pytest.raises(FlightDataError, match=r"ulog/sample_log_small.ulg: file not found"):
+        locate_log(None, None)
+    (tmp_path / "ulog").mkdir()
+    shutil.copy(ULOG, tmp_path / "ulog" / ULOG.name)
+    path, digest = locate_log(None, None)
+    assert digest == LOGS[ULOG.name].sha256 and path.stat().st_size == LOGS[ULOG.name].size
+    other = tmp_path / "sample_log_small.ulg"
+    other.write_bytes(ULOG.read_bytes()[:-1])
+    with pytest.raises(FlightDataError, match=f"sha256: expected {LOGS[ULOG.name].sha256}, got "):
+        locate_log(str(other), None)
+    unknown = tmp_path / "mine.ulg"
+    unknown.write_bytes(b"x")
+    with pytest.raises(FlightDataError, match="expected flight.px4.sha256 for a log the catalog does not know"):
+        locate_log(str(unknown), None)
+
+
+# -- the PX4 log on one grid --------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def px4_mcap(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("px4") / "log.mcap"
+    import_ulog(ULOG, out, topics=["actuator_controls_0", "vehicle_angular_velocity", "vehicle_attitude",
+                                   "vehicle_land_detected"])
+    return out
+
+
+def test_the_px4_channels_on_one_grid(px4_mcap):
+    from pyulog import ULog
+
+    flight = px4_channels(px4_mcap, 50.0)
+    assert set(flight.channels) == {"roll_cmd", "pitch_cmd", "p", "q", "phi", "theta"}
+    assert np.allclose(np.diff(flight.t), 0.02)
+    assert flight.topics["commands"].startswith("/px4/actuator_controls_0")
+    # one bin by hand: the mean of the logged pitch commands within +-10 ms of the grid point
+    log = ULog(str(ULOG), ["actuator_controls_0"])
+    ac = log.get_dataset("actuator_controls_0").data
+    t_ns = ac["timestamp"].astype(np.int64) * 1000
+    k = 100
+    t_k = int(round(flight.span_s[0] * 1e9)) + k * 20_000_000
+    sel = (t_ns >= t_k - 10_000_000) & (t_ns < t_k + 10_000_000)
+    assert sel.sum() >= 3
+    assert flight.channels["pitch_cmd"][k] == pytest.approx(ac["control[1]"][sel].mean(), abs=1e-9)
+    # the land detector says ~1.15 s off the ground (22.674 s to 23.822 s after boot)
+    assert 1.0 < flight.in_air.sum() * 0.02 < 1.3
+    windows = flight_windows(flight, 1.0)
+    assert [w["start"] for w in windows] == list(range(0, 50 * len(windows), 50))
+    assert {w["state"] for w in windows} >= {"ground", "mixed"}
+    ex = excitation(flight)
+    assert ex["p"]["std"] < 0.01              # rates at the gyro's noise level: the vehicle barely moves
+
+
+def test_a_log_without_the_channels_is_a_one_line_error(tmp_path):
+    out = tmp_path / "log.mcap"
+    import_ulog(ULOG, out, topics=["actuator_controls_0", "vehicle_attitude"])
+    with pytest.raises(FlightDataError, match=r"topics: expected one of \['/px4/vehicle_angular_velocity', "
+                                       r"'/px4/sensor_combined'\] for the body rates"):
+        px4_channels(out)
+
+
+# -- the chain of stages -----------------------------------------------------------------------
+
+def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
+    from pipeline.stages import flight_generate, flight_import, flight_ingest, flight_report, flight_train, \
+        flight_validate
+
+    monkeypatch.chdir(tmp_path)
+    params = yaml.safe_load((REPO / "cases" / "flight" / "params.yaml").read_text())
+    params["profile"] = "quick"
+    params["flight"]["px4"]["log"] = str(ULOG)
+    params["flight"]["sizes"]["quick"] = {"sources": ["hover", "px4"], "epochs": 3, "seeds": [0, 1]}
+    Path("p.yaml").write_text(yaml.safe_dump(params))
+    for mod, args in ((flight_generate, ["hover"]), (flight_import, ["px4"]),
+                      (flight_ingest, ["hover", "px4", "records"]), (flight_train, ["records", "models"]),
+                      (flight_validate, ["records", "models", "flight.json", "pred.npz"])):
+        assert mod.main(["p.yaml", *args]) == 0
+    assert flight_report.main(["flight.json", "pred.npz", "records/data.json", "flight.html"]) == 0
+    doc = json.loads(Path("flight.json").read_text())
+    assert set(doc) == {"hover", "px4"}
+    for src in doc:
+        assert set(doc[src]) == {"N1", "N2"}
+        for net, fams in doc[src].items():
+            assert set(fams) == {"narx", "mnn"}
+            for fam, v in fams.items():
+                assert {"weights", "train_error", "test_error", "fit_percent", "nrmse", "seconds"} <= set(v)
+                assert v["weights"] == {"narx": 260, "mnn": 117}[fam]
+                assert [s["seed"] for s in v["seeds"]] == [0, 1]
+                outs = ["q", "theta"] if net == "N1" else ["p", "phi"]
+                assert list(v["fit_percent"]) == outs and list(v["one_step"]["fit_percent"]) == outs
+    data = json.loads(Path("records/data.json").read_text())
+    hover = data["sources"]["hover"]["networks"]
+    assert sorted(r["record"] for r in hover["N1"]["records"]) == ["lon_doublet", "lon_step_m5", "lon_step_p5"]
+    assert [r["role"] for r in hover["N2"]["records"] if r["record"] == "lat_doublet"] == ["test"]
+    roles = [w["role"] for w in data["sources"]["px4"]["windows"]]
+    assert roles == sorted(roles, key=["train", "val", "test"].index)      # time order, never shuffled
+    page = Path("flight.html").read_text()
+    assert "seed 001, Table 2" in page and page.count("<img") == 4
+    # the recorder files are the project's MCAP: the metadata names the plant
+    from pipeline.logs.reader import read_log
+    meta = dict(read_log("hover/lon_doublet.mcap").metadata)
+    assert meta["flight"]["experiment"] == "lon_doublet"
+
+
+def test_a_changed_recorder_file_stops_the_ingest_in_one_line(tmp_path, monkeypatch, capsys):
+    from pipeline.stages import flight_generate, flight_import, flight_ingest
+
+    monkeypatch.chdir(tmp_path)
+    Path("p.yaml").write_text(yaml.safe_dump({"profile": "quick", "flight": {}}))
+    assert flight_generate.main(["p.yaml", "hover"]) == 0
+    assert flight_import.main(["p.yaml", "px4"]) == 0            # quick: hover only; the log is not read
+    with open("hover/lon_doublet.mcap", "ab") as f:
+        f.write(b"\0")
+    assert flight_ingest.main(["p.yaml", "hover", "px4", "records"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lon_doublet.mcap: sha256: expected" in err[0]
+    assert not Path("records").exists()
