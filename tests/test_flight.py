@@ -219,9 +219,20 @@ def test_a_log_without_the_channels_is_a_one_line_error(tmp_path):
 
 # -- the chain of stages -----------------------------------------------------------------------
 
-def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
-    from pipeline.stages import flight_generate, flight_import, flight_ingest, flight_report, flight_train, \
+def _run_stages() -> None:
+    """generate -> import -> ingest -> tune -> train -> validate with ``p.yaml`` in the working directory."""
+    from pipeline.stages import flight_generate, flight_import, flight_ingest, flight_train, flight_tune, \
         flight_validate
+
+    for mod, args in ((flight_generate, ["hover"]), (flight_import, ["px4"]),
+                      (flight_ingest, ["hover", "px4", "records"]), (flight_tune, ["records", "tuned.json"]),
+                      (flight_train, ["records", "models", "--tuned", "tuned.json"]),
+                      (flight_validate, ["records", "models", "flight.json", "pred.npz"])):
+        assert mod.main(["p.yaml", *args]) == 0
+
+
+def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
+    from pipeline.stages import flight_report
 
     monkeypatch.chdir(tmp_path)
     params = yaml.safe_load((REPO / "cases" / "flight" / "params.yaml").read_text())
@@ -229,10 +240,7 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     params["flight"]["px4"]["log"] = str(ULOG)
     params["flight"]["sizes"]["quick"] = {"sources": ["hover", "px4"], "epochs": 3, "seeds": [0, 1]}
     Path("p.yaml").write_text(yaml.safe_dump(params))
-    for mod, args in ((flight_generate, ["hover"]), (flight_import, ["px4"]),
-                      (flight_ingest, ["hover", "px4", "records"]), (flight_train, ["records", "models"]),
-                      (flight_validate, ["records", "models", "flight.json", "pred.npz"])):
-        assert mod.main(["p.yaml", *args]) == 0
+    _run_stages()
     assert flight_report.main(["flight.json", "pred.npz", "records/data.json", "flight.html"]) == 0
     doc = json.loads(Path("flight.json").read_text())
     assert set(doc) == {"hover", "px4"}
@@ -273,3 +281,40 @@ def test_a_changed_recorder_file_stops_the_ingest_in_one_line(tmp_path, monkeypa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "lon_doublet.mcap: sha256: expected" in err[0]
     assert not Path("records").exists()
+
+
+def test_tuning_on_request_chooses_on_the_validation_records_and_training_uses_it(tmp_path, monkeypatch, capsys):
+    from pipeline.stages import flight_generate, flight_ingest, flight_tune
+
+    monkeypatch.chdir(tmp_path)
+    params = {"profile": "quick", "flight": {
+        "hover": {"val": ["lon_doublet_3", "lat_doublet_3"]},
+        "tune": {"enabled": True, "grid": {"narx": {"hidden": [[4], [8]], "lr": [0.01]}, "mnn": {"lr": [0.03, 0.1]}}},
+        "sizes": {"quick": {"sources": ["hover"], "epochs": 4, "seeds": [0]}}}}
+    Path("p.yaml").write_text(yaml.safe_dump(params))
+    _run_stages()
+    data = json.loads(Path("records/data.json").read_text())
+    assert [r["record"] for r in data["sources"]["hover"]["networks"]["N1"]["records"] if r["role"] == "val"] == [
+        "lon_doublet_3"]
+    tuned = json.loads(Path("tuned.json").read_text())
+    assert tuned["enabled"] and len(tuned["table"]) == 2 * 2 * 2        # 2 networks x (2 narx + 2 mnn points)
+    for net in ("N1", "N2"):
+        for fam in ("narx", "mnn"):
+            rows = [r for r in tuned["table"] if r["net"] == net and r["family"] == fam]
+            best = min(rows, key=lambda r: r["val_nrmse"])
+            choice = tuned["choices"]["hover"][net][fam]
+            assert (choice["structure"], choice["lr"]) == (best["structure"], best["lr"])
+    doc = json.loads(Path("flight.json").read_text())
+    narx = doc["hover"]["N1"]["narx"]
+    assert narx["tuned"] and narx["structure"]["hidden"] == tuned["choices"]["hover"]["N1"]["narx"]["structure"]["hidden"]
+    assert narx["weights"] == 11 * narx["structure"]["hidden"][0] + 2 * narx["structure"]["hidden"][0]
+    # requested without validation records: one line, nothing written
+    params["flight"]["hover"]["val"] = []
+    Path("p.yaml").write_text(yaml.safe_dump(params))
+    assert flight_generate.main(["p.yaml", "hover2"]) == 0
+    assert flight_ingest.main(["p.yaml", "hover2", "px4", "records2"]) == 0
+    capsys.readouterr()
+    assert flight_tune.main(["p.yaml", "records2", "tuned2.json"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected validation records for flight.tune" in err[0]
+    assert not Path("tuned2.json").exists()

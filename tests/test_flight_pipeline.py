@@ -60,12 +60,14 @@ def test_the_flight_pipeline_repro_noop_and_partial_rerun(tmp_path):
     manifest = json.loads((root / "datasets" / "flight" / "px4" / "manifest.json").read_text())
     assert manifest["log"] == ULOG.name and manifest["log_sha256"].startswith("68d1020f")
     assert (root / "reports" / "flight.html").stat().st_size > 10_000
+    assert json.loads((root / "models" / "flight_tuned.json").read_text())["enabled"] is False   # not requested
+    assert doc["hover"]["N1"]["mnn"]["tuned"] is False
     # nothing changed: nothing runs; the PX4 windows rerun the ingest and what follows, not the recorder
     assert _ran(run("dvc", "repro", pipe, cwd=root).stdout) == []
     params["flight"]["px4"]["window_s"] = 0.5
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     assert _ran(run("dvc", "repro", pipe, cwd=root).stdout) == ["flight_ingest", "flight_report", "flight_train",
-                                                                "flight_validate"]
+                                                                "flight_tune", "flight_validate"]
     assert "changed" not in run("dvc", "status", pipe, cwd=root).stdout
     data = json.loads((root / "datasets" / "flight" / "records" / "data.json").read_text())
     assert data["sources"]["px4"]["window_s"] == 0.5

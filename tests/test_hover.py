@@ -115,7 +115,10 @@ def test_default_sas_stabilises_and_bare_model_does_not():
 def test_designs_follow_the_seed_protocol():
     assert {n: d.role for n, d in DESIGNS.items()} == {
         "trim": "trim", "lon_step_p5": "train", "lon_step_m5": "train", "lon_doublet": "test",
-        "lat_step_p5": "train", "lat_step_m5": "train", "lat_doublet": "test"}
+        "lat_step_p5": "train", "lat_step_m5": "train", "lat_doublet": "test",
+        "lon_doublet_3": "val", "lat_doublet_3": "val"}
+    v = simulate("lat_doublet_3", HoverParams(**QUIET)).controls["d_alpha_pct"]
+    assert np.all(v[26:52] == 3) and np.all(v[52:78] == -3) and np.all(v[78:] == 0)
     r = simulate("lon_doublet", HoverParams(**QUIET))
     assert r.samples == 156 and r.t[-1] == pytest.approx(155 / 26)
     u = r.controls["d_beta_pct"]

@@ -140,9 +140,59 @@ stages:
       - pipeline/stages/flight_ingest.py
     outs:
       - datasets/flight/records
+  flight_tune:
+    wdir: ../..
+    cmd: python -m pipeline.stages.flight_tune cases/flight/params.yaml datasets/flight/records models/flight_tuned.json
+    params:
+      - cases/flight/params.yaml:
+          - profile
+          - flight.mode
+          - flight.val_every
+          - flight.families
+          - flight.networks
+          - flight.tune
+          - flight.sizes
+    deps:
+      - datasets/flight/records
+      - pipeline/__init__.py
+      - pipeline/atomic.py
+      - pipeline/caseparams.py
+      - pipeline/config.py
+      - pipeline/datasets
+      - pipeline/errors.py
+      - pipeline/flight/__init__.py
+      - pipeline/flight/case.py
+      - pipeline/flight/catalog.py
+      - pipeline/flight/fit.py
+      - pipeline/flight/params.py
+      - pipeline/flight/px4.py
+      - pipeline/logs/__init__.py
+      - pipeline/logs/container.py
+      - pipeline/logs/conventions.py
+      - pipeline/logs/decoders.py
+      - pipeline/logs/export.py
+      - pipeline/logs/fastpath.py
+      - pipeline/logs/importer.py
+      - pipeline/logs/info.py
+      - pipeline/logs/reader.py
+      - pipeline/logs/recovery.py
+      - pipeline/logs/ulog.py
+      - pipeline/logs/writer.py
+      - pipeline/models
+      - pipeline/plants
+      - pipeline/rig/__init__.py
+      - pipeline/rig/protocol.py
+      - pipeline/rig/streams.py
+      - pipeline/signals
+      - pipeline/stages/__init__.py
+      - pipeline/stages/common.py
+      - pipeline/stages/flight_tune.py
+    outs:
+      - models/flight_tuned.json
   flight_train:
     wdir: ../..
     cmd: python -m pipeline.stages.flight_train cases/flight/params.yaml datasets/flight/records models/flight
+      --tuned models/flight_tuned.json
     params:
       - cases/flight/params.yaml:
           - profile
@@ -154,6 +204,7 @@ stages:
           - flight.sizes
     deps:
       - datasets/flight/records
+      - models/flight_tuned.json
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py

@@ -19,6 +19,7 @@ flight:
   hover:
     seed: 0
     train: [lon_step_p5, lon_step_m5, lat_step_p5, lat_step_m5]   # +-5 % cyclic steps from trim
+    val: []               # not in the seed's protocol; [lon_doublet_3, lat_doublet_3] (3 % doublets) for flight.tune
     test: [lon_doublet, lat_doublet]                              # 5 % doublets
     plant: {}             # overrides of the plant's parameters (docs/hover.md); empty: its defaults
   px4:
@@ -27,6 +28,11 @@ flight:
     rate_hz: 50.0
     window_s: 1.0
     fractions: [0.6, 0.2, 0.2]   # train, val, test windows in time order
+  tune:                   # the search on request: each grid point trained once (seed 0), chosen on the validation records
+    enabled: false
+    grid:
+      narx: {hidden: [[10], [20], [40]], lr: [0.003, 0.01, 0.03]}
+      mnn: {hidden: [5, 10, 20], lr: [0.01, 0.03, 0.1]}
   sizes:
     quick: {sources: [hover], epochs: 200, seeds: [0]}
     standard: {sources: [hover, px4], epochs: 1000, seeds: [0, 1, 2]}

@@ -15,6 +15,8 @@ Contract
   train, the next validate, the last test (time order, never shuffled). ``records.npz`` (keys
   ``SOURCE/NET/ROLE/I/u`` and ``.../y``) and ``data.json`` (what each record is, the PX4 log's
   flight states and how much each channel moves).
+- :func:`tune_all` (on request, ``flight.tune.enabled``): a grid of hidden sizes and learning rates
+  per family, each trained once (seed 0), scored on the validation records; the best per network.
 - :func:`train_all`: every (source, network, family, seed) of the profile trained by
   :func:`~pipeline.flight.fit.fit_network` on its training records (the validation records, where
   there are, pick the weights); ``OUT/SOURCE/NET/FAMILY/seedK/`` (the model folder of
@@ -50,7 +52,7 @@ from pipeline.plants.base import load_params as load_plant_params
 from pipeline.plants.hover import HoverParams, simulate
 from pipeline.plants.hover.recorder import read_fdr, write_fdr
 
-__all__ = ["FORMAT", "generate_hover", "import_px4", "ingest", "train_all", "validate_all", "load_records"]
+__all__ = ["FORMAT", "generate_hover", "import_px4", "ingest", "tune_all", "train_all", "validate_all", "load_records"]
 
 _log = logging.getLogger(__name__)
 FORMAT = "rigtwin-flight/1"
@@ -69,12 +71,12 @@ def generate_hover(params: FlightParams, sizes: FlightSizes, out_dir: str | os.P
     with atomic_dir(out_dir) as tmp:
         if "hover" in sizes.sources:
             plant = load_plant_params(HoverParams, dict(params.hover.plant), where="flight.hover.plant")
-            names = [*params.hover.train, *params.hover.test]
-            for i, name in enumerate(names):
-                seed = params.hover.seed * 1000 + i          # one noise realisation per experiment
+            h = params.hover
+            roles = {**{n: "train" for n in h.train}, **{n: "val" for n in h.val}, **{n: "test" for n in h.test}}
+            for i, (name, role) in enumerate(roles.items()):
+                seed = h.seed * 1000 + i          # one noise realisation per experiment
                 rec = simulate(name, plant, seed)
                 path = write_fdr(rec, tmp / f"{name}.mcap")
-                role = "train" if name in params.hover.train else "test"
                 manifest["records"][name] = {"file": path.name, "role": role, "samples": len(rec.t), "seed": seed,
                                              "sha256": file_sha256(path)}
         else:
@@ -116,7 +118,7 @@ def _hover_records(params: FlightParams, folder: Path) -> tuple[dict, dict]:
     about: dict[str, Any] = {"networks": {}, "ts": None}
     recs = {name: (e["role"], read_fdr(_checked(folder, e))) for name, e in manifest["records"].items()}
     for net, spec in params.networks["hover"].items():
-        counts = {"train": 0, "test": 0}
+        counts = {"train": 0, "val": 0, "test": 0}
         listing = []
         for name, (role, rec) in recs.items():
             chans = {**rec.controls, **rec.channels}
@@ -215,50 +217,123 @@ def _k0(params: FlightParams) -> int:
     return start_index([(f, s.structure) for f, s in params.families.items()])
 
 
-def _train_one(job: dict) -> dict:
+def _fit_job(job: dict):
+    """Build and train one network of ``job`` (runs in a worker process); ``(model, FitResult, lr)``."""
     torch.set_num_threads(1)
     params: FlightParams = job["params"]
     recs = job["records"]
-    fam = params.families[job["family"]]
+    structure, lr = job["structure"], job["lr"]
     names = {"inputs": [job["spec"]["input"]], "outputs": list(job["spec"]["outputs"])}
-    model = build_network(job["family"], dict(fam.structure), names, job["ts"], recs["train"])
-    settings = FitSettings(epochs=job["epochs"], lr=fam.lr, mode=params.mode, val_every=params.val_every,
+    model = build_network(job["family"], dict(structure), names, job["ts"], recs["train"])
+    settings = FitSettings(epochs=job["epochs"], lr=lr, mode=params.mode, val_every=params.val_every,
                            seed=job["seed"], threads=1)
-    label = f"{job['source']}/{job['net']}/{job['family']}/seed{job['seed']}"
-    res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=label)
+    res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=job["label"])
+    return model, res
+
+
+def _train_one(job: dict) -> dict:
+    model, res = _fit_job(job)
     metrics = {"epochs": res.epochs, "seconds": res.seconds, "final_loss": res.final_loss,
                "best_epoch": res.best_epoch, "best_val_nrmse": res.best_val_nrmse, "diverged": res.diverged,
-               "mode": params.mode, "lr": fam.lr, "k0": job["k0"], "weights": weight_count(model),
-               "parameters": model.parameter_counts(), "history": res.history}
+               "mode": job["params"].mode, "lr": job["lr"], "structure": job["structure"], "tuned": job["tuned"],
+               "k0": job["k0"], "weights": weight_count(model), "parameters": model.parameter_counts(),
+               "history": res.history}
     save_model(model.float(), job["out"], metrics=metrics)
-    _log.info("%s: %d epochs in %.1f s, loss %.4g", label, res.epochs, res.seconds, res.final_loss)
-    return {"model": label, "seconds": res.seconds}
+    _log.info("%s: %d epochs in %.1f s, loss %.4g", job["label"], res.epochs, res.seconds, res.final_loss)
+    return {"model": job["label"], "seconds": res.seconds}
+
+
+def _tune_one(job: dict) -> dict:
+    model, res = _fit_job(job)
+    val = float(np.mean(scores(model, job["records"]["val"], job["k0"])["nrmse"]))
+    _log.info("%s: validation NRMSE %.4g (%.1f s)", job["label"], val, res.seconds)
+    return {"source": job["source"], "net": job["net"], "family": job["family"], "structure": job["structure"],
+            "lr": job["lr"], "val_nrmse": val if np.isfinite(val) else None, "weights": weight_count(model),
+            "seconds": res.seconds, "diverged": res.diverged}
+
+
+def _jobs(params: FlightParams, sizes: FlightSizes, records: dict, doc: dict, data_dir: str | os.PathLike,
+          seeds: tuple[int, ...], choices: dict | None = None) -> list[dict]:
+    """One job per (source, network, family, seed) with the family's settings (or the tuned ``choices``)."""
+    k0 = _k0(params)
+    jobs = []
+    for src in sizes.sources:
+        if src not in records:
+            raise FlightDataError(f"{data_dir}: source {src!r}: expected its records (rerun flight_ingest)")
+        for net, spec in params.networks[src].items():
+            for family, setup in params.families.items():
+                chosen = (choices or {}).get(src, {}).get(net, {}).get(family)
+                for seed in seeds:
+                    jobs.append({"params": params, "records": records[src][net], "family": family, "seed": seed,
+                                 "spec": {"input": spec.input, "outputs": list(spec.outputs)}, "source": src,
+                                 "net": net, "ts": float(doc["sources"][src]["ts"]), "epochs": sizes.epochs,
+                                 "k0": k0, "label": f"{src}/{net}/{family}/seed{seed}", "tuned": chosen is not None,
+                                 "structure": dict(chosen["structure"] if chosen else setup.structure),
+                                 "lr": float(chosen["lr"] if chosen else setup.lr)})
+    return jobs
+
+
+def _map(fn, jobs: list[dict], workers: int | None) -> tuple[list, int]:
+    n = workers or max(1, min(len(os.sched_getaffinity(0)), len(jobs)))
+    if n == 1:
+        return [fn(j) for j in jobs], n
+    with ProcessPoolExecutor(max_workers=n) as pool:
+        return list(pool.map(fn, jobs)), n
+
+
+def tune_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, out: str | os.PathLike,
+             workers: int | None = None) -> dict:
+    """The search on request (``flight.tune``): every grid point of each family, trained with seed 0, scored by
+    the mean free-run NRMSE on the validation records; the best per (source, network, family). Written to
+    ``out``; ``{"enabled": false}`` when not requested."""
+    if not params.tune.enabled:
+        doc: dict[str, Any] = {"format": FORMAT, "enabled": False}
+        write_json(out, doc)
+        return doc
+    records, ddoc = load_records(data_dir)
+    for src in sizes.sources:
+        for net in params.networks[src]:
+            if not records.get(src, {}).get(net, {}).get("val"):
+                raise FlightDataError(f"{data_dir}: {src} {net}: expected validation records for flight.tune (hover: "
+                                      f"list experiments in flight.hover.val, e.g. lon_doublet_3, lat_doublet_3; px4: "
+                                      f"a val fraction > 0), got none")
+    jobs = []
+    for job in _jobs(params, sizes, records, ddoc, data_dir, (0,)):
+        grid = params.tune.grid.get(job["family"], {})
+        hidden = grid.get("hidden", [job["structure"]["hidden"]])
+        for h in hidden:
+            for lr in grid.get("lr", [job["lr"]]):
+                jobs.append({**job, "structure": {**job["structure"], "hidden": h}, "lr": float(lr),
+                             "label": f"{job['label']} hidden={h} lr={lr}"})
+    t0 = time.monotonic()
+    table, n = _map(_tune_one, jobs, workers)
+    choices: dict[str, Any] = {}
+    for row in table:
+        key = (row["source"], row["net"], row["family"])
+        best = choices.setdefault(key[0], {}).setdefault(key[1], {}).get(key[2])
+        if row["val_nrmse"] is not None and (best is None or row["val_nrmse"] < best["val_nrmse"]):
+            choices[key[0]][key[1]][key[2]] = {k: row[k] for k in ("structure", "lr", "val_nrmse", "weights")}
+    doc = {"format": FORMAT, "enabled": True, "epochs": sizes.epochs, "workers": n,
+           "wall_seconds": time.monotonic() - t0, "choices": choices, "table": table}
+    write_json(out, _finite(doc))
+    return doc
 
 
 def train_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
-              workers: int | None = None) -> list[dict]:
-    """Every model of the profile (module docstring), on ``workers`` processes (default: the usable CPUs)."""
+              workers: int | None = None, tuned: str | os.PathLike | None = None) -> list[dict]:
+    """Every model of the profile (module docstring), on ``workers`` processes (default: the usable CPUs);
+    ``tuned``: :func:`tune_all`'s document, whose choices replace the families' settings when it is enabled."""
     records, doc = load_records(data_dir)
-    k0 = _k0(params)
-    jobs = []
+    choices = None
+    if tuned is not None:
+        tdoc = read_json(tuned, error=FlightDataError, what="flight tuning", fmt=FORMAT)
+        choices = tdoc.get("choices") if tdoc.get("enabled") else None
+    jobs = _jobs(params, sizes, records, doc, data_dir, sizes.seeds, choices)
     with atomic_dir(out_dir) as tmp:
-        for src in sizes.sources:
-            if src not in records:
-                raise FlightDataError(f"{data_dir}: source {src!r}: expected its records (rerun flight_ingest)")
-            for net, spec in params.networks[src].items():
-                for family in params.families:
-                    for seed in sizes.seeds:
-                        jobs.append({"params": params, "records": records[src][net], "family": family, "seed": seed,
-                                     "spec": {"input": spec.input, "outputs": list(spec.outputs)}, "source": src,
-                                     "net": net, "ts": float(doc["sources"][src]["ts"]), "epochs": sizes.epochs,
-                                     "k0": k0, "out": str(tmp / src / net / family / f"seed{seed}")})
-        n = workers or max(1, min(len(os.sched_getaffinity(0)), len(jobs)))
+        for job in jobs:
+            job["out"] = str(tmp / job["source"] / job["net"] / job["family"] / f"seed{job['seed']}")
         t0 = time.monotonic()
-        if n == 1:
-            results = [_train_one(j) for j in jobs]
-        else:
-            with ProcessPoolExecutor(max_workers=n) as pool:
-                results = list(pool.map(_train_one, jobs))
+        results, n = _map(_train_one, jobs, workers)
         write_json(tmp / "timing.json", {"workers": n, "wall_seconds": time.monotonic() - t0, "models": results})
     return results
 
@@ -299,7 +374,9 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                                      "seconds": fit_doc["seconds"], "diverged": fit_doc["diverged"]})
                     for i, p in enumerate(predict(model, recs["test"], k0)):
                         preds[f"{src}/{net}/test/{i}/{family}/seed{seed}"] = p
-                weights = weight_count(load_model(models_dir / src / net / family / f"seed{sizes.seeds[0]}"))
+                first = models_dir / src / net / family / f"seed{sizes.seeds[0]}"
+                weights = weight_count(load_model(first))
+                how = json.loads((first / "metrics.json").read_text())
                 m = {k: _mean([s[k] for s in per_seed]) for k in per_seed[0] if k not in ("seed", "diverged")}
                 doc.setdefault(src, {}).setdefault(net, {})[family] = {
                     "weights": weights,
@@ -311,6 +388,7 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                     "one_step": {"fit_percent": dict(zip(outputs, m["one_step_fit_percent"])),
                                  "nrmse": dict(zip(outputs, m["one_step_nrmse"]))},
                     "seconds": m["seconds"],
+                    "tuned": bool(how.get("tuned")), "structure": how.get("structure"), "lr": how.get("lr"),
                     "seeds": per_seed,
                 }
     doc = _finite(doc)

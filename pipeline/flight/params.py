@@ -11,12 +11,15 @@ construction, an error naming the key's path, the expected and the actual value
 - ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
   source: ``hover`` (the simulated Lynx's flight data recorder) and ``px4`` (the PX4 log's grid,
   :mod:`pipeline.flight.px4`).
-- ``hover``: the recorder's seed, which experiments train and test (seed 001: +-5 % steps train,
-  5 % doublets test), and overrides of the plant's parameters
+- ``hover``: the recorder's seed, which experiments train, validate and test (seed 001: +-5 % steps
+  train, 5 % doublets test, none validate), and overrides of the plant's parameters
   (:class:`pipeline.plants.hover.HoverParams`, empty: its defaults).
 - ``px4``: the log (``null``: ``$RIGTWIN_DATA/ulog/sample_log_small.ulg``), its expected SHA-256
   (``null``: the catalog's, :data:`pipeline.flight.catalog.LOGS`, for a log it knows), the grid
   rate, the window length and the time-ordered train/val/test fractions of the windows.
+- ``tune``: the search on request (``enabled``; off by default: the seed's Table 1 settings are
+  used) over the ``grid`` of hidden sizes and learning rates per family, chosen on the validation
+  records (hover: ``hover.val``, e.g. the 3 % doublets; px4: the validation windows).
 - ``sizes``: per profile the data sources, epochs and seeds (seed 001: 1000 epochs).
 """
 
@@ -31,7 +34,7 @@ from pipeline.caseparams import read_case_file
 from pipeline.config import from_mapping, sizes_for
 from pipeline.errors import ConfigError
 
-__all__ = ["SECTION", "FamilySetup", "NetworkSpec", "HoverSetup", "PX4Setup", "FlightSizes", "FlightParams",
+__all__ = ["SECTION", "FamilySetup", "NetworkSpec", "HoverSetup", "PX4Setup", "TuneSetup", "FlightSizes", "FlightParams",
            "load_flight_params", "SOURCES"]
 
 SECTION = "flight"
@@ -59,6 +62,7 @@ class NetworkSpec:
 class HoverSetup:
     seed: int = 0
     train: tuple[str, ...] = ("lon_step_p5", "lon_step_m5", "lat_step_p5", "lat_step_m5")
+    val: tuple[str, ...] = ()            # not in the seed's protocol; e.g. the 3 % doublets, for tuning
     test: tuple[str, ...] = ("lon_doublet", "lat_doublet")
     plant: dict[str, Any] = field(default_factory=dict)
 
@@ -70,6 +74,17 @@ class PX4Setup:
     rate_hz: float = 50.0
     window_s: float = 1.0
     fractions: tuple[float, float, float] = (0.6, 0.2, 0.2)
+
+
+@dataclass(frozen=True)
+class TuneSetup:
+    """The search on request: every combination of ``grid[family]`` (keys ``hidden``, ``lr``) trained with
+    seed 0 and the profile's epochs, scored by the free-run error on the validation records."""
+
+    enabled: bool = False
+    grid: dict[str, dict[str, list[Any]]] = field(default_factory=lambda: {
+        "narx": {"hidden": [[10], [20], [40]], "lr": [0.003, 0.01, 0.03]},
+        "mnn": {"hidden": [5, 10, 20], "lr": [0.01, 0.03, 0.1]}})
 
 
 @dataclass(frozen=True)
@@ -101,6 +116,7 @@ class FlightParams:
     networks: dict[str, dict[str, NetworkSpec]] = field(default_factory=_networks)
     hover: HoverSetup = field(default_factory=HoverSetup)
     px4: PX4Setup = field(default_factory=PX4Setup)
+    tune: TuneSetup = field(default_factory=TuneSetup)
     sizes: dict[str, FlightSizes] = field(default_factory=lambda: {
         "quick": FlightSizes(("hover",), 200, (0,)),
         "standard": FlightSizes(("hover", "px4"), 1000, (0, 1, 2)),
@@ -122,8 +138,15 @@ class FlightParams:
                       f"{w}.networks.{src}.{net}.outputs", "distinct channel names", list(spec.outputs))
         h = self.hover
         _need(h.seed >= 0, f"{w}.hover.seed", "an int >= 0", h.seed)
-        _need(bool(h.train) and bool(h.test) and not set(h.train) & set(h.test), f"{w}.hover.train/test",
-              "non-empty, disjoint lists of experiments", [list(h.train), list(h.test)])
+        _need(bool(h.train) and bool(h.test) and len({*h.train, *h.val, *h.test}) == len(h.train) + len(h.val) + len(h.test),
+              f"{w}.hover.train/val/test", "disjoint lists of experiments (train and test non-empty)",
+              [list(h.train), list(h.val), list(h.test)])
+        for fam, axes in self.tune.grid.items():
+            _need(fam in self.families, f"{w}.tune.grid.{fam}", f"a family from {sorted(self.families)}", fam)
+            _need(set(axes) <= {"hidden", "lr"} and all(isinstance(v, list) and v for v in axes.values()),
+                  f"{w}.tune.grid.{fam}", "non-empty lists under the keys hidden and lr", axes)
+            _need(all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x > 0
+                      for x in axes.get("lr", [])), f"{w}.tune.grid.{fam}.lr", "numbers > 0", axes.get("lr"))
         p = self.px4
         _need(math.isfinite(p.rate_hz) and p.rate_hz > 0, f"{w}.px4.rate_hz", "a number > 0", p.rate_hz)
         _need(math.isfinite(p.window_s) and p.window_s > 0, f"{w}.px4.window_s", "a number > 0 s", p.window_s)

@@ -7,7 +7,8 @@ based identification of helicopter dynamics using flight data" (seed paper 001, 
 from trim, +-5 % steps of the longitudinal cyclic (``lon_step_p5``, ``lon_step_m5``) and of the
 lateral cyclic (``lat_step_p5``, ``lat_step_m5``) for training (role ``train``), 5 % doublets
 of each (``lon_doublet``, ``lat_doublet``) for validation (role ``test``), and ``trim`` (no input,
-role ``trim``). Timing, in samples of ``ts`` (``k0 = round(1 s / ts)``, ``k1 = round(2 s / ts)``,
+role ``trim``). Not in the seed's protocol: 3 % doublets (``lon_doublet_3``, ``lat_doublet_3``,
+role ``val``), validation records for a tuning run that must not look at the test doublets. Timing, in samples of ``ts`` (``k0 = round(1 s / ts)``, ``k1 = round(2 s / ts)``,
 ``k2 = round(3 s / ts)``): a step is applied from sample ``k0`` (1 s) and held to the end; a
 doublet is +5 % on ``[k0, k1)`` (1 s to 2 s), -5 % on ``[k1, k2)`` (2 s to 3 s), then trim again.
 
@@ -72,7 +73,7 @@ __all__ = [
     "simulate",
 ]
 
-ROLES = ("trim", "train", "test")
+ROLES = ("trim", "train", "val", "test")
 
 
 @dataclass(frozen=True)
@@ -221,7 +222,7 @@ class Design:
     """
 
     name: str
-    role: Literal["trim", "train", "test"]
+    role: Literal["trim", "train", "val", "test"]
     kind: Literal["trim", "step", "doublet"]
     control: str | None = None
     amplitude_pct: float = 0.0
@@ -272,6 +273,10 @@ def _designs() -> dict[str, Design]:
         out[f"{axis}_doublet"] = Design(
             f"{axis}_doublet", "test", "doublet", control, 5.0,
             description=f"5 % {label} doublet: +5 % from 1 s to 2 s, -5 % from 2 s to 3 s, then trim")
+        out[f"{axis}_doublet_3"] = Design(
+            f"{axis}_doublet_3", "val", "doublet", control, 3.0,
+            description=f"3 % {label} doublet (not in the seed's protocol: a validation record for tuning), "
+                        f"+3 % from 1 s to 2 s, -3 % from 2 s to 3 s, then trim")
     return out
 
 
