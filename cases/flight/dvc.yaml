@@ -307,6 +307,7 @@ stages:
       - pipeline/errors.py
       - pipeline/flight/__init__.py
       - pipeline/flight/catalog.py
+      - pipeline/flight/px4.py
       - pipeline/flight/report.py
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
@@ -318,9 +319,7 @@ stages:
       - pipeline/logs/reader.py
       - pipeline/logs/recovery.py
       - pipeline/logs/writer.py
-      - pipeline/plants/__init__.py
-      - pipeline/plants/base.py
-      - pipeline/plants/ce150
+      - pipeline/plants
       - pipeline/reports
       - pipeline/rig/__init__.py
       - pipeline/rig/protocol.py

@@ -24,6 +24,8 @@ from matplotlib.figure import Figure
 
 from pipeline.atomic import read_json, write_text
 from pipeline.flight.catalog import FlightDataError
+from pipeline.flight.px4 import CHANNELS as PX4_CHANNELS
+from pipeline.plants.hover import CHANNELS as HOVER_CHANNELS
 from pipeline.reports.figures import _png
 from pipeline.reports.markup import Section, figure, paragraph, render_page, table
 
@@ -68,6 +70,13 @@ def _median_seed(v: dict) -> int:
     return seeds[(len(seeds) - 1) // 2]["seed"]
 
 
+def _label(name: str) -> str:
+    """``name [unit]`` from the sources' declared units (the recorder's channels, the PX4 grid's)."""
+    units = {**{c.name: c.unit for c in HOVER_CHANNELS}, **PX4_CHANNELS}
+    unit = units.get(name) or ("% of travel" if name.endswith("_pct") else "rad" if name.endswith("_rad") else "")
+    return f"{name} [{'normalised' if unit == '1' else unit}]" if unit else name
+
+
 def _figure(title: str, ts: float, u: np.ndarray, measured: np.ndarray, preds: dict[str, np.ndarray],
             names: list[str], input_name: str) -> bytes:
     n_out = measured.shape[1]
@@ -75,13 +84,13 @@ def _figure(title: str, ts: float, u: np.ndarray, measured: np.ndarray, preds: d
     axes = fig.subplots(n_out + 1, 1, sharex=True)
     t = np.arange(len(measured)) * ts
     axes[0].plot(t, u[:, 0], color="k", lw=1.0)
-    axes[0].set(ylabel=input_name, title=title)
+    axes[0].set(ylabel=_label(input_name), title=title)
     for j in range(n_out):
         ax = axes[j + 1]
         ax.plot(t, measured[:, j], color="k", lw=1.3, label="measured")
         for label, y in preds.items():
             ax.plot(t, y[:, j], lw=1.0, label=label)
-        ax.set(ylabel=names[j])
+        ax.set(ylabel=_label(names[j]))
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set(xlabel="t [s] from the first predicted sample")
     return _png(fig)
