@@ -258,6 +258,10 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     hover = data["sources"]["hover"]["networks"]
     assert sorted(r["record"] for r in hover["N1"]["records"]) == ["lon_doublet", "lon_step_m5", "lon_step_p5"]
     assert [r["role"] for r in hover["N2"]["records"] if r["record"] == "lat_doublet"] == ["test"]
+    from pipeline.flight.case import load_records
+    seen, _ = load_records("records", ("train", "val"))          # what training and tuning load
+    assert all(set(roles) <= {"train", "val"} for nets in seen.values() for roles in nets.values())
+    assert all("test" in roles for nets in load_records("records")[0].values() for roles in nets.values())
     roles = [w["role"] for w in data["sources"]["px4"]["windows"]]
     assert roles == sorted(roles, key=["train", "val", "test"].index)      # time order, never shuffled
     page = Path("flight.html").read_text()

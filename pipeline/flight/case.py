@@ -196,15 +196,17 @@ def ingest(params: FlightParams, sizes: FlightSizes, hover_dir: str | os.PathLik
     return doc
 
 
-def load_records(folder: str | os.PathLike) -> tuple[dict[str, dict[str, dict[str, list]]], dict]:
-    """``({source: {net: {role: [(u, y), ...]}}}, data.json)`` from an :func:`ingest` folder."""
+def load_records(folder: str | os.PathLike, roles: tuple[str, ...] = ("train", "val", "test")
+                 ) -> tuple[dict[str, dict[str, dict[str, list]]], dict]:
+    """``({source: {net: {role: [(u, y), ...]}}}, data.json)`` from an :func:`ingest` folder, the records of
+    ``roles`` only (training and tuning never load the test records)."""
     folder = Path(folder)
     doc = read_json(folder / "data.json", error=FlightDataError, what="flight data description", fmt=FORMAT)
     out: dict[str, dict[str, dict[str, list]]] = {}
     with np.load(folder / "records.npz", allow_pickle=False) as z:
         parts = sorted((k.split("/") for k in z.files), key=lambda p: (p[0], p[1], p[2], int(p[3]), p[4]))
         for src, net, role, i, what in parts:
-            if what != "u":
+            if what != "u" or role not in roles:
                 continue
             out.setdefault(src, {}).setdefault(net, {}).setdefault(role, []).append(
                 (z[f"{src}/{net}/{role}/{i}/u"], z[f"{src}/{net}/{role}/{i}/y"]))
@@ -290,7 +292,7 @@ def tune_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLi
         doc: dict[str, Any] = {"format": FORMAT, "enabled": False}
         write_json(out, doc)
         return doc
-    records, ddoc = load_records(data_dir)
+    records, ddoc = load_records(data_dir, ("train", "val"))
     for src in sizes.sources:
         for net in params.networks[src]:
             if not records.get(src, {}).get(net, {}).get("val"):
@@ -323,7 +325,7 @@ def train_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathL
               workers: int | None = None, tuned: str | os.PathLike | None = None) -> list[dict]:
     """Every model of the profile (module docstring), on ``workers`` processes (default: the usable CPUs);
     ``tuned``: :func:`tune_all`'s document, whose choices replace the families' settings when it is enabled."""
-    records, doc = load_records(data_dir)
+    records, doc = load_records(data_dir, ("train", "val"))
     choices = None
     if tuned is not None:
         tdoc = read_json(tuned, error=FlightDataError, what="flight tuning", fmt=FORMAT)
