@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 from test_dvc_pipeline import REPO, _env, run
+from test_report import CHROMIUM, browser_check, console_messages
 
 from pipeline.codedeps import code_files, compact, uncovered
 
@@ -59,7 +60,12 @@ def test_the_flight_pipeline_repro_noop_and_partial_rerun(tmp_path):
     assert doc["px4"]["N2"]["mnn"]["weights"] == 117 and doc["hover"]["N1"]["narx"]["weights"] == 260
     manifest = json.loads((root / "datasets" / "flight" / "px4" / "manifest.json").read_text())
     assert manifest["log"] == ULOG.name and manifest["log_sha256"].startswith("68d1020f")
-    assert (root / "reports" / "flight.html").stat().st_size > 10_000
+    page = root / "reports" / "flight.html"
+    html = page.read_text()
+    assert '<section id="hover"' in html and '<section id="px4"' in html and "seed 001, Table 2" in html
+    if CHROMIUM.exists():   # the page in a real browser: no console message, all four figures decode
+        stderr, dom, shot = browser_check(page, root)
+        assert console_messages(stderr) == [] and 'data-images="4:0"' in dom and shot.shape[0] > 100
     assert json.loads((root / "models" / "flight_tuned.json").read_text())["enabled"] is False   # not requested
     assert doc["hover"]["N1"]["mnn"]["tuned"] is False
     # nothing changed: nothing runs; the PX4 windows rerun the ingest and what follows, not the recorder
