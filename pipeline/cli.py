@@ -208,8 +208,7 @@ def logs_import(
         if given:
             raise OptionError(f"{', '.join(given)}: apply to --format csv and mat only, not ulog "
                               "(--topic selects uORB topics)")
-        check_output(out, force=force, inputs=(file,))
-        _import_ulog(file, out, topic or None, force)
+        _import_ulog(file, out, topic or None, force)     # import_ulog checks OUT before any work
         return
     from pipeline.logs.importer import MISSING, import_table
 

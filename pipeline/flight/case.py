@@ -43,7 +43,8 @@ import torch
 from pipeline.atomic import atomic_dir, read_json, write_bytes, write_json
 from pipeline.datasets.dataset import file_sha256
 from pipeline.flight.catalog import FlightDataError, locate_log
-from pipeline.flight.fit import FitSettings, build_network, fit_network, predict, scores, start_index, weight_count
+from pipeline.flight.fit import (FitSettings, build_network, fit_network, predict, score_predictions, scores,
+                                 start_index, weight_count)
 from pipeline.flight.params import FlightParams, FlightSizes
 from pipeline.flight.px4 import excitation, flight_windows, px4_channels
 from pipeline.logs.ulog import import_ulog
@@ -363,22 +364,23 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                 preds[f"{src}/{net}/test/{i}/u"] = recs["test"][i][0][k0 + 1 :]
             for family in params.families:
                 per_seed = []
+                weights, how = None, {}
                 for seed in sizes.seeds:
                     folder = models_dir / src / net / family / f"seed{seed}"
                     model = load_model(folder)
                     fit_doc = json.loads((folder / "metrics.json").read_text())
+                    if weights is None:              # the settings are the family's, the same for every seed
+                        weights, how = weight_count(model), fit_doc
                     tr = scores(model, recs["train"], k0)
-                    te = scores(model, recs["test"], k0)
+                    test_preds = predict(model, recs["test"], k0)
+                    te = score_predictions(recs["test"], test_preds, k0)
                     one = scores(model, recs["test"], k0, "one_step")
                     per_seed.append({"seed": seed, "train_nrmse": tr["nrmse"], "test_nrmse": te["nrmse"],
                                      "test_fit_percent": te["fit_percent"], "test_rmse": te["rmse"],
                                      "one_step_fit_percent": one["fit_percent"], "one_step_nrmse": one["nrmse"],
                                      "seconds": fit_doc["seconds"], "diverged": fit_doc["diverged"]})
-                    for i, p in enumerate(predict(model, recs["test"], k0)):
+                    for i, p in enumerate(test_preds):
                         preds[f"{src}/{net}/test/{i}/{family}/seed{seed}"] = p
-                first = models_dir / src / net / family / f"seed{sizes.seeds[0]}"
-                weights = weight_count(load_model(first))
-                how = json.loads((first / "metrics.json").read_text())
                 m = {k: _mean([s[k] for s in per_seed]) for k in per_seed[0] if k not in ("seed", "diverged")}
                 doc.setdefault(src, {}).setdefault(net, {})[family] = {
                     "weights": weights,

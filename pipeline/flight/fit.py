@@ -51,7 +51,7 @@ from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
 
 __all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "start_index", "build_network",
-           "fit_network", "predict", "scores", "weight_count", "Record", "NORM_RANGE"]
+           "fit_network", "predict", "score_predictions", "scores", "weight_count", "Record", "NORM_RANGE"]
 
 _log = logging.getLogger(__name__)
 
@@ -333,21 +333,23 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
 @torch.no_grad()
 def predict(model: DynamicalModel, records: Sequence[Record], k0: int,
             kind: Literal["simulation", "one_step"] = "simulation") -> list[np.ndarray]:
-    """``yhat(k0+1 .. N-1)`` (N-k0-1, ny) per record, in physical units (module docstring)."""
+    """``yhat(k0+1 .. N-1)`` (N-k0-1, ny) per record, in physical units (module docstring); the free run
+    is :func:`_fast_free_run`, the path training uses."""
     model.eval()
     dtype = next(model.parameters()).dtype
     out = []
     for u, y in records:
         ut = torch.as_tensor(u[None], dtype=dtype)
         yt = torch.as_tensor(y[None], dtype=dtype)
-        out.append(_run(model, ut, yt, k0, kind == "one_step")[0].double().numpy())
+        pred = (_run(model, ut, yt, k0, True) if kind == "one_step"
+                else model.norm_outputs.inverse(_fast_free_run(model, ut, yt, k0)))
+        out.append(pred[0].double().numpy())
     return out
 
 
-def scores(model: DynamicalModel, records: Sequence[Record], k0: int,
-           kind: Literal["simulation", "one_step"] = "simulation") -> dict[str, list[float]]:
-    """Per output channel over ``records`` pooled: ``rmse``, ``nrmse``, ``fit_percent`` (module docstring)."""
-    preds = predict(model, records, k0, kind)
+def score_predictions(records: Sequence[Record], preds: Sequence[np.ndarray], k0: int) -> dict[str, list[float]]:
+    """Per output channel over ``records`` pooled, of the predictions ``preds`` (:func:`predict`'s):
+    ``rmse``, ``nrmse``, ``fit_percent`` (module docstring)."""
     y = np.concatenate([r[1][k0 + 1 :] for r in records])
     yhat = np.concatenate(preds)
     err = np.linalg.norm(y - yhat, axis=0)
@@ -358,3 +360,9 @@ def scores(model: DynamicalModel, records: Sequence[Record], k0: int,
         nrmse = np.where(std > 0, rmse / std, np.inf)
         fit = np.where(spread > 0, 100.0 * (1.0 - err / spread), -np.inf)
     return {"rmse": rmse.tolist(), "nrmse": nrmse.tolist(), "fit_percent": fit.tolist()}
+
+
+def scores(model: DynamicalModel, records: Sequence[Record], k0: int,
+           kind: Literal["simulation", "one_step"] = "simulation") -> dict[str, list[float]]:
+    """:func:`score_predictions` of ``model``'s predictions of ``records``."""
+    return score_predictions(records, predict(model, records, k0, kind), k0)

@@ -81,9 +81,8 @@ def _series(frames: dict, where: str, candidates: tuple[tuple[str, str, str], ..
 
 
 def _binned(t: np.ndarray, v: np.ndarray, grid: np.ndarray, half: int) -> tuple[np.ndarray, int]:
-    """Bin means of ``v`` (times ``t`` ns) within ``grid +- half`` ns; empty bins interpolated."""
-    order = np.argsort(t, kind="stable")
-    t, v = t[order], v[order]
+    """Bin means of ``v`` (times ``t`` ns, increasing: :func:`~pipeline.logs.reader.read_log` returns every
+    frame sorted by log time) within ``grid +- half`` ns; empty bins interpolated."""
     lo = np.searchsorted(t, grid - half, side="left")
     hi = np.searchsorted(t, grid + half, side="left")
     csum = np.concatenate([[0.0], np.cumsum(v)])
@@ -132,8 +131,6 @@ def px4_channels(path: str | os.PathLike, rate_hz: float = 50.0) -> FlightLog:
     if _LAND in frames and "landed" in frames[_LAND].columns:
         tl = frames[_LAND]["log_time_ns"].to_numpy().astype(np.int64)
         landed = frames[_LAND]["landed"].to_numpy().astype(int)
-        order = np.argsort(tl, kind="stable")
-        tl, landed = tl[order], landed[order]
         idx = np.searchsorted(tl, grid, side="right") - 1
         in_air = np.where(idx >= 0, landed[np.clip(idx, 0, None)] == 0, False)
         used_l = f"{_LAND}.landed"
