@@ -80,6 +80,15 @@ BASE = {"name": "t", "mode": "interactions", "duration_s": 10,
     ({"mode": "azimuth", "lock_psi_deg": [0, 44]}, r"lock_psi_deg\[1\]: expected within \+-40.0, got 44"),
     ({"u_fixed": 1.5}, r"u_fixed: expected an input in \[-1, 1\] MU, got 1.5"),
     ({"psi": {"kind": "steps"}}, r"psi.levels_deg: expected at least one level"),
+    ({"excitation": {"u_m": {"kind": "prbs", "amplitude": 0.5}}},
+     r"t.yaml: excitation.u_m.amplitude: expected in \(0, 0.3\] MU, got 0.5"),
+    ({"excitation": {"u_t": {"kind": "prbs", "amplitude": 0.05, "bit_s": 0.01}}},
+     r"excitation.u_t.bit_s: expected >= ts \(0.05 s\), got 0.01"),
+    ({"excitation": {"u_t": {"kind": "multisine", "amplitude": 0.05, "freqs_hz": [1, 12]}}},
+     r"excitation.u_t.freqs_hz\[1\]: expected in \(0, 10\) Hz \(below Nyquist\), got 12"),
+    ({"excitation": {"u_m": {"kind": "chirp"}}}, r"t.yaml.excitation.u_m.kind: expected one of"),
+    ({"mode": "deployed", "excitation": {"u_m": {"kind": "prbs", "amplitude": 0.05}}},
+     r"excitation.u_m.kind: expected none in a deployed design"),
 ])
 def test_bad_designs_name_the_field(patch, pattern):
     with pytest.raises(ConfigError, match=pattern):
@@ -93,3 +102,23 @@ def test_design_file_errors(tmp_path):
     bad.write_text("name: [\n")
     with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
         load_design(bad)
+
+
+def test_input_excitation_is_seeded_bounded_and_per_segment():
+    """The excitation of a design: one (n, 2) array per segment, +-amplitude PRBS holding each bit
+    for bit_s, the same for the same seed, another for another segment; none without it."""
+    design = design_from_mapping({**BASE, "mode": "azimuth", "lock_psi_deg": [0, 10], "u_fixed": 0.5,
+                                  "excitation": {"u_t": {"kind": "prbs", "amplitude": 0.05, "bit_s": 0.2}}}, "t.yaml")
+    a, b = plan(design), plan(design)
+    assert all(s.excitation.shape == (200, 2) for s in a)
+    assert np.array_equal(a[0].excitation, b[0].excitation) and not np.array_equal(a[0].excitation, a[1].excitation)
+    e = a[0].excitation
+    assert np.all(e[:, 0] == 0) and set(np.unique(e[:, 1])) == {-0.05, 0.05}
+    assert np.all(e[::4, 1] == e[3::4, 1])  # a bit of 0.2 s holds 4 samples
+    ms = design_from_mapping({**BASE, "excitation": {"u_m": {"kind": "multisine", "amplitude": 0.1,
+                                                             "freqs_hz": [0.5, 1.0, 2.0]}}}, "t.yaml")
+    e = plan(ms)[0].excitation
+    assert np.max(np.abs(e[:, 0])) == pytest.approx(0.1) and np.all(e[:, 1] == 0)
+    assert plan(design_from_mapping(BASE, "t.yaml"))[0].excitation is None
+    for name in BUILTIN:  # the built-in identification experiments carry one (docs/identification.md)
+        assert load_design(name)[0].excitation.active

@@ -1,4 +1,4 @@
-"""Host in the loop (protocol version 4, docs/protocol.md 7.8) against the real virtual rig over a pty.
+"""Host in the loop (protocol version 5, docs/protocol.md 7.8) against the real virtual rig over a pty.
 
 * run_host_loop in lockstep (sim-rig --speed 0): every sample answered, the input the host
   sent for sample k is what the device applied at k + 1 (after its clipping), no sample late,
@@ -90,7 +90,7 @@ def _open(port: str):
 def test_watchdog_switches_the_inputs_off_when_the_host_goes_silent(sim) -> None:
     port = sim(speed=1.0)
     ser, enc, frames, info = _open(port)
-    assert info.capabilities & p.Capability.HOST_INPUT and info.protocol_version == 4
+    assert info.capabilities & p.Capability.HOST_INPUT and info.protocol_version == 5
     ser.write(enc.encode(p.Input(k=0, u_m=0.5, u_t=0.0)))  # no experiment: refused
     start = p.StartExperiment(experiment_id=77, mode=3, ts_us=50_000, n_samples=0, u_fixed=0.0, lock_angle=0.0)
     ser.write(enc.encode(start))
@@ -158,3 +158,50 @@ def test_the_rig_over_the_protocol_is_the_truth_with_one_sample_of_delay(sim, tm
     np.testing.assert_allclose(res.y, y, rtol=0, atol=1e-12)  # the host's count-to-angle conversion
     np.testing.assert_allclose(res.u, u, rtol=0, atol=1e-7)  # Sample.u_* are float32 too
     assert np.ptp(y[:, 0]) > 0.05  # the plant did move
+
+
+def test_excitation_is_refused_outside_modes_0_to_2_and_when_not_finite(sim) -> None:
+    """Protocol 7.10 over the raw protocol: in IDLE and in a mode-3 experiment an Excitation gets
+    Nack(BAD_STATE); in mode 0 a non-finite one Nack(BAD_VALUE) and the offset in effect stays:
+    every input is the controller's output (replayed on the samples) plus (0.2, -0.2)."""
+    from pipeline.experiments.controller import DataCollectionController
+    from pipeline.plants.ce150 import CE150Nominal
+
+    port = sim()
+    ser, enc, frames, _info = _open(port)
+    stream = frames(30.0)
+
+    def until(done):
+        got = []
+        for msg, _ in stream:
+            got.append(msg)
+            if done(msg):
+                return got
+
+    def start(eid: int, mode: int) -> bytes:
+        return enc.encode(p.StartExperiment(experiment_id=eid, mode=mode, ts_us=50_000, n_samples=3, u_fixed=0.0,
+                                            lock_angle=0.0))
+
+    ser.write(enc.encode(p.Excitation(k=0, du_m=0.1, du_t=0.0)))  # IDLE
+    idle = [m for m in until(lambda m: isinstance(m, p.Nack)) if isinstance(m, p.Nack)]
+    ser.write(start(5, 3) + enc.encode(p.Excitation(k=0, du_m=0.1, du_t=0.0)))  # host input
+    host = [m for m in until(lambda m: isinstance(m, p.Nack)) if isinstance(m, p.Nack)]
+    ser.write(enc.encode(p.StopExperiment(experiment_id=5, reason=0)))
+    until(lambda m: isinstance(m, p.StopExperiment) and m.experiment_id == 5)
+    ser.write(start(6, 0) + enc.encode(p.Excitation(k=0, du_m=0.2, du_t=-0.2))
+              + enc.encode(p.Excitation(k=1, du_m=math.nan, du_t=0.0))
+              + b"".join(enc.encode(p.Reference(k=k, psi_ref=0.0, phi_ref=0.0)) for k in range(3)))
+    run = until(lambda m: isinstance(m, p.StopExperiment) and m.experiment_id == 6)
+    ser.close()
+    assert [n.code for n in idle] == [p.NackCode.BAD_STATE] and "mode 0, 1 or 2" in idle[0].detail
+    assert [n.code for n in host] == [p.NackCode.BAD_STATE]
+    nacks = [m for m in run if isinstance(m, p.Nack)]
+    assert [n.code for n in nacks] == [p.NackCode.BAD_VALUE] and "finite" in nacks[0].detail
+    samples = [m for m in run if isinstance(m, p.Sample) and m.experiment_id == 6]
+    assert [s.k for s in samples] == [0, 1, 2]
+    ctrl = DataCollectionController(CE150Nominal(), 0.05)
+    for s in samples:
+        psi, phi = (2 * math.pi * (c - z) / cpr for c, z, cpr in ((s.enc_psi, _info.psi_zero_count,
+                    _info.counts_per_rev_psi), (s.enc_phi, _info.phi_zero_count, _info.counts_per_rev_phi)))
+        u = np.clip(np.add(ctrl.step(psi, phi, 0.0, 0.0, 0, 0.0), (0.2, -0.2)), -1, 1)
+        assert (s.u_m, s.u_t) == pytest.approx(tuple(u), abs=1e-6)

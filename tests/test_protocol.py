@@ -47,6 +47,7 @@ from pipeline.rig.protocol import (
     ParamStatus,
     ProtocolError,
     Reference,
+    Excitation,
     Sample,
     SampleFlags,
     StartExperiment,
@@ -102,6 +103,7 @@ REPRESENTATIVE = [
     StopExperiment(42, 0),
     StopExperiment(42, 3),
     Reference(0, 0.3, -1.2),
+    Excitation(7, 0.05, -0.05),
     Input(41, 0.55, -0.125),
     StartExperiment(45, 3, 50000, 1200, 0.0, 0.0),
     Lock(0, 1, -0.5),
@@ -129,6 +131,8 @@ EXTREME = [
     StartExperiment(1, 2, 1, 1, math.inf, -math.inf),
     StopExperiment(U32, 255),
     Reference(U32, 1e-30, -3.141592653589793),
+    Excitation(U32, -F32_MAX, F32_TINY),
+    Excitation(0, math.inf, -0.0),
     Input(U32, F32_MAX, -F32_TINY),
     Input(0, -0.0, math.inf),
     Lock(255, 255, 1e30),
@@ -165,7 +169,7 @@ def test_type_codes_and_flag_values_are_the_specified_ones():
     codes = {cls.__name__: cls.TYPE for cls in MESSAGE_TYPES.values()}
     assert codes == {
         "Hello": 0x01, "DeviceInfo": 0x02, "StartExperiment": 0x10, "StopExperiment": 0x11,
-        "Reference": 0x12, "Input": 0x14, "Lock": 0x13, "Sample": 0x20, "ParamBegin": 0x30, "ParamChunk": 0x31,
+        "Reference": 0x12, "Excitation": 0x15, "Input": 0x14, "Lock": 0x13, "Sample": 0x20, "ParamBegin": 0x30, "ParamChunk": 0x31,
         "ParamEnd": 0x32, "ParamQuery": 0x33, "ParamStatus": 0x34, "Ack": 0x40, "Nack": 0x41, "Fault": 0x50, "Heartbeat": 0x60,
     }
     assert {f.name: f.value for f in SampleFlags} == {
@@ -179,8 +183,8 @@ def test_type_codes_and_flag_values_are_the_specified_ones():
                                                          "DEPLOYED": 4}
     assert {c.name: c.value for c in Capability}["HOST_INPUT"] == 64
     # 2: the session identity; 3: host-input mode (Input, mode 3, HOST_LATE, WATCHDOG); 4: the deployed
-    # controller (ParamQuery / ParamStatus, controller images, mode 4)
-    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK, WATCHDOG_S) == (4, 1024, 512, 0.25)
+    # controller (ParamQuery / ParamStatus, controller images, mode 4); 5: the input excitation (Excitation)
+    assert (PROTOCOL_VERSION, MAX_FRAME, MAX_CHUNK, WATCHDOG_S) == (5, 1024, 512, 0.25)
 
 
 @pytest.mark.parametrize("msg", ALL_MESSAGES, ids=lambda m: type(m).__name__)

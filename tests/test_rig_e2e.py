@@ -122,7 +122,7 @@ def test_each_experiment_records_completely(sim, tmp_path, experiment, duration,
     assert data.frame("/rig/reference").height == n * segments
     meta = dict(data.metadata)
     assert meta["experiment"]["name"] == experiment and meta["device"]["firmware"].startswith("rigtwin-virtual/")
-    assert int(meta["device"]["protocol_version"]) == 4 and "host" in meta["host"]
+    assert int(meta["device"]["protocol_version"]) == 5 and "host" in meta["host"]
     assert data.attachment_names == [f"{experiment}.yaml"]
     assert len(_events(data, "start")) == segments and len(_events(data, "stop")) == segments
     assert _events(data, "gap") == [] and _events(data, "crc_error") == []
@@ -367,7 +367,7 @@ def test_protocol_version_mismatch(tmp_path):
             for msg, _ in dec.feed(data):
                 if isinstance(msg, p.Hello):
                     os.write(master, enc.encode(p.DeviceInfo(
-                        protocol_version=5, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
+                        protocol_version=6, firmware="future", device_id="x", ts_us=50_000, counts_per_rev_psi=4096,
                         counts_per_rev_phi=4096, psi_zero_count=0, phi_zero_count=0, max_rate_hz=1000, capabilities=0,
                         boot_id=1, experiment_id=0)))
 
@@ -382,7 +382,7 @@ def test_protocol_version_mismatch(tmp_path):
         os.close(master)
         os.close(slave)
     assert r.returncode == 2
-    assert "protocol version mismatch: the device speaks version 5" in r.stderr and "speaks 4" in r.stderr
+    assert "protocol version mismatch: the device speaks version 6" in r.stderr and "speaks 5" in r.stderr
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "x.mcap.part").exists()
 
 
@@ -507,3 +507,39 @@ def test_sigterm_while_waiting_for_the_rig_finalizes(sim, tmp_path):
     data = read_log(out)
     assert _events(data, "disconnect") and any("stopped by the user" in e["detail"] for e in _events(data, "stop"))
     assert data.frame("/rig/sample").height > 0
+
+
+def test_input_excitation_is_added_to_the_onboard_controller_output(sim, tmp_path):
+    """Protocol 7.10 end to end: the logger sends the design's PRBS as Excitation frames (one per
+    change, recorded on /rig/excitation), and the device applies exactly clip(controller + offset):
+    the data-collection controller replayed on the recorded angles and references, plus the held
+    offset, gives every recorded input to float32 rounding."""
+    import dataclasses
+
+    from pipeline.experiments.controller import DataCollectionController
+    from pipeline.experiments.designs import load_design, plan
+    from pipeline.plants.ce150 import CE150Nominal
+
+    port = sim()
+    out = tmp_path / "interactions.mcap"
+    r = subprocess.run(_log_cmd(port, "interactions", out, "--duration", "20"), capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    data = read_log(out)
+    sample, exc = data.frame("/rig/sample"), data.frame("/rig/excitation")
+    n = sample.height
+    planned = plan(dataclasses.replace(load_design("interactions")[0], duration_s=20.0))[0].excitation
+    ks = exc["k"].to_numpy()
+    changes = np.flatnonzero(np.r_[True, np.any(planned[1:] != planned[:-1], axis=1)])
+    assert np.array_equal(ks, changes) and 0 < len(ks) < n / 2  # one frame per PRBS change, not per sample
+    held = np.zeros((n, 2))
+    for k, du_m, du_t in zip(ks, exc["du_m"].to_numpy(), exc["du_t"].to_numpy()):
+        held[k:] = (du_m, du_t)
+    assert np.allclose(held, planned, atol=1e-8)
+    ctrl = DataCollectionController(CE150Nominal(), 0.05)
+    cols = [sample[c].to_numpy() for c in ("psi", "phi", "psi_ref", "phi_ref", "u_m", "u_t")]
+    expected = np.array([ctrl.step(float(a), float(b), float(c), float(d), 0, 0.0) for a, b, c, d in zip(*cols[:4])])
+    expected = np.clip(expected + held, -1.0, 1.0)
+    applied = np.stack(cols[4:], axis=1)
+    assert np.max(np.abs(applied - expected)) < 1e-6
+    assert np.max(np.abs(applied - np.clip(expected - held, -1, 1))) > 0.04  # the offset is really there

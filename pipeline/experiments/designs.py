@@ -11,6 +11,12 @@ built-in designs ``interactions``, ``elevation`` and ``azimuth`` (``pipeline/exp
   input at the lock angle), azimuth tracked; repeated at each angle of ``lock_psi_deg`` because
   the azimuth dynamics depend on the elevation.
 
+A design may add an input **excitation** (:class:`InputExcitation`): a seeded PRBS or multisine
+in MU on each rotor input, added on the device to the data-collection controller's output
+(protocol 7.10). The controller alone feeds back what it measures, so in a closed-loop record the
+input is a function of the output and the motor lag and the torque scale hardly separate
+(docs/identification.md); the excitation is the part of the input that the loop did not choose.
+
 A design of mode ``deployed`` has the references of ``interactions`` (both axes free) and no
 data-collection controller: the controller image uploaded with ``rigtwin deploy`` runs on the
 device (protocol mode 4).
@@ -35,7 +41,7 @@ from pipeline.config import from_mapping
 from pipeline.errors import ConfigError
 from pipeline.experiments import excitation
 
-__all__ = ["SignalSpec", "Design", "Segment", "MODES", "BUILTIN", "PSI_LIMIT_DEG", "PHI_LIMIT_DEG",
+__all__ = ["SignalSpec", "InputSignal", "InputExcitation", "Design", "Segment", "MODES", "BUILTIN", "PSI_LIMIT_DEG", "PHI_LIMIT_DEG",
            "load_design", "design_from_mapping", "plan", "design_yaml"]
 
 #: Protocol mode numbers (docs/protocol.md, StartExperiment.mode).
@@ -44,6 +50,8 @@ BUILTIN = ("interactions", "elevation", "azimuth")
 #: Safe reference limits: the mechanical stops (+-45 deg, +-130 deg) less a 5 / 10 deg margin.
 PSI_LIMIT_DEG = 40.0
 PHI_LIMIT_DEG = 120.0
+#: The largest input excitation a design may ask for [MU] (a tenth of u_m's range is plenty).
+MAX_EXCITATION_MU = 0.3
 
 Kind = Literal["trapezoid", "steps", "doublet", "prbs", "multisine", "constant"]
 
@@ -94,6 +102,37 @@ class SignalSpec:
 
 
 @dataclass(frozen=True)
+class InputSignal:
+    """An offset on one rotor input [MU]: ``none``; ``prbs``: +-``amplitude``, a random bit every
+    ``bit_s``; ``multisine``: peak ``amplitude``, random phases at ``freqs_hz``."""
+
+    kind: Literal["none", "prbs", "multisine"] = "none"
+    amplitude: float = 0.0
+    bit_s: float = 0.1
+    freqs_hz: tuple[float, ...] = ()
+
+    def generate(self, n: int, ts: float, rng: np.random.Generator) -> np.ndarray:
+        """``n`` samples in MU."""
+        if self.kind == "prbs":
+            return excitation.prbs(n, ts, rng, -self.amplitude, self.amplitude, self.bit_s)
+        if self.kind == "multisine":
+            return excitation.multisine(n, ts, rng, self.amplitude, list(self.freqs_hz))
+        return np.zeros(n)
+
+
+@dataclass(frozen=True)
+class InputExcitation:
+    """The input excitation of an identification experiment (module docstring)."""
+
+    u_m: InputSignal = field(default_factory=InputSignal)
+    u_t: InputSignal = field(default_factory=InputSignal)
+
+    @property
+    def active(self) -> bool:
+        return self.u_m.kind != "none" or self.u_t.kind != "none"
+
+
+@dataclass(frozen=True)
 class Design:
     """An experiment design (see the module docstring)."""
 
@@ -106,6 +145,7 @@ class Design:
     phi: SignalSpec = field(default_factory=SignalSpec)
     u_fixed: float | None = None  # u_T0 (elevation mode) or u_M0 (azimuth mode), MU
     lock_psi_deg: tuple[float, ...] = ()  # azimuth mode: the elevation angles to repeat at
+    excitation: InputExcitation = field(default_factory=InputExcitation)
     description: str = ""
 
     @property
@@ -132,6 +172,8 @@ class Segment:
     lock_psi: float | None  # the elevation is locked at this angle (azimuth mode)
     lock_phi: float | None  # the azimuth is locked at this angle (elevation mode)
     u_fixed: float | None
+    #: (n, 2) input offsets [MU] added to the controller's (u_m, u_t); None: no excitation
+    excitation: np.ndarray | None = None
 
 
 def _check(design: Design, where: str) -> None:
@@ -164,6 +206,25 @@ def _check(design: Design, where: str) -> None:
             a, b = getattr(spec, name)
             if not 0 < a <= b:
                 raise bad(f"{axis}.{name}", "0 < min <= max", [a, b])
+    for name in ("u_m", "u_t"):
+        sig: InputSignal = getattr(design.excitation, name)
+        at = f"excitation.{name}"
+        if sig.kind == "none":
+            continue
+        if design.mode == "deployed":
+            raise bad(f"{at}.kind", "none in a deployed design (the excitation is added to the data-collection "
+                      "controller's output)", sig.kind)
+        if not (math.isfinite(sig.amplitude) and 0 < sig.amplitude <= MAX_EXCITATION_MU):
+            raise bad(f"{at}.amplitude", f"in (0, {MAX_EXCITATION_MU}] MU", sig.amplitude)
+        if sig.kind == "prbs" and not (math.isfinite(sig.bit_s) and design.ts <= sig.bit_s):
+            raise bad(f"{at}.bit_s", f">= ts ({design.ts:g} s)", sig.bit_s)
+        if sig.kind == "multisine":
+            if not sig.freqs_hz:
+                raise bad(f"{at}.freqs_hz", "at least one frequency", sig.freqs_hz)
+            nyquist = 0.5 / design.ts
+            for i, fr in enumerate(sig.freqs_hz):
+                if not (math.isfinite(fr) and 0 < fr < nyquist):
+                    raise bad(f"{at}.freqs_hz[{i}]", f"in (0, {nyquist:g}) Hz (below Nyquist)", fr)
     if design.mode == "azimuth":
         if not design.lock_psi_deg:
             raise bad("lock_psi_deg", "at least one elevation angle for the azimuth experiment", design.lock_psi_deg)
@@ -235,6 +296,11 @@ def plan(design: Design, hover_u_m: callable | None = None) -> list[Segment]:
     for i in range(design.segments):
         rng_psi = np.random.default_rng([design.seed, i, 0])
         rng_phi = np.random.default_rng([design.seed, i, 1])
+        exc = None
+        if design.excitation.active:
+            exc = np.stack([design.excitation.u_m.generate(n, design.ts, np.random.default_rng([design.seed, i, 2])),
+                            design.excitation.u_t.generate(n, design.ts, np.random.default_rng([design.seed, i, 3]))],
+                           axis=1)
         mode = MODES[design.mode]
         lock_psi = lock_phi = None
         u_fixed = design.u_fixed
@@ -251,5 +317,5 @@ def plan(design: Design, hover_u_m: callable | None = None) -> list[Segment]:
         else:
             psi_ref = design.psi.generate(n, design.ts, rng_psi)
             phi_ref = design.phi.generate(n, design.ts, rng_phi)
-        out.append(Segment(i, mode, psi_ref, phi_ref, lock_psi, lock_phi, u_fixed))
+        out.append(Segment(i, mode, psi_ref, phi_ref, lock_psi, lock_phi, u_fixed, exc))
     return out

@@ -52,6 +52,7 @@ def write_generated_log(path: Path, design: Design, design_text: str, noise_std:
         ch_ref = w.add_fixed_stream(s.TOPIC_REFERENCE, s.REFERENCE)
         ch_ev = w.add_json_stream(s.TOPIC_EVENT, s.EVENT)
         ch_state = w.add_fixed_stream(s.TOPIC_SIM_STATE, s.SIM_STATE)
+        ch_exc = w.add_fixed_stream(s.TOPIC_EXCITATION, s.EXCITATION) if design.excitation.active else None
         segments = plan(design, plant.u_m_star)
         w.add_metadata("experiment", {"name": design.name, "mode": design.mode, "seed": str(design.seed),
                                       "ts": repr(design.ts), "segments": str(len(segments)),
@@ -69,7 +70,8 @@ def write_generated_log(path: Path, design: Design, design_text: str, noise_std:
             n = len(seg.psi_ref)
             noise = rng.standard_normal((n, 2)) * std
             X, U = nominal_closed_loop(plant, ctrl, seg.psi_ref, seg.phi_ref, design.ts, mode=seg.mode,
-                                       u_fixed=seg.u_fixed or 0.0, lock_psi=seg.lock_psi, lock_phi=seg.lock_phi)
+                                       u_fixed=seg.u_fixed or 0.0, lock_psi=seg.lock_psi, lock_phi=seg.lock_phi,
+                                       excitation=seg.excitation)
             w.write(ch_ev, t_epoch, s.EVENT.encode({"kind": "start", "detail": f"generated segment {seg.index}",
                                                     "k": 0, "segment": seg.index, "count": n}))
             for k in range(n):
@@ -78,6 +80,9 @@ def write_generated_log(path: Path, design: Design, design_text: str, noise_std:
                 pr, fr = float(seg.psi_ref[k]), float(seg.phi_ref[k])
                 u_m, u_t = float(U[k, 0]), float(U[k, 1])
                 w.write(ch_ref, t_ns, s.REFERENCE.encode_values(k, seg.index, pr, fr), sequence=k)
+                exc = seg.excitation
+                if exc is not None and (k == 0 or (exc[k] != exc[k - 1]).any()):
+                    w.write(ch_exc, t_ns, s.EXCITATION.encode_values(k, seg.index, *map(float, exc[k])), sequence=k)
                 w.write(ch, t_ns, s.SAMPLE.encode_values(
                     k, seg.index, int(flags), k * design.ts, psi, phi, int(round(psi * scale)),
                     int(round(phi * scale)), u_m, u_t, pr, fr), sequence=k)

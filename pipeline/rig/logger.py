@@ -43,6 +43,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from pipeline import __version__
 from pipeline.logs.params import LogsParams
 from pipeline.atomic import check_output
@@ -229,6 +231,7 @@ class _Session:
         """Open ``OUT.part`` with the experiment's metadata (before the handshake: a stop during it
         still leaves a finished file)."""
         w = self._open_streams()
+        self.ch_exc = w.add_fixed_stream(s.TOPIC_EXCITATION, s.EXCITATION) if self.design.excitation.active else None
         w.add_metadata("experiment", {
             "name": self.design.name, "mode": self.design.mode, "seed": str(self.design.seed),
             "ts": repr(self.design.ts), "segments": str(len(self.segments)),
@@ -288,6 +291,7 @@ class _Session:
                                        u_fixed=float(seg.u_fixed or 0.0),
                                        lock_angle=float(seg.lock_psi or 0.0)), "the experiment")
         sent = min(n, REFERENCE_WINDOW)
+        self._exc_last: np.ndarray | None = None  # the excitation last sent (sent again on a change)
         self._send_refs(seg, 0, sent)
         self.event("start", f"segment {seg.index} of {self.design.name}: {n} samples", k=0, segment=seg.index, count=n)
         last_k, last_sample_at, last_hb = -1, time.monotonic(), 0.0
@@ -375,8 +379,17 @@ class _Session:
         st.segments_done += 1
 
     def _send_refs(self, seg: Segment, start: int, stop: int) -> None:
+        """References (and, on a change, the input excitation) for samples ``start`` to ``stop - 1``;
+        an Excitation goes before the Reference of the same k (a lockstep device takes sample k
+        when its Reference arrives)."""
         now = time.time_ns()
+        exc = seg.excitation
         for k in range(start, stop):
+            if exc is not None and (self._exc_last is None or (exc[k] != self._exc_last).any()):
+                self._exc_last = exc[k]
+                du_m, du_t = float(exc[k, 0]), float(exc[k, 1])
+                self.send(p.Excitation(k=k, du_m=du_m, du_t=du_t))
+                self.writer.write(self.ch_exc, now, s.EXCITATION.encode_values(k, seg.index, du_m, du_t), sequence=k)
             psi_ref, phi_ref = float(seg.psi_ref[k]), float(seg.phi_ref[k])
             self.send(p.Reference(k=k, psi_ref=psi_ref, phi_ref=phi_ref))
             self.writer.write(self.ch_ref, now, s.REFERENCE.encode_values(k, seg.index, psi_ref, phi_ref), sequence=k)
@@ -431,6 +444,7 @@ class _Session:
                                        f"(it reports {info.experiment_id}): segment {seg.index} ends")
         self.info = info
         if lost is None:
+            self._exc_last = None  # frames may have been lost on the line: the next batch resends the excitation
             return True
         self.event(lost[0], lost[1], k=last_k + 1, segment=seg.index)
         missing = n - 1 - last_k

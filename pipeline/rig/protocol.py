@@ -61,6 +61,7 @@ __all__ = [
     "StartExperiment",
     "StopExperiment",
     "Reference",
+    "Excitation",
     "Input",
     "Sample",
     "Lock",
@@ -87,7 +88,7 @@ __all__ = [
 ]
 
 #: Version of the protocol in docs/protocol.md; both sides must speak the same one.
-PROTOCOL_VERSION: int = 4
+PROTOCOL_VERSION: int = 5
 #: Largest decoded frame (type byte through CRC) in bytes.
 MAX_FRAME: int = 1024
 #: Largest ``ParamChunk.data`` in bytes.
@@ -288,6 +289,18 @@ class Reference:
 
 
 @dataclass(frozen=True, slots=True)
+class Excitation:
+    """Host -> device, modes 0-2: offsets added to the onboard controller's inputs from sample
+    ``k`` on (docs/protocol.md 7.10: the identification experiment's input excitation)."""
+
+    TYPE: ClassVar[int] = 0x15
+    _LAYOUT: ClassVar[str] = "Iff"
+    k: int  #: sample index from which it applies
+    du_m: float  #: added to the main-rotor input [MU]
+    du_t: float  #: added to the tail-rotor input [MU]
+
+
+@dataclass(frozen=True, slots=True)
 class Input:
     """Host -> device, host-input mode: the inputs the host computed from Sample ``k``; the
     device applies them from sample ``k + 1`` on (docs/protocol.md 7.8)."""
@@ -438,10 +451,10 @@ class Heartbeat:
     time_us: int  #: sender's clock [us]
 
 
-Message = Union[Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Input, Lock, Sample,
+Message = Union[Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Excitation, Input, Lock, Sample,
                 ParamBegin, ParamChunk, ParamEnd, ParamQuery, ParamStatus, Ack, Nack, Fault, Heartbeat]
 
-_CLASSES: tuple[type, ...] = (Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Input, Lock,
+_CLASSES: tuple[type, ...] = (Hello, DeviceInfo, StartExperiment, StopExperiment, Reference, Excitation, Input, Lock,
                               Sample, ParamBegin, ParamChunk, ParamEnd, ParamQuery, ParamStatus, Ack, Nack, Fault,
                               Heartbeat)
 #: Type code -> message class.

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 from pipeline.logs.conventions import fixed_stream, json_stream
 
-__all__ = ["SAMPLE", "REFERENCE", "EVENT", "SIM_STATE", "INPUT", "EVENT_KINDS", "TOPIC_SAMPLE", "TOPIC_REFERENCE",
-           "TOPIC_EVENT", "TOPIC_SIM_STATE", "TOPIC_INPUT"]
+__all__ = ["SAMPLE", "REFERENCE", "EXCITATION", "EVENT", "SIM_STATE", "INPUT", "EVENT_KINDS", "TOPIC_SAMPLE",
+           "TOPIC_REFERENCE", "TOPIC_EXCITATION", "TOPIC_EVENT", "TOPIC_SIM_STATE", "TOPIC_INPUT"]
 
 TOPIC_SAMPLE = "/rig/sample"
 TOPIC_REFERENCE = "/rig/reference"
+TOPIC_EXCITATION = "/rig/excitation"
 TOPIC_EVENT = "/rig/event"
 TOPIC_SIM_STATE = "/sim/state"
 TOPIC_INPUT = "/rig/input"
@@ -40,6 +41,13 @@ SAMPLE = fixed_stream(
 REFERENCE = fixed_stream(
     "rigtwin_msgs/msg/RigReference",
     [("k", "uint32", "sample"), ("segment", "uint16", ""), ("psi_ref", "float64", "rad"), ("phi_ref", "float64", "rad")],
+)
+
+#: An input excitation the host sent (protocol 7.10), added to the onboard controller's inputs
+#: from sample k on; written when it changes. The applied inputs are Sample.u_m / u_t.
+EXCITATION = fixed_stream(
+    "rigtwin_msgs/msg/RigExcitation",
+    [("k", "uint32", "sample"), ("segment", "uint16", ""), ("du_m", "float64", "MU"), ("du_t", "float64", "MU")],
 )
 
 #: Host input (mode 3): the inputs the host's controller computed from sample k (applied by the

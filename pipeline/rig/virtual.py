@@ -69,6 +69,7 @@ HEARTBEAT_S = 0.5
 MAX_UPLOAD = 256 * 1024  # bytes the virtual device stages (ParamBegin.total_len above: Nack LENGTH)
 FAULT_CONTROLLER = 7  # Fault code: the deployed controller failed (docs/protocol.md 7.9)
 HOST_LOST_S = 10.0
+EXCITATION_QUEUE = 256  # pending Excitation messages a device keeps (docs/protocol.md 7.10)
 MAX_RATE_HZ = 2000  # samples/s the simulated device can stream (speed x 1/Ts)
 OUT_HIGH_WATER = 32 * 1024  # bytes queued for the host before speed-0 pacing waits
 
@@ -96,6 +97,9 @@ class _Experiment:
     u_fixed: float
     lock_angle: float
     refs: dict[int, tuple[float, float]] = field(default_factory=dict)
+    #: modes 0-2: queued Excitation offsets by k, and the one in effect (docs/protocol.md 7.10)
+    excitations: dict[int, tuple[float, float]] = field(default_factory=dict)
+    excitation: tuple[float, float] = (0.0, 0.0)
     k: int = 0
     started_wall: float = 0.0
     #: mode 3: the on-time Input for the next sample, the input applied last, late samples in a row
@@ -293,6 +297,8 @@ class VirtualRig:
         elif isinstance(msg, p.Reference):
             if self.exp is not None:
                 self.exp.refs[msg.k] = (msg.psi_ref, msg.phi_ref)
+        elif isinstance(msg, p.Excitation):
+            self._excitation(msg, seq)
         elif isinstance(msg, p.Input):
             self._input(msg, seq)
         elif isinstance(msg, p.Lock):
@@ -350,6 +356,20 @@ class VirtualRig:
         self.exp = _Experiment(msg.experiment_id, msg.mode, msg.n_samples, msg.u_fixed, msg.lock_angle,
                                started_wall=time.monotonic())
         self._ack(seq)
+
+    def _excitation(self, msg: p.Excitation, seq: int) -> None:
+        """Modes 0-2: queue the offsets for sample ``msg.k`` (docs/protocol.md 7.10)."""
+        exp = self.exp
+        if exp is None or exp.mode not in (0, 1, 2):
+            self._nack(seq, p.NackCode.BAD_STATE, "Excitation: no experiment of mode 0, 1 or 2 is running")
+            return
+        if not (np.isfinite(msg.du_m) and np.isfinite(msg.du_t)):
+            self._nack(seq, p.NackCode.BAD_VALUE, f"Excitation: expected finite offsets, got {msg.du_m}, {msg.du_t}")
+            return
+        if len(exp.excitations) >= EXCITATION_QUEUE and msg.k not in exp.excitations:
+            self._nack(seq, p.NackCode.BAD_STATE, f"Excitation: the queue of {EXCITATION_QUEUE} is full")
+            return
+        exp.excitations[msg.k] = (msg.du_m, msg.du_t)
 
     def _input(self, msg: p.Input, seq: int) -> None:
         """Mode 3: keep ``Input(k)`` for sample ``k + 1`` when it answers the last Sample."""
@@ -490,6 +510,13 @@ class VirtualRig:
             u_m, u_t = exp.onboard_next  # computed at k - 1 (0 MU at k = 0), docs/protocol.md 7.9
         else:
             u_m, u_t = self.controller.step(psi, phi, psi_ref, phi_ref, exp.mode, exp.u_fixed)
+            if exp.excitations:
+                due = [key for key in exp.excitations if key <= k]
+                if due:
+                    exp.excitation = exp.excitations[max(due)]
+                    for key in due:
+                        del exp.excitations[key]
+            u_m, u_t = u_m + exp.excitation[0], u_t + exp.excitation[1]  # clipped by apply (SAT_M / SAT_T)
         applied = self.rig.apply(np.array([u_m, u_t]))
         if self._locks["psi"] is not None:
             flags |= p.SampleFlags.PSI_LOCKED

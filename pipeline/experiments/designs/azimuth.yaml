@@ -16,3 +16,8 @@ phi:
   high_deg: 90
   hold_s: [8, 16]
   ramp_s: [2, 6]
+# Input excitation (not in the seed's protocol; docs/identification.md "closed-loop data"): a PRBS
+# added on the device to the data-collection controller's output, so that the input is not only
+# the feedback of what the rig measured.
+excitation:
+  u_t: {kind: prbs, amplitude: 0.1, bit_s: 1.0}

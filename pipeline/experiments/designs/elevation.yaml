@@ -13,3 +13,8 @@ psi:
   high_deg: 30
   hold_s: [4, 12]
   ramp_s: [0.5, 3]
+# Input excitation (not in the seed's protocol; docs/identification.md "closed-loop data"): a PRBS
+# added on the device to the data-collection controller's output, so that the input is not only
+# the feedback of what the rig measured.
+excitation:
+  u_m: {kind: prbs, amplitude: 0.05, bit_s: 0.2}

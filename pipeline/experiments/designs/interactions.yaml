@@ -18,3 +18,9 @@ phi:
   high_deg: 100
   hold_s: [8, 20]
   ramp_s: [2, 8]
+# Input excitation (not in the seed's protocol; docs/identification.md "closed-loop data"): a PRBS
+# added on the device to the data-collection controller's output, so that the input is not only
+# the feedback of what the rig measured.
+excitation:
+  u_m: {kind: prbs, amplitude: 0.05, bit_s: 0.2}
+  u_t: {kind: prbs, amplitude: 0.1, bit_s: 1.0}
