@@ -52,9 +52,8 @@ def built(tmp_path_factory):
     model = GrayBoxControlModel(substeps=2)
     docs = design_controllers(model, DesignParams(), "gray_box")
     assert all(d["status"] == "accepted" for d in docs.values()), {k: d.get("reason") for k, d in docs.items()}
-    plant = GrayBoxControlModel()
     ref = evaluation_reference(STEPS, 0, 0.05, 5, (-0.4, 0.4), (-1.0, 1.0))
-    vectors = {name: closed_loop_vectors(doc, model, plant, ref, noise_std=(0.000886, 0.000886), seed=5,
+    vectors = {name: closed_loop_vectors(doc, model, ref, noise_std=(0.000886, 0.000886), seed=5,
                                          u_low=(-1.0, -1.0), u_high=(1.0, 1.0)) for name, doc in docs.items()}
     twin = _twin()
     out = tmp_path_factory.mktemp("bundle")
@@ -73,19 +72,24 @@ def test_the_vectors_are_a_closed_loop_that_moves(built):
 
 
 def test_the_generated_tables_reproduce_python_in_double(built):
+    """The vectors' closed loop run again with the bundle's C built in double (controller and model step).
+    The model's one step equals Python's to 1e-11; the loops only to the float32 measurements' floor: a
+    state 1e-15 apart rounds an angle to the neighbouring float32 now and then, and the controllers'
+    gains (the polynomial's coefficients reach 2e3) carry that ulp into the input — about 1e-5 of its
+    range, under the float32 build's 1e-4 bound. (tests/test_control_ccontrol.py holds the same kernels
+    to 1e-11 on the first 100 samples fed the same measurements.)"""
     errors = c_error(built[0], double=True)
     assert set(errors) == {"model", "polynomial", "lqi", "mpc", "image_polynomial", "image_lqi", "image_mpc"}
-    assert max(v for k, v in errors.items() if not k.startswith("image_")) <= 1e-11, errors
-    # the images hold float32 tables (a Cortex-M4F's numbers; the polynomial's are float64): in double they
-    # are that rounding off
-    assert errors["image_lqi"] <= 1e-5 and errors["image_polynomial"] <= 1e-11 and errors["image_mpc"] < 1e-5, errors
+    assert errors["model"] <= 1e-11, errors
+    assert max(v for k, v in errors.items() if k != "model") <= 1e-4, errors
 
 
 def test_float32_model_lqi_and_polynomial_within_1e4_mpc_measured(built):
     e = c_error(built[0])
-    assert e["model"] <= 1e-6 and e["lqi"] <= 1e-4 and e["polynomial"] <= 1e-6, e
-    # not shipped at deploy.max_rel_error = 1e-4 (module docstring); the bound catches a broken float build
-    assert 1e-4 < e["mpc"] < 2e-2, e
+    assert e["model"] <= 1e-6 and e["lqi"] <= 1e-4 and e["polynomial"] <= 1e-4, e
+    # the float32 DDP: under the bound on this (datasheet) model in closed loop, 9e-4 on the identified one
+    # (docs/deploy.md); the bound here catches a broken float build
+    assert e["mpc"] < 2e-2, e
 
 
 def test_the_onnx_model_equals_torch(built):
@@ -407,7 +411,8 @@ def test_an_upload_killed_mid_way_leaves_the_previous_controller_and_a_retry_suc
                        cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "deployed mpc" in r.stdout and "the device reports the same digest (forced)" in r.stdout
-    assert "uploading: chunk 10/10" in r.stderr and "--force past the thresholds" in r.stderr
+    n_chunks = -(-len((built[0] / "images" / "mpc.rtci").read_bytes()) // 512)  # the protocol's 512-byte chunks
+    assert f"uploading: chunk {n_chunks}/{n_chunks}" in r.stderr and "--force past the thresholds" in r.stderr
     assert query(rig_port).digest.hex() == built[1]["images"]["mpc"]["digest"]
 
 

@@ -21,15 +21,18 @@ a failed build or verification leaves no bundle, never a half one):
 * ``images/<controller>.rtci``: each shipped controller as the image ``rigtwin deploy`` uploads
   (:mod:`pipeline.control.image`; the manifest's ``images`` gives its digest and size);
 * ``test_vectors.npz``: ``model_x``, ``model_u``, ``model_xn`` (one step of the model at seeded
-  points) and per controller ``<c>_y``, ``<c>_ref``, ``<c>_u``: a closed-loop run of the Python
-  controller on the evaluation's simulation plant (measured outputs, references, inputs).
+  points) and per controller ``<c>_y``, ``<c>_ref``, ``<c>_u``, ``<c>_x0``, ``<c>_noise``,
+  ``<c>_loop``, ``<c>_bounds``: a closed-loop run of the Python controller with the bundle's model as
+  the plant (:func:`closed_loop_vectors`: measured outputs, references, inputs, start state, noise).
 
 :func:`verify_bundle` reads a bundle without executing anything from it (JSON and hashes only): a
 missing or unlisted file, a changed byte, a path that leaves the folder, an unknown format, another
 plant or sample period is a :class:`BundleError` naming the file. :func:`c_error` compiles the
-bundle's C in float32 (``gcc -std=c99 -Wall -Wextra -Werror -O2 -DRT_FLOAT``), replays the test
-vectors through it (ctypes) and returns the largest error of each, relative to that signal's largest
-magnitude (per channel), and the same for each image loaded by the device's loader (``image_<c>``); :func:`onnx_error` the same for ``model.onnx`` under onnxruntime.
+bundle's C in float32 (``gcc -std=c99 -Wall -Wextra -Werror -O2 -DRT_FLOAT``), runs the test
+vectors' closed loop again with the C controller and the C model step (ctypes;
+:func:`closed_loop_replay`) and returns the largest error of each input, relative to that signal's
+largest magnitude (per channel), and the same for each image loaded by the device's loader
+(``image_<c>``); the model's error is that of one step at the model points; :func:`onnx_error` the same for ``model.onnx`` under onnxruntime.
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ from pipeline.atomic import read_json, write_json
 from pipeline.errors import RigtwinError
 
 __all__ = ["BundleError", "build_bundle", "verify_bundle", "c_error", "onnx_error", "meets_thresholds",
-           "thresholds_env", "rel_error", "FORMAT", "MANIFEST",
+           "thresholds_env", "rel_error", "closed_loop_replay", "FORMAT", "MANIFEST",
            "closed_loop_vectors"]
 
 FORMAT = "rigtwin-bundle/1"
@@ -80,14 +83,17 @@ def git_revision(root: Path) -> dict[str, Any]:
         return {"commit": None, "dirty": None}
 
 
-def closed_loop_vectors(doc: dict[str, Any], model: Any, plant: Any, ref: np.ndarray, *, noise_std: Any, seed: int,
+def closed_loop_vectors(doc: dict[str, Any], model: Any, ref: np.ndarray, *, noise_std: Any, seed: int,
                         u_low: Any, u_high: Any, x0: Any = None) -> dict[str, np.ndarray]:
-    """``{"y", "ref", "u"}``: the Python controller of ``doc`` (on ``model``) in closed loop with ``plant``
-    over ``ref`` (:func:`pipeline.control.closed_loop.run_closed_loop`), the measurements it was given;
-    the plant starts at ``x0`` (default: the middle operating point at the reference's first elevation).
-    Measurements and references are float32 values (the device's input type: it gets its angles from
-    encoder counts in float32), so the Python controller and the C see the same inputs and a difference
-    is the C's arithmetic, not the rounding of its input."""
+    """The test vectors of one design: the Python controller of ``doc`` (on ``model``) in closed loop
+    with ``model`` itself as the plant over ``ref`` (:func:`pipeline.control.closed_loop.run_closed_loop`,
+    the loop's delay ``doc["delay_samples"]``), so that a target can run the same loop with the bundle's
+    own model step (:func:`closed_loop_replay`). Keys: ``y`` the measurements the controller got,
+    ``ref``, ``u`` its inputs, ``x0`` the plant's start state (default: the middle operating point at the
+    reference's first elevation), ``noise`` the measurement noise added to the true outputs, ``loop``
+    ``[delay, output index 0, output index 1]`` and ``bounds`` ``[u_low, u_high]``. Measurements and
+    references are float32 values (the device's input type: it gets its angles from encoder counts in
+    float32), so the Python controller and the C see the same inputs."""
     from pipeline.control.closed_loop import make_controller, run_closed_loop
 
     law = make_controller(doc, model)
@@ -102,9 +108,36 @@ def closed_loop_vectors(doc: dict[str, Any], model: Any, plant: Any, ref: np.nda
     if x0 is None:
         x0 = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
         x0[list(doc["output_index"])[0]] = ref[0, 0]
-    res = run_closed_loop(recording, plant, x0, ref, float(doc["ts"]), tuple(noise_std), seed, np.asarray(u_low),
-                          np.asarray(u_high), tuple(doc["output_index"]), delay_samples=int(doc.get("delay_samples", 0)))
-    return {"y": np.array(seen), "ref": np.asarray(ref, float), "u": res.u}
+    idx, delay = tuple(doc["output_index"]), int(doc.get("delay_samples", 0))
+    res = run_closed_loop(recording, model, x0, ref, float(doc["ts"]), tuple(noise_std), seed, np.asarray(u_low),
+                          np.asarray(u_high), idx, delay_samples=delay)
+    y = np.array(seen)
+    noise = np.random.default_rng(seed).normal(0.0, 1.0, (len(ref), 2)) * np.asarray(noise_std, float)
+    if not np.array_equal(np.asarray(res.y + noise, np.float32).astype(float), y):  # run_closed_loop's draws
+        raise BundleError("closed_loop_vectors: the measurement noise is not the closed loop's (its draws changed)")
+    return {"y": y, "ref": np.asarray(ref, float), "u": res.u, "x0": np.asarray(x0, float), "noise": noise,
+            "loop": np.array([delay, *idx], float), "bounds": np.array([u_low, u_high], float)}
+
+
+def closed_loop_replay(step: Any, model_step: Any, v: dict[str, np.ndarray], real: Any = np.float64) -> np.ndarray:
+    """The loop of :func:`closed_loop_vectors` again with another controller ``step(y, ref) -> u`` and plant
+    ``model_step(x, u) -> x_next`` (the C's, in ``real`` arithmetic): the controller's inputs (steps, nu).
+    A design's C is checked this way, in closed loop, not by feeding it the recorded measurements: an LQG
+    controller may be unstable on its own (its estimator driven by its own inputs), and the open-loop
+    replay of such a controller grows any rounding without bound even when the loop is stable."""
+    delay, idx = int(v["loop"][0]), [int(v["loop"][1]), int(v["loop"][2])]
+    lo, hi = np.asarray(v["bounds"][0], real), np.asarray(v["bounds"][1], real)
+    x = np.asarray(v["x0"], real)
+    noise, ref = np.asarray(v["noise"], real), np.asarray(v["ref"], real)
+    line = [np.zeros(len(lo), real) for _ in range(delay)]
+    out = np.empty((len(ref), len(lo)))
+    for k in range(len(ref)):
+        y = np.asarray(x[idx] + noise[k], np.float32).astype(real)
+        u = np.clip(np.asarray(step(y, ref[k]), real), lo, hi)
+        out[k] = u
+        line.append(u)
+        x = np.asarray(model_step(x, line.pop(0)), real)
+    return out
 
 
 def _export_onnx(torch_model: Any, path: Path) -> None:
@@ -262,16 +295,29 @@ def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
     for k in range(len(X)):
         lib.rt_bundle_model_step(ptr(X[k]), ptr(U[k]), XN[k].ctypes.data_as(fp))
     out = {"model": rel_error(XN, v["model_xn"])}
+    def model_step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x, u, xn = f32(x), f32(u), np.zeros(len(x), dtype=real)
+        lib.rt_bundle_model_step(ptr(x), ptr(u), xn.ctypes.data_as(fp))
+        return xn
+
+    def vectors(name: str) -> dict[str, np.ndarray]:
+        return {k: v[f"{name}_{k}"] for k in ("y", "ref", "u", "x0", "noise", "loop", "bounds")}
+
     for name in manifest["controllers"]:
-        Y, REF, want = f32(v[f"{name}_y"]), f32(v[f"{name}_ref"]), v[f"{name}_u"]
-        got = np.zeros((len(Y), want.shape[1]), dtype=real)
-        fn = getattr(lib, f"rt_bundle_{name}_run")
+        fn = getattr(lib, f"rt_bundle_{name}_step")
         fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_int, fp, fp, fp]
-        st = fn(len(Y), ptr(Y), ptr(REF), got.ctypes.data_as(fp))
-        if st != 0:
-            raise BundleError(f"{path / 'c'}: rt_bundle_{name}_run returned {st}: expected 0 on the test vectors")
-        out[name] = rel_error(got, want)
+        fn.argtypes = [fp, fp, fp]
+        getattr(lib, f"rt_bundle_{name}_reset")()
+        vec = vectors(name)
+
+        def step(y: np.ndarray, r: np.ndarray, fn: Any = fn, name: str = name, nu: int = vec["u"].shape[1]) -> np.ndarray:
+            y, r, u = f32(y), f32(r), np.zeros(nu, dtype=real)
+            st = fn(ptr(y), ptr(r), u.ctypes.data_as(fp))
+            if st != 0:
+                raise BundleError(f"{path / 'c'}: rt_bundle_{name}_step returned {st}: expected 0 on the test vectors")
+            return u
+
+        out[name] = rel_error(closed_loop_replay(step, model_step, vec, real), vec["u"])
     from pipeline.control.image import CImage
 
     loader = CImage(double=double, werror=True)
@@ -279,7 +325,8 @@ def c_error(path: Path, *, double: bool = False) -> dict[str, float]:
         _safe(str(entry.get("file")), str(path / MANIFEST))
         loader.load((path / entry["file"]).read_bytes(), plant=str(manifest["plant"]),
                     ts_us=int(round(float(manifest["ts"]) * 1e6)), where=str(path / entry["file"]))
-        out[f"image_{name}"] = rel_error(loader.run(v[f"{name}_y"], v[f"{name}_ref"]), v[f"{name}_u"])
+        vec = vectors(name)
+        out[f"image_{name}"] = rel_error(closed_loop_replay(loader.step, model_step, vec, real), vec["u"])
     return out
 
 

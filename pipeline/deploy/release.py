@@ -4,8 +4,8 @@ Contract: :func:`release` loads the designs of ``params.deploy.source`` (``black
 ``design`` stage's ``models/controllers/*.json`` from the trained nnss model, as the seed; ``gray_box``:
 ``models/controllers/graybox/``), ships the accepted ones (a refused design is listed with its reason,
 never shipped; none accepted is a :class:`~pipeline.deploy.bundle.BundleError`), makes the test
-vectors (each controller in closed loop with the evaluation's simulation plant, the identified gray box
-at 10 RK4 steps per sample, over ``deploy.steps`` samples of a reference of seed ``deploy.seed``;
+vectors (each controller in closed loop with the model it was designed on as the plant — the identified gray
+box at 2 RK4 steps per sample: the bundle's own model step, so a target can run the same loop — over ``deploy.steps`` samples of a reference of seed ``deploy.seed``;
 ``deploy.model_points`` seeded one-step points of the model), writes the bundle
 (:func:`~pipeline.deploy.bundle.build_bundle`) into ``out`` atomically — of the accepted designs those
 whose float32 C, measured first through their controller images (:class:`~pipeline.control.image.CImage`:
@@ -34,8 +34,8 @@ import numpy as np
 
 from pipeline.atomic import atomic_dir
 from pipeline.control.image import CImage, build_image
-from pipeline.deploy.bundle import (MANIFEST, BundleError, rel_error, build_bundle, c_error, closed_loop_vectors,
-                                    meets_thresholds, onnx_error, thresholds_env)
+from pipeline.deploy.bundle import (MANIFEST, BundleError, build_bundle, c_error, closed_loop_replay, closed_loop_vectors,
+                                    meets_thresholds, onnx_error, rel_error, thresholds_env)
 from pipeline.deploy.codegen import CONTROLLERS
 from pipeline.deploy.target import qemu_run
 
@@ -114,7 +114,6 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
         model = GrayBoxControlModel(gray_params, ts=ts, substeps=2)
         folder = controllers / "graybox"
     env = thresholds_env(p.source)
-    plant = GrayBoxControlModel(gray_params, ts=ts)
     designs, refused = {}, {}
     for name in CONTROLLERS:
         doc = read_design(folder / f"{name}.json")
@@ -130,7 +129,7 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
     vectors = {}
     for name, doc in designs.items():
         progress(f"deploy: {name}: {p.steps} closed-loop samples of test vectors")
-        vectors[name] = closed_loop_vectors(doc, model, plant, ref, noise_std=ev.noise_std, seed=p.seed,
+        vectors[name] = closed_loop_vectors(doc, model, ref, noise_std=ev.noise_std, seed=p.seed,
                                             u_low=design.u_low, u_high=design.u_high)
     first = next(iter(designs.values()))
     points = model_points(model, p.model_points, p.seed, first["operating_points"])
@@ -156,7 +155,7 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
     measured = {}
     for name, doc in designs.items():
         loader.load(build_image(doc, model, plant="ce150"), ts_us=int(round(ts * 1e6)))
-        measured[name] = rel_error(loader.run(vectors[name]["y"], vectors[name]["ref"]), vectors[name]["u"])
+        measured[name] = rel_error(closed_loop_replay(loader.step, model.f, vectors[name]), vectors[name]["u"])
     why = {k: (f"float32 C within {e:.3g} of Python on the test vectors (of each input's range): expected at most "
                f"deploy.max_rel_error = {p.max_rel_error:g}") for k, e in measured.items() if e > p.max_rel_error}
     ship = [k for k in designs if k not in why]

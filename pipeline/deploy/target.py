@@ -109,28 +109,52 @@ INSERT BEFORE .init;
 
 
 def _harness(vectors: dict[str, dict[str, Any]], steps: int) -> str:
-    """main(): per controller, ``steps`` samples of its vectors through rt_bundle_<c>_step, timed by SysTick
+    """main(): per controller, ``steps`` samples of its vectors' closed loop (the bundle's model step as the
+    plant, the recorded measurement noise, the loop's delay and input bounds:
+    :func:`pipeline.deploy.bundle.closed_loop_replay` in C), the controller's step timed by SysTick
     (reloaded between samples, so it never wraps), each input printed; one line per controller."""
-    lines = ['#include <stdio.h>', '#include <stdint.h>', '#include "rt_bundle.h"',
+    import numpy as np
+
+    lines = ['#include <stdio.h>', '#include <stdint.h>', '#include <string.h>', '#include "rt_bundle.h"',
              "static volatile uint32_t *const SYST = (volatile uint32_t *)0xE000E010; /* CSR, RVR, CVR */"]
     body = []
+
+    def table(name: str, key: str, values: Any) -> None:
+        flat = ", ".join(repr(float(x)) for x in np.asarray(values, float).ravel())
+        lines.append(f"static const rt_real {name.upper()}_{key.upper()}[] = {{{flat}}};")
+
     for name, v in vectors.items():
-        for key in ("y", "ref"):
-            flat = ", ".join(repr(float(x)) for x in v[key][:steps].ravel())
-            lines.append(f"static const rt_real {name.upper()}_{key.upper()}[] = {{{flat}}};")
+        table(name, "ref", v["ref"][:steps])
+        table(name, "noise", v["noise"][:steps])
+        table(name, "x0", v["x0"])
+        table(name, "bounds", v["bounds"])
+        delay, i0, i1 = (int(x) for x in v["loop"])
         body.append(f"""    {{
         uint64_t ticks = 0;
-        rt_real u[RT_BUNDLE_NU];
+        rt_real x[RT_BUNDLE_NX], xn[RT_BUNDLE_NX], y[RT_BUNDLE_NY], u[RT_BUNDLE_NU];
+        rt_real line[{delay} + 1][RT_BUNDLE_NU];
+        memcpy(x, {name.upper()}_X0, sizeof x);
+        memset(line, 0, sizeof line);
         rt_bundle_{name}_reset();
         for (int k = 0; k < {steps}; k++) {{
+            y[0] = x[{i0}] + {name.upper()}_NOISE[2 * k];
+            y[1] = x[{i1}] + {name.upper()}_NOISE[2 * k + 1];
             SYST[2] = 0;
             const uint32_t t0 = SYST[2] ? SYST[2] : 0xFFFFFFu;
-            const int st = rt_bundle_{name}_step({name.upper()}_Y + k * RT_BUNDLE_NY, {name.upper()}_REF + k * RT_BUNDLE_NY, u);
+            const int st = rt_bundle_{name}_step(y, {name.upper()}_REF + k * RT_BUNDLE_NY, u);
             ticks += t0 - SYST[2];
             if (st != 0) {{ printf("FAIL {name} %d %d\\n", k, st); return 2; }}
             printf("U {name} %d", k);
-            for (int j = 0; j < RT_BUNDLE_NU; j++) printf(" %.9g", (double)u[j]);
+            for (int j = 0; j < RT_BUNDLE_NU; j++) {{
+                const rt_real lo = {name.upper()}_BOUNDS[j], hi = {name.upper()}_BOUNDS[RT_BUNDLE_NU + j];
+                u[j] = u[j] < lo ? lo : u[j] > hi ? hi : u[j];
+                printf(" %.9g", (double)u[j]);
+                line[{delay}][j] = u[j];
+            }}
             printf("\\n");
+            rt_bundle_model_step(x, line[0], xn);  /* the oldest input in flight acts */
+            memmove(line[0], line[1], sizeof line[0] * {delay});
+            memcpy(x, xn, sizeof x);
         }}
         printf("TICKS {name} %llu\\n", (unsigned long long)ticks);
     }}""")
@@ -155,7 +179,8 @@ def qemu_run(bundle: Path, steps: int | None = None, timeout_s: float = 600.0) -
     bundle = Path(bundle)
     manifest = verify_bundle(bundle)
     v = np.load(bundle / "test_vectors.npz", allow_pickle=False)
-    vec = {name: {k: v[f"{name}_{k}"] for k in ("y", "ref", "u")} for name in manifest["controllers"]}
+    vec = {name: {k: v[f"{name}_{k}"] for k in ("y", "ref", "u", "x0", "noise", "loop", "bounds")}
+           for name in manifest["controllers"]}
     n = min(len(x["y"]) for x in vec.values()) if steps is None else int(steps)
     with tempfile.TemporaryDirectory(prefix="rigtwin-qemu-") as tmp:
         t = Path(tmp)
