@@ -120,6 +120,8 @@ identify:                  # seed 000's gray box was identified on the rig (its 
   spread: 0.5              # random starts: datasheet x exp(U(-0.5, 0.5))
   bound_factor: 10.0       # each parameter within [datasheet / 10, datasheet x 10]
   substeps: 2              # RK4 steps per sample in the fit (25 ms; validation simulates with 10)
+  input_delay: 2           # samples from a logged input to the model's motors: the rig's transport sample + 1 for the
+                           # rotors' second order the model lacks; chosen on the val output error over 0-3 (docs/identification.md)
   start: estimate          # each window's start state fitted with the parameters (first guess: the causal EKF); filter | smoother
   filter_rounds: 2         # start = filter only: filter with the datasheet model -> fit -> refilter with the fit -> refit
   burn_in_s: 2.0           # no window starts in a piece's first 2 s (the filter's first guess settles)
@@ -144,13 +146,13 @@ design:                    # seed paper 000, section 4: controllers from the tra
   q_op: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]     # eq. 2's residual weights per state
   u_low: [-1.0, -1.0]                      # input bounds u_m, u_t [MU]
   u_high: [1.0, 1.0]
-  delay_samples: 2         # the loop's input delay designed for [samples]: 1 host-in-the-loop (protocol 7.8) + 1 rig transport
+  delay_samples: 3         # the loop's input delay designed for [samples]: 1 host-in-the-loop (protocol 7.8) + identify.input_delay
   polynomial:              # eqs. 5-13: closed-loop poles per loop: a pair (omega_n [rad/s], zeta) and the rest at extra
-    psi: {omega_n: 1.0, zeta: 0.9, extra: 0.7}
-    phi: {omega_n: 0.75, zeta: 0.9, extra: 0.7}
+    psi: {omega_n: 5.0, zeta: 0.9, extra: 0.7}   # omega_n of both loops and the LQI's angle weights chosen on the
+    phi: {omega_n: 1.0, zeta: 0.9, extra: 0.7}   # virtual rig with a validation reference (seed 1, docs/control.md)
     cancel_tol: 0.05       # pole-zero pairs of the loop's transfer function closer than this cancel
   lqi:                     # eqs. 15-16: Q on (omega_m, psi, dpsi, omega_t, dphi, phi, int e_psi, int e_phi), R on (u_m, u_t)
-    q: [0.1, 100.0, 1.0, 0.1, 1.0, 100.0, 200.0, 200.0]
+    q: [0.1, 30.0, 1.0, 0.1, 1.0, 30.0, 200.0, 200.0]
     r: [1.0, 1.0]
   ekf:                     # the EKF on the model for LQI and MPC (per state; measurement per angle)
     q_std: [0.02, 0.001, 0.04, 0.02, 0.04, 0.001]

@@ -16,8 +16,8 @@ polynomial pole placement, LQI and the EKF.
 from __future__ import annotations
 
 import dataclasses
-
 import json
+import re
 
 import numpy as np
 import pytest
@@ -236,13 +236,13 @@ def test_the_gray_box_designs_are_accepted_with_every_table():
     # reproducible documents (no timing in them): a second design is the same, byte for byte
     again = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=0), "gray_box")
     assert json.dumps(again, sort_keys=True) == json.dumps(out, sort_keys=True)
-    # designed for the loop's delay (the default, 2 samples): the gain also acts on the inputs in flight
+    # designed for the loop's delay (the default, 3 samples): the gain also acts on the inputs in flight
     delayed = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3)), "gray_box")
-    assert delayed["lqi"]["delay_samples"] == 2 and np.array(delayed["lqi"]["points"][0]["K"]).shape == (2, 12)
-    assert len(delayed["lqi"]["operating_points"][0]["x0"]) == 6 and len(delayed["lqi"]["points"][0]["x0"]) == 10
+    assert delayed["lqi"]["delay_samples"] == 3 and np.array(delayed["lqi"]["points"][0]["K"]).shape == (2, 14)
+    assert len(delayed["lqi"]["operating_points"][0]["x0"]) == 6 and len(delayed["lqi"]["points"][0]["x0"]) == 12
     # the MPC's terminal cost per point: the Riccati cost-to-go on [x; u_prev] (the delay line included)
     assert out["mpc"]["terminal"] == "riccati" and np.array(out["mpc"]["points"][0]["P_terminal"]).shape == (8, 8)
-    assert np.array(delayed["mpc"]["points"][0]["P_terminal"]).shape == (12, 12)
+    assert np.array(delayed["mpc"]["points"][0]["P_terminal"]).shape == (14, 14)
     plain = design_controllers(GrayBoxControlModel(), DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=0,
                                                                    mpc=dataclasses.replace(DesignParams().mpc,
                                                                                            terminal="none")), "gray_box")
@@ -302,3 +302,17 @@ def test_a_loop_whose_order_changes_between_points_runs_as_one_controller():
         ref_u.append(u)
     assert max(abs(u) for u in ref_u) < 0.5  # no saturation: the comparison is of the law alone
     np.testing.assert_allclose(ours, ref_u, atol=1e-12)
+
+
+def test_the_loop_delay_must_be_the_host_sample_plus_the_identified_input_delay() -> None:
+    """docs/control.md: a gray box identified with its inputs 2 samples late is designed for 1 + 2;
+    any other design.delay_samples is one line naming both numbers."""
+    from pipeline.control.design import check_loop_delay
+    from pipeline.control.params import DesignParams
+    from pipeline.errors import ConfigError
+
+    check_loop_delay(DesignParams(delay_samples=3), 2, "params.yaml")
+    check_loop_delay(DesignParams(delay_samples=1), 0, "params.yaml")
+    with pytest.raises(ConfigError, match=re.escape("params.yaml: design.delay_samples: expected 1 (host in the loop) "
+                                                    "+ the gray box's input delay 2 (identify.input_delay) = 3, got 2")):
+        check_loop_delay(DesignParams(delay_samples=2), 2, "params.yaml")

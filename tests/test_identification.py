@@ -25,7 +25,7 @@ from pipeline.datasets.dataset import Dataset
 from pipeline.errors import RigtwinError
 from pipeline.estimation.synthetic import nominal_run
 from pipeline.identification import (IdentificationError, IdentifyParams, IdentifySizes, identify, load_graybox,
-                                     save_graybox)
+                                     load_graybox_delay, save_graybox)
 from pipeline.plants.ce150 import CE150Nominal, CE150Params
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,7 +49,8 @@ def test_identify_recovers_moved_parameters(moved_data) -> None:
     """start: smoother takes the x_* columns, here the true states: the fit has only the
     measurement noise of the angles to contend with."""
     train, val = moved_data
-    p = IdentifyParams(parameters=tuple(MOVED), starts=2, substeps=10, horizon=20, stride=5, start="smoother")
+    p = IdentifyParams(parameters=tuple(MOVED), starts=2, substeps=10, horizon=20, stride=5, start="smoother",
+                       input_delay=0)
     result = identify(train, val, p, IdentifySizes(windows=300, max_nfev=40))
     for name, true in MOVED.items():
         got = getattr(result.params, name)
@@ -69,12 +70,41 @@ def test_identify_recovers_moved_parameters(moved_data) -> None:
     assert result.params.I == CE150Params().I and result.params.a2 == CE150Params().a2
 
 
+def _logged_early(ds: Dataset, delay: int) -> Dataset:
+    """``ds`` as a rig whose input reaches the plant ``delay`` samples after it is logged records
+    it: every run's logged input at k is the one the plant got at k + delay (its last rows dropped)."""
+    frames = []
+    for piece in ds.pieces():
+        f = piece.frame
+        frames.append(f.head(f.height - delay).with_columns(
+            [f[c].slice(delay).alias(c) for c in ("u_m", "u_t")]))
+    return Dataset.from_frame(pl.concat(frames), 0.05, inputs=("u_m", "u_t"), outputs=("psi", "phi"))
+
+
+def test_an_input_delay_is_identified_with_it_and_biases_the_fit_without(moved_data) -> None:
+    """Data whose inputs act 2 samples after they are logged: with ``input_delay: 2`` the moved
+    parameters come back to 1 % (the output error is the noise), with 0 they do not and the val
+    output error, which chooses the delay, is larger."""
+    train, val = (_logged_early(d, 2) for d in moved_data)
+    fits = {}
+    for d in (0, 2):
+        p = IdentifyParams(parameters=tuple(MOVED), starts=1, substeps=10, horizon=20, stride=5, start="smoother",
+                           input_delay=d)
+        fits[d] = identify(train, val, p, IdentifySizes(windows=300, max_nfev=40))
+    for name, true in MOVED.items():
+        assert abs(getattr(fits[2].params, name) - true) <= 0.01 * true, (name, getattr(fits[2].params, name), true)
+    assert max(abs(getattr(fits[0].params, n) / t - 1) for n, t in MOVED.items()) > 0.05
+    val_error = {d: sum(f.metrics["fit_by_split"]["val"]["identified"]["all"].values()) for d, f in fits.items()}
+    assert val_error[2] < 0.5 * val_error[0]
+
+
 def test_graybox_file_round_trips_and_bad_ones_are_one_line(moved_data, tmp_path) -> None:
     train, val = moved_data
-    result = identify(train, val, IdentifyParams(parameters=("a1",), starts=1, start="smoother"),
+    result = identify(train, val, IdentifyParams(parameters=("a1",), starts=1, start="smoother", input_delay=1),
                       IdentifySizes(windows=50, max_nfev=5))
     path = save_graybox(result, tmp_path / "gb")
     assert load_graybox(tmp_path / "gb") == result.params
+    assert load_graybox_delay(tmp_path / "gb") == 1 and result.metrics["input_delay"] == 1
     doc = json.loads(path.read_text())
     assert set(doc["fitted"]) == {"a1"} and doc["fitted"]["a1"]["datasheet"] == 0.105
     with pytest.raises(IdentificationError, match=r"missing[/\\]graybox\.json: no such file \(run the identify stage\)"):
@@ -87,6 +117,11 @@ def test_graybox_file_round_trips_and_bad_ones_are_one_line(moved_data, tmp_path
         with pytest.raises(IdentificationError, match=re.escape(needle)) as exc:
             load_graybox(tmp_path / "gb")
         assert "\n" not in str(exc.value) and "graybox.json" in str(exc.value)
+    path.write_text('{"format": "rigtwin-graybox/1", "parameters": {}, "input_delay": 2.5}')
+    with pytest.raises(IdentificationError, match=re.escape("input_delay: expected an int in [0, 10] (samples), got 2.5")):
+        load_graybox_delay(tmp_path / "gb")
+    path.write_text('{"format": "rigtwin-graybox/1", "parameters": {}}')  # a file of before the delay: none
+    assert load_graybox_delay(tmp_path / "gb") == 0
 
 
 def test_identify_params_refuse_bad_values() -> None:
@@ -98,7 +133,8 @@ def test_identify_params_refuse_bad_values() -> None:
                            ({"bound_factor": 1.0}, "identify.bound_factor: expected a number in (1, 1000]"),
                            ({"start": "smoothed"}, "identify.start: expected one of ['estimate', 'filter', 'smoother']"),
                            ({"filter_rounds": 0}, "identify.filter_rounds: expected an int in [1, 10]"),
-                           ({"burn_in_s": -1.0}, "identify.burn_in_s: expected seconds in [0, 600]")]:
+                           ({"burn_in_s": -1.0}, "identify.burn_in_s: expected seconds in [0, 600]"),
+                           ({"input_delay": 11}, "identify.input_delay: expected an int in [0, 10] (samples)")]:
         with pytest.raises(ConfigError, match=re.escape(needle)):
             IdentifyParams(**kwargs)
 
@@ -111,7 +147,8 @@ def test_identify_with_estimated_start_states(moved_data) -> None:
     from pipeline.estimation.ekf import ReconstructParams
 
     train, val = moved_data
-    p = IdentifyParams(parameters=tuple(MOVED), starts=1, substeps=10, horizon=20, stride=5, start="estimate")
+    p = IdentifyParams(parameters=tuple(MOVED), starts=1, substeps=10, horizon=20, stride=5, start="estimate",
+                       input_delay=0)
     sizes = IdentifySizes(windows=160, max_nfev=20)
     with pytest.raises(IdentificationError, match="identify.start 'estimate' needs the filter's settings"):
         identify(train, val, p, sizes)

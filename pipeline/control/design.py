@@ -44,8 +44,9 @@ from pipeline.control.operating import OperatingPoint, operating_point, operatin
 from pipeline.control.params import DesignParams
 from pipeline.control.polynomial import (LoopSpec, closed_loop_poles, design_loop, desired_poles, feedforward,
                                          siso_plant)
+from pipeline.errors import ConfigError
 
-__all__ = ["design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_terminal"]
+__all__ = ["check_loop_delay", "design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_terminal"]
 
 FORMAT = "rigtwin-controller/1"
 _GUESS_X = np.array([0.55, 0.0, 0.0, 0.03, 0.0, 0.0])
@@ -237,6 +238,14 @@ def _delayed(model: DelayedControlModel, op: OperatingPoint) -> OperatingPoint:
     z0 = model.extend(op.x0, np.tile(op.u0, (model.delay, 1)))
     _, A, B = model.f_and_jacobians(z0, op.u0)
     return OperatingPoint(op.value, z0, op.u0, A, B, op.residual)
+
+
+def check_loop_delay(p: DesignParams, input_delay: int, where: str) -> None:
+    """``p.delay_samples`` must be the host loop's sample plus the gray box's identified
+    ``input_delay`` (docs/control.md); otherwise a :class:`~pipeline.errors.ConfigError` naming both."""
+    if p.delay_samples != 1 + input_delay:
+        raise ConfigError(f"{where}: design.delay_samples: expected 1 (host in the loop) + the gray box's input delay "
+                          f"{input_delay} (identify.input_delay) = {1 + input_delay}, got {p.delay_samples}")
 
 
 def design_controllers(model: Any, p: DesignParams, source: str) -> dict[str, dict[str, Any]]:

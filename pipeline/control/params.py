@@ -50,14 +50,14 @@ class LoopParams:
 
 @dataclasses.dataclass(frozen=True)
 class PolynomialParams:
-    psi: LoopParams = LoopParams(1.0, 0.9, 0.7)   # elevation loop: psi by u_m
-    phi: LoopParams = LoopParams(0.75, 0.9, 0.7)  # azimuth loop: phi by u_t
+    psi: LoopParams = LoopParams(5.0, 0.9, 0.7)   # elevation loop: psi by u_m
+    phi: LoopParams = LoopParams(1.0, 0.9, 0.7)   # azimuth loop: phi by u_t
     cancel_tol: float = 0.05                      # pole-zero pairs closer than this cancel (minreal)
 
 
 @dataclasses.dataclass(frozen=True)
 class LQIParams:
-    q: tuple[float, ...] = (0.1, 100.0, 1.0, 0.1, 1.0, 100.0, 200.0, 200.0)  # 6 states, then 2 error integrals
+    q: tuple[float, ...] = (0.1, 30.0, 1.0, 0.1, 1.0, 30.0, 200.0, 200.0)  # 6 states, then 2 error integrals
     r: tuple[float, ...] = (1.0, 1.0)
 
 
@@ -91,8 +91,8 @@ class DesignParams:
     u_low: tuple[float, ...] = (-1.0, -1.0)
     u_high: tuple[float, ...] = (1.0, 1.0)
     #: the loop's input delay in samples beyond the zero-order hold, designed for (docs/control.md):
-    #: the host-in-the-loop protocol's one sample (docs/protocol.md 7.8) + the rig's transport delay
-    delay_samples: int = 2
+    #: the host-in-the-loop protocol's one sample (docs/protocol.md 7.8) + the gray box's identified input delay
+    delay_samples: int = 3
     polynomial: PolynomialParams = PolynomialParams()
     lqi: LQIParams = LQIParams()
     ekf: EKFParams = EKFParams()

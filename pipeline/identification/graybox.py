@@ -53,6 +53,7 @@ from pipeline.plants.ce150 import CE150Nominal, CE150Params
 from pipeline.validation.nstep import STATES, NStepWindows, predict_gray_box
 
 __all__ = ["Identification", "IdentificationError", "identify", "output_error", "save_graybox", "load_graybox",
+           "load_graybox_delay",
            "FORMAT", "GRAYBOX_FILE"]
 
 FORMAT = "rigtwin-graybox/1"
@@ -80,12 +81,13 @@ def _windows(ds: Any, p: IdentifyParams, where: str, filter_params: Any,
     forward EKF of ``params``'s model (past samples only) and none in a piece's first
     ``p.burn_in_s``. With ``start: estimate`` also the (W, 6) mask of the start-state
     components that are estimated: all but a locked axis's angle and rate."""
+    history = max(1, p.input_delay)  # the inputs logged before the window's start that act in it
     if p.start == "smoother":
-        return NStepWindows.from_dataset(ds, p.horizon, p.stride, 1, where=where), None
+        return NStepWindows.from_dataset(ds, p.horizon, p.stride, history, where=where), None
     from pipeline.validation.causal import causal_states, settled
 
     filtered = causal_states(ds, CE150Nominal(params), filter_params)
-    w = NStepWindows.from_dataset(filtered, p.horizon, p.stride, 1, where=where)
+    w = NStepWindows.from_dataset(filtered, p.horizon, p.stride, history, where=where)
     keep = settled(filtered, w, p.burn_in_s)
     if not keep.any():
         raise IdentificationError(f"{where}: no window starts after the first identify.burn_in_s = {p.burn_in_s:g} s "
@@ -127,10 +129,11 @@ def _mask(w: NStepWindows) -> np.ndarray:
     return free[:, None, :]
 
 
-def output_error(w: NStepWindows, params: CE150Params, ts: float) -> dict[str, Any]:
-    """Multi-step output error of ``params`` on ``w``: per angle the MSE over all horizons [rad^2],
-    over the windows where that axis is free; overall and per experiment."""
-    pred = predict_gray_box(w, CE150Nominal(params), ts=ts)
+def output_error(w: NStepWindows, params: CE150Params, ts: float, input_delay: int = 0) -> dict[str, Any]:
+    """Multi-step output error of ``params`` on ``w`` (the inputs ``input_delay`` samples late): per
+    angle the MSE over all horizons [rad^2], over the windows where that axis is free; overall and
+    per experiment."""
+    pred = predict_gray_box(w, CE150Nominal(params), ts=ts, input_delay=input_delay)
     mask = _mask(w)
     err = (pred - w.y) ** 2 * mask
 
@@ -208,7 +211,8 @@ def identify(train: Any, val: Any, p: IdentifyParams, sizes: IdentifySizes, *, f
         K = x0.shape[0] if many else 1
         wx = w if x0 is None else _tiled(w, K, x0.reshape(-1, x0.shape[-1]))
         try:
-            pred = predict_gray_box(wx, CE150Nominal(params_of(theta)), ts=ts, substeps=p.substeps)
+            pred = predict_gray_box(wx, CE150Nominal(params_of(theta)), ts=ts, substeps=p.substeps,
+                                    input_delay=p.input_delay)
         except ConfigError:  # not reachable inside the bounds; a large residual keeps the solver away
             out = np.full((K, len(w), w.n * 2), 1e3)
             return out if many else out[0]
@@ -296,11 +300,14 @@ def identify(train: Any, val: Any, p: IdentifyParams, sizes: IdentifySizes, *, f
     errors: dict[str, Any] = {}
     for which, w, x0 in (("train", wt, best["x0"][0]), ("val", wv, best["x0"][1])):
         x0_base = states_for(theta0, w, which)  # start = estimate: each model from the states it fits best
-        errors[which] = {"datasheet": output_error(w if x0_base is None else dataclasses.replace(w, x0=x0_base), base, ts),
-                         "identified": output_error(w if x0 is None else dataclasses.replace(w, x0=x0), fitted, ts)}
+        errors[which] = {"datasheet": output_error(w if x0_base is None else dataclasses.replace(w, x0=x0_base), base, ts,
+                                                   p.input_delay),
+                         "identified": output_error(w if x0 is None else dataclasses.replace(w, x0=x0), fitted, ts,
+                                                    p.input_delay)}
     metrics = {
         "format": FORMAT, "units": "rad^2 (output error: MSE over horizons 1..horizon, free axes only)",
         "horizon": p.horizon, "stride": p.stride, "windows": {"train": len(wt), "val": len(wv)},
+        "input_delay": p.input_delay,
         "start": p.start, "burn_in_s": 0.0 if p.start == "smoother" else p.burn_in_s, "rounds": rounds,
         "parameters": {n: {"value": float(v), "std": se[n], "datasheet": float(getattr(base, n)),
                            "lower": float(values_of(lower)[i]), "upper": float(values_of(upper)[i])}
@@ -323,17 +330,32 @@ def save_graybox(result: Identification, directory: str | os.PathLike) -> Path:
     doc = {"format": FORMAT, "model": "ce150_nominal",
            "parameters": dataclasses.asdict(result.params),
            "fitted": {n: result.metrics["parameters"][n] for n in result.se},
-           "selected_on": "val", "horizon": result.metrics["horizon"]}
+           "selected_on": "val", "horizon": result.metrics["horizon"],
+           "input_delay": int(result.metrics.get("input_delay", 0))}
     write_json(target / GRAYBOX_FILE, doc)
     return target / GRAYBOX_FILE
 
 
-def load_graybox(directory: str | os.PathLike) -> CE150Params:
-    """The identified :class:`CE150Params` of ``DIRECTORY/graybox.json`` (checked)."""
+def _graybox_doc(directory: str | os.PathLike) -> tuple[Path, dict[str, Any]]:
     path = Path(directory) / GRAYBOX_FILE
     if not path.exists():
         raise IdentificationError(f"{path}: no such file (run the identify stage)")
-    doc = read_json(path, error=IdentificationError, what="cannot read the gray box", fmt=FORMAT)
+    return path, read_json(path, error=IdentificationError, what="cannot read the gray box", fmt=FORMAT)
+
+
+def load_graybox_delay(directory: str | os.PathLike) -> int:
+    """The input delay [samples] ``DIRECTORY/graybox.json`` was identified with (0 when it names none):
+    a logged input reaches the model's motors this many samples later."""
+    path, doc = _graybox_doc(directory)
+    delay = doc.get("input_delay", 0)
+    if not (isinstance(delay, int) and not isinstance(delay, bool) and 0 <= delay <= 10):
+        raise IdentificationError(f"{path}: input_delay: expected an int in [0, 10] (samples), got {delay!r}")
+    return delay
+
+
+def load_graybox(directory: str | os.PathLike) -> CE150Params:
+    """The identified :class:`CE150Params` of ``DIRECTORY/graybox.json`` (checked)."""
+    path, doc = _graybox_doc(directory)
     values = doc.get("parameters")
     known = {f.name for f in dataclasses.fields(CE150Params)}
     if not isinstance(values, dict) or set(values) - known:

@@ -61,6 +61,7 @@ class IdentifyParams:
     spread: float = 0.5          # random starts: datasheet x exp(U(-spread, spread)) per parameter
     bound_factor: float = 10.0   # each parameter within [datasheet / f, datasheet x f]
     substeps: int = 2            # RK4 steps per sample in the fit (validation uses 10; docs/identification.md)
+    input_delay: int = 2         # samples from a logged input to the model's motors (docs/identification.md)
     start: str = "estimate"      # window start states: fitted with the parameters, "filter" (causal EKF) or "smoother" (x_*)
     filter_rounds: int = 2       # start = filter: filter with the datasheet model, fit; refilter with the fit, refit; ...
     burn_in_s: float = 2.0       # estimate / filter: no window starts in a piece's first 2 s (the filter settles)
@@ -82,6 +83,7 @@ class IdentifyParams:
         _need(self.spread < math.log(self.bound_factor), "spread",
               f"a spread inside the bounds: < ln(bound_factor) = {math.log(self.bound_factor):.3g}", self.spread)
         _need(1 <= self.substeps <= 100, "substeps", "an int in [1, 100]", self.substeps)
+        _need(0 <= self.input_delay <= 10, "input_delay", "an int in [0, 10] (samples)", self.input_delay)
         _need(self.start in START_STATES, "start", f"one of {list(START_STATES)}", self.start)
         _need(1 <= self.filter_rounds <= 10, "filter_rounds", "an int in [1, 10]", self.filter_rounds)
         _need(math.isfinite(self.burn_in_s) and 0 <= self.burn_in_s <= 600, "burn_in_s", "seconds in [0, 600]",

@@ -10,7 +10,9 @@ tables the deploy bundle ships), ``OUT_DIR/graybox/{polynomial,lqi,mpc}.json`` a
 ``METRICS_JSON`` (per controller and model: ``status`` accepted | refused, ``reason``,
 ``max_abs_pole``, the operating points' residual). A refused design (a closed-loop pole of the
 linearised loop on or outside the unit circle at some operating point) is written with its
-reason, and the deploy stage never ships it.
+reason, and the deploy stage never ships it. ``design.delay_samples`` must be the host loop's
+sample plus the gray box's identified input delay (``graybox.json`` ``input_delay``): another
+value is a one-line error naming both.
 """
 
 from __future__ import annotations
@@ -35,10 +37,10 @@ class Paths:
 
 
 def run(params: Path, paths: Paths) -> None:
-    from pipeline.control.design import design_controllers
+    from pipeline.control.design import check_loop_delay, design_controllers
     from pipeline.control.model import GrayBoxControlModel, from_dynamical_model
     from pipeline.control.params import DesignParams
-    from pipeline.identification import load_graybox
+    from pipeline.identification import load_graybox, load_graybox_delay
     from pipeline.models import load_model
 
     p = load_section(params, DesignParams)
@@ -46,6 +48,7 @@ def run(params: Path, paths: Paths) -> None:
         raise RigtwinError(f"design: {paths.model_dir}: no trained model (run the train stage first)")
     black = from_dynamical_model(load_model(paths.model_dir))
     gray = GrayBoxControlModel(load_graybox(paths.graybox_dir), ts=black.ts, substeps=2)  # as the identification fits it
+    check_loop_delay(p, load_graybox_delay(paths.graybox_dir), str(params))
     designs, seconds = {}, {}
     for source, model in (("black_box", black), ("gray_box", gray)):
         t0 = time.perf_counter()

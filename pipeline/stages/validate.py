@@ -61,15 +61,15 @@ def run(params: Path, paths: Paths) -> None:
     truth = None
     if p.truth and p.source == "rig":
         truth = CE150TruthParams() if rig.truth is None else load_params(CE150TruthParams, rig.truth, "truth")
-    gray = None
+    gray, delay = None, 0
     if paths.graybox is not None:
-        from pipeline.identification import load_graybox
+        from pipeline.identification import load_graybox, load_graybox_delay
 
-        gray = load_graybox(paths.graybox)
+        gray, delay = load_graybox(paths.graybox), load_graybox_delay(paths.graybox)
     from pipeline.estimation.ekf import ReconstructParams
 
     result = evaluate(model, ds, p, truth, where=f"validate: {path}", gray_box=gray,
-                      filter_params=load_section(params, ReconstructParams))
+                      filter_params=load_section(params, ReconstructParams), gray_box_delay=delay)
     metrics = result.metrics | {"seconds": round(time.perf_counter() - t0, 2)}
     with atomic_dir(paths.out_dir) as tmp:
         result.traces.write_parquet(tmp / "traces.parquet")

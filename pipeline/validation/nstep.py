@@ -19,7 +19,7 @@ Predictors (all return (W, n, 2) outputs in rad):
   ``mnn``: from the reconstructed angles, memories at rest; ``narx``: delay lines from the
   history);
 * :func:`predict_gray_box` — the nominal gray-box model :class:`~pipeline.plants.ce150.CE150Nominal`
-  (the seed's gray-box predictor);
+  (the seed's gray-box predictor), with an input delay for the identified one (:func:`delayed_inputs`);
 * :func:`predict_truth` — the virtual rig's truth :class:`~pipeline.plants.ce150.CE150Truth` (the
   best achievable on the virtual rig), its 9-state vector started from the reconstructed six with
   the motor accelerations and the reaction filter at rest, the rig's input delay applied.
@@ -39,8 +39,8 @@ import torch
 from pipeline.errors import RigtwinError
 from pipeline.plants.ce150 import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES
 
-__all__ = ["NStepWindows", "ValidationError", "predict_model", "predict_gray_box", "predict_truth", "mse_by_horizon",
-           "history_needed", "hold_locked", "state_index", "STATES", "INPUTS", "OUTPUTS"]
+__all__ = ["NStepWindows", "ValidationError", "predict_model", "predict_gray_box", "delayed_inputs", "predict_truth",
+           "mse_by_horizon", "history_needed", "hold_locked", "state_index", "STATES", "INPUTS", "OUTPUTS"]
 
 STATES, INPUTS, OUTPUTS = STATE_NAMES, INPUT_NAMES, OUTPUT_NAMES
 
@@ -187,18 +187,32 @@ def predict_model(model: object, w: NStepWindows, rows: int = 8192) -> np.ndarra
     return np.concatenate(out)
 
 
-def predict_gray_box(w: NStepWindows, plant: object | None = None, ts: float = 0.05, substeps: int = 10) -> np.ndarray:
+def delayed_inputs(w: NStepWindows, delay: int) -> np.ndarray:
+    """(W, n, 2): the inputs acting at k0 .. k0+n-1 when a logged input reaches the plant ``delay``
+    samples later (the last ``delay`` inputs before k0, then ``w.u``); needs ``w.history >= delay``."""
+    if delay == 0:
+        return w.u
+    if w.history < delay:
+        raise ValidationError(f"an input delay of {delay} samples needs windows with a history of at least "
+                              f"{delay} samples, got {w.history}")
+    return np.concatenate([w.past_u[:, w.history - delay:], w.u], axis=1)[:, :w.n]
+
+
+def predict_gray_box(w: NStepWindows, plant: object | None = None, ts: float = 0.05, substeps: int = 10,
+                     input_delay: int = 0) -> np.ndarray:
     """Outputs (W, n, 2) of the nominal gray-box model (or ``plant``: e.g. the identified one)
-    from the reconstructed states; RK4 in ``substeps`` per sample."""
+    from the reconstructed states; RK4 in ``substeps`` per sample; the logged inputs reach the
+    model ``input_delay`` samples later (:func:`delayed_inputs`; the identified gray box's)."""
     from pipeline.plants.ce150 import CE150Nominal
 
     plant = plant or CE150Nominal()
+    u = delayed_inputs(w, input_delay)
     x = w.x0.astype(float).copy()
     out = np.empty((len(w), w.n, 2))
     index = state_index(STATES)
     start = w.x0[:, [1, 5]]
     for k in range(w.n):
-        x = hold_locked(plant.step(x, w.u[:, k], ts, substeps), w.locked, start, index)  # type: ignore[attr-defined]
+        x = hold_locked(plant.step(x, u[:, k], ts, substeps), w.locked, start, index)  # type: ignore[attr-defined]
         out[:, k] = x[:, [1, 5]]
     return out
 
