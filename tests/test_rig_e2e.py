@@ -543,3 +543,53 @@ def test_input_excitation_is_added_to_the_onboard_controller_output(sim, tmp_pat
     applied = np.stack(cols[4:], axis=1)
     assert np.max(np.abs(applied - expected)) < 1e-6
     assert np.max(np.abs(applied - np.clip(expected - held, -1, 1))) > 0.04  # the offset is really there
+
+
+def test_a_link_waiting_for_its_rig_does_not_lock_the_pty_that_reuses_its_number(tmp_path, monkeypatch):
+    """pipeline.rig.link: the port as named stays locked while a lost rig is awaited, the device it
+    resolved to does not — a pseudo-terminal's number goes to the next one opened, and another rig's
+    logger must get it (the restarted-rig test and a study ran side by side and collided on exactly
+    this). The waiting link takes the name's new device when the name comes back."""
+    import threading
+
+    from pipeline.rig.link import LinkError, PortInUseError, SerialLink
+
+    monkeypatch.setenv("RIGTWIN_LOCK_DIR", str(tmp_path / "locks"))
+    master, slave = os.openpty()
+    dead = os.ttyname(slave)
+    name = tmp_path / "rig"
+    name.symlink_to(dead)
+    waiting = SerialLink(str(name))
+    with pytest.raises(PortInUseError):  # the same device by another name, while open
+        SerialLink(dead)
+    name.unlink()  # the rig is gone, and its name with it
+    waiting.close()  # as after LinkLost: the port is closed, the locks stay
+    os.close(slave)
+    os.close(master)
+    stop, result, trying = threading.Event(), {}, threading.Event()
+
+    def reopen() -> None:
+        try:
+            result["attempts"] = waiting.reopen(deadline_s=60, stop=stop, attempt=lambda n: trying.set())
+        except LinkError as exc:
+            result["error"] = exc
+
+    thread = threading.Thread(target=reopen, daemon=True)
+    thread.start()
+    assert trying.wait(30)  # the link is waiting for its rig
+    m2, s2 = os.openpty()  # the lowest free number: usually the dead one's (not when another test took it)
+    m3 = s3 = -1
+    try:
+        other = SerialLink(os.ttyname(s2))  # another rig's logger is not refused by the waiting link
+        m3, s3 = os.openpty()
+        name.symlink_to(os.ttyname(s3))  # the restarted rig takes the name
+        thread.join(timeout=60)
+        assert not thread.is_alive() and "error" not in result, result
+        assert os.path.realpath(name) == os.ttyname(s3) and waiting.is_open
+        other.release()
+        waiting.release()
+    finally:
+        stop.set()
+        for fd in (s2, m2, s3, m3):
+            if fd >= 0:
+                os.close(fd)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -165,29 +166,12 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
     for k, v in why.items():
         progress(f"deploy: {k}: not shipped: {v}")
     with atomic_dir(out) as tmp:
-        manifest = build(tmp, ship, why)
-        errors = c_error(tmp)
-        if errors["model"] > p.max_rel_error:
-            raise BundleError(f"deploy: the float32 C model differs from Python by {errors['model']:.3g} of its range "
-                              f"on the test vectors: expected at most deploy.max_rel_error = {p.max_rel_error:g}; no "
-                              "bundle written")
-        worst = max(errors.values())
-        if worst > p.max_rel_error:  # the same C and vectors as measured: cannot happen, never shipped if so
-            raise BundleError(f"deploy: the shipped bundle's C differs from Python by {worst:.3g}; no bundle written")
-        onnx = onnx_error(tmp, torch_model)
-        if onnx > 1e-5:
-            raise BundleError(f"deploy: model.onnx under onnxruntime differs from torch by {onnx:.3g}: expected at "
-                              "most 1e-05; no bundle written")
-        progress("deploy: the test vectors on QEMU's mps2-an386 (Cortex-M4F)")
-        qemu = qemu_run(tmp)
-        for name, q in qemu.items():
-            if isinstance(q, dict) and q["max_rel_error"] > p.max_rel_error:
-                raise BundleError(f"deploy: {name} on the emulated Cortex-M4F differs from Python by "
-                                  f"{q['max_rel_error']:.3g}: expected at most deploy.max_rel_error = "
-                                  f"{p.max_rel_error:g}; no bundle written")
-        steps = {key: (_step_us(tmp, name, vectors[name]) if name in ship else None)
+        manifest, errors, onnx, qemu = _build_checked(tmp, build, ship, why, torch_model, p, progress)
+        steps = {key: (_step_us(tmp, name, vectors[name]) if name in manifest["controllers"] else None)
                  for name, key in STEP_KEYS.items()}
         sha = hashlib.sha256((tmp / MANIFEST).read_bytes()).hexdigest()
+    ship = list(manifest["controllers"])
+    worst = max(errors.values())
     meets = {name: meets_thresholds(manifest, name, p.thresholds)[0] for name in ship}
     mem = manifest["memory"]
     c_errors = {**{k: e for k, e in measured.items() if k in why}, **{f"image_{k}": e for k, e in measured.items()},
@@ -197,3 +181,45 @@ def release(out: Path, *, p: Any, design: Any, controllers: Path, model_dir: Pat
             "memory": mem, "images": manifest["images"], "source": p.source, "controllers": sorted(ship), "refused": {**refused, **why},
             "meets_thresholds": meets, "thresholds_env": env, "test_vector_steps": p.steps,
             "files": len(manifest["files"]) + 1}
+
+
+def _build_checked(tmp: Path, build: Any, ship: list[str], why: dict[str, str], torch_model: Any, p: Any,
+                   progress: Any) -> tuple[dict[str, Any], dict[str, float], float, dict[str, Any]]:
+    """Build the bundle of ``ship`` into ``tmp`` and check it (host C, ONNX, QEMU). A controller whose
+    closed loop with the bundle's own float32 model step as the plant, on this machine or on the emulated
+    Cortex-M4F (whose float32 libm is newlib's, not the host's), misses ``deploy.max_rel_error`` is dropped
+    like one the host measured (its reason added to ``why``) and the bundle
+    built again without it; none left is a :class:`BundleError`."""
+    while True:
+        manifest = build(tmp, ship, why)
+        errors = c_error(tmp)
+        if errors["model"] > p.max_rel_error:
+            raise BundleError(f"deploy: the float32 C model differs from Python by {errors['model']:.3g} of its range "
+                              f"on the test vectors: expected at most deploy.max_rel_error = {p.max_rel_error:g}; no "
+                              "bundle written")
+        # the bundle's compiled C with its own float32 model step as the plant (measured before with Python's)
+        late = {name: (f"float32 C with its own model step as the plant within {errors[name]:.3g} of Python on the "
+                       f"test vectors (of each input's range): expected at most deploy.max_rel_error = "
+                       f"{p.max_rel_error:g}") for name in ship if errors[name] > p.max_rel_error}
+        onnx = onnx_error(tmp, torch_model)
+        if onnx > 1e-5:
+            raise BundleError(f"deploy: model.onnx under onnxruntime differs from torch by {onnx:.3g}: expected at "
+                              "most 1e-05; no bundle written")
+        qemu: dict[str, Any] = {}
+        if not late:
+            progress("deploy: the test vectors on QEMU's mps2-an386 (Cortex-M4F)")
+            qemu = qemu_run(tmp)
+        late |= {name: (f"float32 C on the emulated Cortex-M4F within {q['max_rel_error']:.3g} of Python on the test "
+                       f"vectors (of each input's range): expected at most deploy.max_rel_error = {p.max_rel_error:g}")
+                for name, q in qemu.items() if isinstance(q, dict) and q["max_rel_error"] > p.max_rel_error}
+        if not late:
+            return manifest, errors, onnx, qemu
+        why.update(late)
+        ship = [k for k in ship if k not in late]
+        for k, v in late.items():
+            progress(f"deploy: {k}: not shipped: {v}")
+        if not ship:
+            raise BundleError("deploy: no design's float32 C reproduces Python in the bundle's closed loop: "
+                              + "; ".join(f"{k}: {v}" for k, v in late.items()) + "; no bundle written")
+        for child in tmp.iterdir():  # built again without them
+            shutil.rmtree(child) if child.is_dir() else child.unlink()

@@ -7,10 +7,14 @@ pull, the virtual rig's ``--drop-after``) raises :class:`LinkLost`; :meth:`Seria
 then retries with exponential backoff until it opens again, the deadline passes or the caller's
 ``stop`` event is set (:class:`LinkInterrupted`, within one poll of 0.1 s).
 
-One logger per port: a link holds an exclusive lock for its whole life (reopens included) — an
-advisory ``flock`` on a lock file named after the port's real path, holding the owner's pid, and
-``flock`` on the port itself (pyserial's ``exclusive``) — so a second link on the same port fails
-at once with :class:`PortInUseError` ("PORT is in use (pid N)") and never touches the port.
+One logger per port: a link holds an exclusive lock on the port **as named** for its whole life
+(reopens included) and one on the **device** it resolves to (the real path behind a symlink) while
+it has it open — advisory ``flock`` s on lock files named after those paths, holding the owner's
+pid, and ``flock`` on the port itself (pyserial's ``exclusive``) — so a second link on the same
+port, by the same name or another, fails at once with :class:`PortInUseError` ("PORT is in use
+(pid N)") and never touches the port. While a lost port is awaited the device lock is dropped and
+taken again for whatever the name resolves to when it comes back: a pseudo-terminal's number is
+reused by the next one opened, and a link waiting for its rig must not lock another rig's pty.
 """
 
 from __future__ import annotations
@@ -65,14 +69,13 @@ def lock_dir() -> Path:
 
 
 class _PortLock:
-    """An exclusive advisory lock on a lock file named after the port's real path."""
+    """An exclusive advisory lock on a lock file named after ``path`` (``port``: for the message)."""
 
-    def __init__(self, port: str) -> None:
-        real = os.path.realpath(port)
+    def __init__(self, port: str, path: str) -> None:
         folder = lock_dir()
         folder.mkdir(parents=True, exist_ok=True)
-        name = hashlib.sha256(real.encode()).hexdigest()[:16]
-        self.path = folder / f"{Path(real).name}-{name}.lock"
+        name = hashlib.sha256(path.encode()).hexdigest()[:16]
+        self.path = folder / f"{Path(path).name}-{name}.lock"
         self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -101,20 +104,35 @@ class SerialLink:
         self.local = not port.startswith(_URL_SCHEMES)  # a device path (not a pyserial URL): locked
         if self.local and not os.path.exists(port):
             raise LinkError(f"{port}: no such serial port")
-        self._lock = _PortLock(port) if self.local else None
+        self._lock = _PortLock(port, os.path.abspath(port)) if self.local else None
+        self._device_lock: _PortLock | None = None
         try:
             self.open()
         except BaseException:
             self.release()
             raise
 
+    def _lock_device(self) -> None:
+        """The lock on the device the port's name resolves to now (none when that is the name itself)."""
+        real = os.path.realpath(self.port)
+        if self._device_lock is None and real != os.path.abspath(self.port):
+            self._device_lock = _PortLock(self.port, real)
+
+    def _unlock_device(self) -> None:
+        if self._device_lock is not None:
+            self._device_lock.release()
+            self._device_lock = None
+
     def open(self) -> None:
         if self.local and not os.path.exists(self.port):
             raise LinkError(f"{self.port}: no such serial port")
+        if self.local:
+            self._lock_device()
         try:
             self._ser = serial.serial_for_url(self.port, baudrate=self.baud, timeout=self.timeout_s,
                                               write_timeout=2.0, exclusive=True if self.local else None)
         except (serial.SerialException, OSError, ValueError) as exc:
+            self._unlock_device()
             if "exclusively lock" in str(exc):
                 raise PortInUseError(f"{self.port}: the port is in use by another process; one logger per port") from None
             raise LinkError(f"{self.port}: cannot open the serial port: {exc}") from None
@@ -129,8 +147,9 @@ class SerialLink:
             self._ser = None
 
     def release(self) -> None:
-        """Close the port and drop the port lock."""
+        """Close the port and drop the port locks."""
         self.close()
+        self._unlock_device()
         if self._lock is not None:
             self._lock.release()
             self._lock = None
@@ -164,8 +183,11 @@ class SerialLink:
 
         ``attempt(n)`` is called before each attempt. Raises :class:`LinkError` when the port has
         not come back within ``deadline_s``, :class:`LinkInterrupted` as soon as ``stop`` is set.
+        The device lock is dropped while waiting (module docstring); a name that resolves to a device
+        another link holds counts as not back yet.
         """
         self.close()
+        self._unlock_device()
         delay, attempts, start = first_delay_s, 0, time.monotonic()
         while True:
             if stop is not None and stop.is_set():
@@ -176,9 +198,7 @@ class SerialLink:
             try:
                 self.open()
                 return attempts
-            except PortInUseError:
-                raise
-            except LinkError as exc:
+            except LinkError as exc:  # PortInUseError too: the name points at a device another link owns
                 if time.monotonic() - start + delay > deadline_s:
                     raise LinkError(f"{self.port}: did not come back within {deadline_s:g} s ({exc})") from None
                 log.info("reconnect attempt %d failed: %s", attempts, exc)
