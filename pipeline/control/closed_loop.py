@@ -126,9 +126,11 @@ class ClosedLoop:
 def run_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], plant: Any, x0: np.ndarray,
                     ref: np.ndarray, ts: float, noise_std: tuple[float, float], seed: int,
                     u_low: np.ndarray, u_high: np.ndarray, output_index: tuple[int, int] = (1, 5), *,
-                    delay_samples: int = 0, score_from: int = 0) -> ClosedLoop:
+                    delay_samples: int = 0, score_from: int = 0, noise: np.ndarray | None = None) -> ClosedLoop:
     """Run the loop over ``ref`` (module docstring); ``plant.f(x, u)`` is one sample of the plant;
-    ``u`` in the result is each sample's input as given (it acts ``delay_samples`` later)."""
+    ``u`` in the result is each sample's input as given (it acts ``delay_samples`` later). ``noise``
+    (n, 2): each sample's measurement noise, given (the deploy bundle stores it with its test
+    vectors); default: drawn from ``seed`` with ``noise_std``, sample by sample."""
     rng = np.random.default_rng(seed)
     n = len(ref)
     x = np.asarray(x0, float).copy()
@@ -137,7 +139,7 @@ def run_closed_loop(step: Callable[[np.ndarray, np.ndarray], np.ndarray], plant:
     line = [np.zeros(2) for _ in range(delay_samples)]  # given, not yet acting (oldest first)
     for k in range(n):
         y[k] = x[idx]
-        meas = y[k] + rng.normal(0.0, 1.0, 2) * np.asarray(noise_std)
+        meas = y[k] + (rng.normal(0.0, 1.0, 2) * np.asarray(noise_std) if noise is None else noise[k])
         t0 = time.perf_counter()
         uk = np.asarray(step(meas, ref[k]), float)
         times[k] = time.perf_counter() - t0

@@ -109,14 +109,11 @@ def closed_loop_vectors(doc: dict[str, Any], model: Any, ref: np.ndarray, *, noi
         x0 = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
         x0[list(doc["output_index"])[0]] = ref[0, 0]
     idx, delay = tuple(doc["output_index"]), int(doc.get("delay_samples", 0))
-    res = run_closed_loop(recording, model, x0, ref, float(doc["ts"]), tuple(noise_std), seed, np.asarray(u_low),
-                          np.asarray(u_high), idx, delay_samples=delay)
-    y = np.array(seen)
     noise = np.random.default_rng(seed).normal(0.0, 1.0, (len(ref), 2)) * np.asarray(noise_std, float)
-    if not np.array_equal(np.asarray(res.y + noise, np.float32).astype(float), y):  # run_closed_loop's draws
-        raise BundleError("closed_loop_vectors: the measurement noise is not the closed loop's (its draws changed)")
-    return {"y": y, "ref": np.asarray(ref, float), "u": res.u, "x0": np.asarray(x0, float), "noise": noise,
-            "loop": np.array([delay, *idx], float), "bounds": np.array([u_low, u_high], float)}
+    res = run_closed_loop(recording, model, x0, ref, float(doc["ts"]), tuple(noise_std), seed, np.asarray(u_low),
+                          np.asarray(u_high), idx, delay_samples=delay, noise=noise)
+    return {"y": np.array(seen), "ref": np.asarray(ref, float), "u": res.u, "x0": np.asarray(x0, float),
+            "noise": noise, "loop": np.array([delay, *idx], float), "bounds": np.array([u_low, u_high], float)}
 
 
 def closed_loop_replay(step: Any, model_step: Any, v: dict[str, np.ndarray], real: Any = np.float64) -> np.ndarray:
@@ -124,7 +121,10 @@ def closed_loop_replay(step: Any, model_step: Any, v: dict[str, np.ndarray], rea
     ``model_step(x, u) -> x_next`` (the C's, in ``real`` arithmetic): the controller's inputs (steps, nu).
     A design's C is checked this way, in closed loop, not by feeding it the recorded measurements: an LQG
     controller may be unstable on its own (its estimator driven by its own inputs), and the open-loop
-    replay of such a controller grows any rounding without bound even when the loop is stable."""
+    replay of such a controller grows any rounding without bound even when the loop is stable. (Not
+    :func:`~pipeline.control.closed_loop.run_closed_loop` itself: that loop forms the measurements in
+    float64; the device adds the noise in its own arithmetic, ``real``, and so does this one — the
+    polynomial controller's high gains turn that last-bit difference into 1e-4 of its input.)"""
     delay, idx = int(v["loop"][0]), [int(v["loop"][1]), int(v["loop"][2])]
     lo, hi = np.asarray(v["bounds"][0], real), np.asarray(v["bounds"][1], real)
     x = np.asarray(v["x0"], real)
