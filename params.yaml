@@ -88,6 +88,12 @@ train:                     # seed paper 000, C2/C3: pretrain on generated data, 
   hidden: [132]            # the seed's best structure: 1 hidden layer, 132 sigmoid neurons
   activation: sigmoid
   increments: false
+  integrated: {phi: dphi, psi: dpsi}   # integrated from their velocities (seed: phi only); psi too, so a steady state
+                           # is exact and the design finds one (chosen for the design, docs/training.md)
+  blind: []                # integrated states the net does not see (null: phi, as the seed); it sees phi for the
+                           # cable torque (rig val split: 8.9e-4 vs 1.6e-3, docs/training.md)
+  input_delay: 2           # samples from a logged rig input to the model's input (as identify.input_delay; rig val
+                           # split over 0-2, docs/training.md); the generated data's inputs act at once
   loss: one_step           # one_step (series-parallel) | multi_step (truncated simulation)
   loss_finetune: multi_step  # the fine-tuning on rig data: 10-step truncated simulation (horizon)
   horizon: 10
@@ -166,6 +172,11 @@ design:                    # seed paper 000, section 4: controllers from the tra
     max_iter: 20
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
     backend: auto          # where the box-DDP runs: auto (C for the nnss black box, NumPy for the gray box) | c | numpy
+  black_box:               # the trained model's own LQI and MPC sections: with the ones above its designs lose the loop
+    lqi:                   # with the identified gray box; these gentler ones were chosen there on the validation
+      q: [0.1, 30.0, 1.0, 0.1, 1.0, 30.0, 200.0, 200.0]   # reference (seed 1), docs/control.md
+      r: [5.0, 5.0]
+    mpc: {horizon: 10, q: [1.0, 1.0], r: [1.0, 1.0], r_du: [1.0, 1.0], max_iter: 20, terminal: riccati, backend: auto}
 
   evaluate:                # seed paper 000, Tables 3-5: each accepted design in closed loop (the evaluate stage)
     seed: 0                # the reference trajectory's and the measurement noise's seed

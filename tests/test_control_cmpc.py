@@ -32,11 +32,16 @@ HOVER_U = np.array([0.55, 0.03])
 
 
 def _mlp(seed: int = 0, hidden=(12, 8), activation: str = "tanh", increments: bool = False,
-         integration: str = "mean") -> MLPControlModel:
+         integration: str = "mean", **kw) -> MLPControlModel:
     torch.manual_seed(seed)
-    m = NNSSModel(hidden=list(hidden), activation=activation, increments=increments, integration=integration)
-    m.set_normalisation("inputs", [0.5, 0, 0.9, 0, 0.03, 0, 0.5, 0.03], [0.02, 0.3, 0.05, 0.07, 0.05, 0.2, 0.02, 0.05])
-    m.set_normalisation("outputs", [0.5, 0, 0, 0.03, 0], [0.02, 0.3, 0.07, 0.05, 0.2])
+    m = NNSSModel(hidden=list(hidden), activation=activation, increments=increments, integration=integration, **kw)
+    if m.n_features == 8:
+        m.set_normalisation("inputs", [0.5, 0, 0.9, 0, 0.03, 0, 0.5, 0.03], [0.02, 0.3, 0.05, 0.07, 0.05, 0.2, 0.02, 0.05])
+        m.set_normalisation("outputs", [0.5, 0, 0, 0.03, 0], [0.02, 0.3, 0.07, 0.05, 0.2])
+    else:  # the net sees (and predicts) phi too: integrated psi and phi, blind to none
+        m.set_normalisation("inputs", [0.5, 0, 0.9, 0, 0.03, 0, 0, 0.5, 0.03],
+                            [0.02, 0.3, 0.05, 0.07, 0.05, 0.2, 0.5, 0.02, 0.05])
+        m.set_normalisation("outputs", [0.5, 0, 0, 0.03, 0, 0], [0.02, 0.3, 0.07, 0.05, 0.2, 0.5])
     return MLPControlModel.from_nnss(m.double())
 
 
@@ -47,7 +52,8 @@ def test_the_sources_build_without_warnings():
 
 VARIANTS = [dict(activation="tanh"), dict(activation="sigmoid", increments=True),
             dict(activation="sigmoid", integration="explicit", hidden=(16,)),
-            dict(activation="tanh", increments=True, hidden=(6, 5, 4))]
+            dict(activation="tanh", increments=True, hidden=(6, 5, 4)),
+            dict(activation="sigmoid", hidden=(10,), integrated={"phi": "dphi", "psi": "dpsi"}, blind=[])]
 
 
 @pytest.mark.parametrize("kw", VARIANTS)

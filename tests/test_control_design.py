@@ -316,3 +316,20 @@ def test_the_loop_delay_must_be_the_host_sample_plus_the_identified_input_delay(
     with pytest.raises(ConfigError, match=re.escape("params.yaml: design.delay_samples: expected 1 (host in the loop) "
                                                     "+ the gray box's input delay 2 (identify.input_delay) = 3, got 2")):
         check_loop_delay(DesignParams(delay_samples=2), 2, "params.yaml")
+    with pytest.raises(ConfigError, match=re.escape("+ the trained model's input delay 1 (train.input_delay) = 2, got 3")):
+        check_loop_delay(DesignParams(delay_samples=3), 1, "params.yaml",
+                         "the trained model's input delay {d} (train.input_delay)")
+
+
+def test_the_black_box_takes_its_own_weights_where_given() -> None:
+    """design.black_box: the trained model's LQI and MPC sections; the gray box keeps design.lqi/mpc."""
+    from pipeline.control.params import BlackBoxWeights, DesignParams, LQIParams, MPCParams
+    from pipeline.errors import ConfigError
+
+    p = DesignParams(black_box=BlackBoxWeights(lqi=LQIParams(r=(5.0, 5.0)), mpc=MPCParams(q=(1.0, 1.0))))
+    assert p.for_source("black_box").lqi.r == (5.0, 5.0) and p.for_source("black_box").mpc.q == (1.0, 1.0)
+    assert p.for_source("gray_box").lqi.r == (1.0, 1.0) and p.for_source("gray_box").mpc.q == (100.0, 100.0)
+    d = DesignParams()
+    assert d.for_source("black_box").lqi == d.black_box.lqi != d.lqi and d.for_source("gray_box") == d
+    with pytest.raises(ConfigError, match=re.escape("design.black_box.lqi.r[1]: expected a finite number > 0")):
+        DesignParams(black_box=BlackBoxWeights(lqi=LQIParams(r=(5.0, 0.0))))

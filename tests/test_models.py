@@ -131,6 +131,38 @@ def test_nnss_phi_integration_and_increments():
     assert torch.allclose(xn2[:, 5], x[:, 5] + m2.ts * xn2[:, 4])
 
 
+def test_nnss_psi_integrated_and_phi_seen():
+    """train.integrated {phi: dphi, psi: dpsi}, blind []: psi is the integral of dpsi (so a steady
+    state with dpsi = 0 holds psi exactly), and the net sees both angles (phi for the cable torque)."""
+    torch.manual_seed(3)
+    m = NNSSModel(hidden=[16], integrated={"phi": "dphi", "psi": "dpsi"}, blind=[]).double()
+    assert m.parameter_counts()["layers"] == [9, 16, 6]  # omega_m, sin/cos psi, dpsi, omega_t, dphi, phi, u
+    x, u = _inputs(m, dtype=torch.float64)
+    xn = m.step(x, u)
+    for i, iv in ((1, 2), (5, 4)):
+        assert torch.allclose(xn[:, i], x[:, i] + m.ts * 0.5 * (x[:, iv] + xn[:, iv]), rtol=0, atol=1e-15)
+    x2 = x.clone()
+    x2[:, 5] += 0.5
+    assert (m.step(x2, u)[:, 4] - xn[:, 4]).abs().max() > 1e-6  # phi reaches the net
+    d = NNSSModel(hidden=[16]).double()  # the seed's: phi integrated and unseen
+    assert d.blind == ("phi",) and d.parameter_counts()["layers"] == [8, 16, 5]
+    with pytest.raises(RigtwinError, match="blind: state 'dpsi' is not integrated"):
+        NNSSModel(blind=["dpsi"])
+
+
+def test_a_model_s_input_delay_is_saved_and_checked(tmp_path):
+    m = _make("nnss")
+    assert "input_delay" not in m.config()  # 0: config.json as before
+    m.input_delay = 2
+    save_model(m, tmp_path / "model")
+    assert load_model(tmp_path / "model").input_delay == 2
+    cfg = json.loads((tmp_path / "model" / "config.json").read_text())
+    cfg["input_delay"] = -1
+    (tmp_path / "model" / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(RigtwinError, match=r"config.json: .*input_delay: expected an int >= 0 \(samples\), got -1"):
+        load_model(tmp_path / "model")
+
+
 def test_nnss_normalisation_is_inside():
     m = _make("nnss").double()
     x, u = _inputs(m, dtype=torch.float64)

@@ -80,18 +80,33 @@ def test_train_data_pairs_and_windows_by_hand() -> None:
         d.horizon_windows(4)
 
 
-def test_train_data_from_dataset_never_crosses_runs() -> None:
+def _two_runs(n: int = 10):
+    """A dataset of two runs of ``n`` rows: ``u = k``, ``x = -k`` (k counting on across the runs)."""
     from pipeline.datasets import Dataset
-    n = 10
     frame = pl.DataFrame({"k": list(range(2 * n)), "t": [0.01 * k for k in range(2 * n)],
                           "run": [0] * n + [1] * n, "u": [float(k) for k in range(2 * n)],
                           "x": [float(-k) for k in range(2 * n)]})
-    ds = Dataset.from_frame(frame, 0.01, inputs=["u"], outputs=["x"])
+    return Dataset.from_frame(frame, 0.01, inputs=["u"], outputs=["x"])
+
+
+def test_train_data_from_dataset_never_crosses_runs() -> None:
+    ds = _two_runs()
     d = TrainData.from_dataset(ds, ["x"], length=4)
     # each run of 10 rows gives 2 non-overlapping sequences of 4 steps (the 2-row tails dropped)
     assert len(d) == 4 and d.states == ("x",) and d.inputs == ("u",) and d.ts == 0.01
     assert d.u[:, 0, 0].tolist() == [0, 4, 10, 14]
     assert np.array_equal(d.x, -d.u)
+
+
+def test_train_data_with_an_input_delay_pairs_each_state_with_the_input_logged_d_rows_earlier() -> None:
+    """train.input_delay = 2: u(k) of a sequence is the logged input of k - 2, never from another run."""
+    ds = _two_runs()
+    d = TrainData.from_dataset(ds, ["x"], length=4, input_delay=2)
+    # windows of 6 rows every 4 rows of a run of 10: rows 0-5 and 4-9 of each run
+    assert d.u[:, :, 0].tolist() == [[0, 1, 2, 3], [4, 5, 6, 7], [10, 11, 12, 13], [14, 15, 16, 17]]
+    assert np.array_equal(d.x, -(d.u + 2))
+    with pytest.raises(TrainingError, match="no piece of 12 steps"):
+        TrainData.from_dataset(ds, ["x"], length=10, input_delay=2)
 
 
 # --- losses --------------------------------------------------------------------------------

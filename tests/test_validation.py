@@ -52,6 +52,22 @@ def test_one_step_predictor_equals_the_one_step_model() -> None:
     np.testing.assert_allclose(pred[:, 0], model.observe(x1).double().numpy(), rtol=0, atol=0)
 
 
+def test_a_model_with_an_input_delay_is_fed_the_inputs_logged_before_its_start() -> None:
+    torch.manual_seed(0)
+    model = NNSSModel(ts=0.05, hidden=[8])
+    model.input_delay = 2
+    w = NStepWindows.from_dataset(_dataset(), 3, history=2)
+    pred = predict_model(model, w, input_delay=2)
+    with torch.no_grad():  # step 0 takes u(k0 - 2), step 2 takes u(k0)
+        x = torch.from_numpy(w.x0).float()
+        for u in (w.past_u[:, 0], w.past_u[:, 1], w.u[:, 0]):
+            x = model.step(x, torch.from_numpy(np.ascontiguousarray(u)).float())
+    np.testing.assert_allclose(pred[:, 2], model.observe(x).double().numpy(), rtol=0, atol=1e-7)
+    assert np.abs(pred - predict_model(model, w)).max() > 1e-6  # the delay changes the prediction
+    with pytest.raises(ValidationError, match="a history of at least 2 samples, got 1"):
+        predict_model(model, NStepWindows.from_dataset(_dataset(), 3, history=1), input_delay=2)
+
+
 def test_narx_predictor_uses_the_history() -> None:
     torch.manual_seed(0)
     model = NARXModel(ts=0.05, names={"inputs": ["u_m", "u_t"], "outputs": ["psi", "phi"]})

@@ -240,12 +240,14 @@ def _delayed(model: DelayedControlModel, op: OperatingPoint) -> OperatingPoint:
     return OperatingPoint(op.value, z0, op.u0, A, B, op.residual)
 
 
-def check_loop_delay(p: DesignParams, input_delay: int, where: str) -> None:
-    """``p.delay_samples`` must be the host loop's sample plus the gray box's identified
-    ``input_delay`` (docs/control.md); otherwise a :class:`~pipeline.errors.ConfigError` naming both."""
+def check_loop_delay(p: DesignParams, input_delay: int, where: str,
+                     what: str = "the gray box's input delay {d} (identify.input_delay)") -> None:
+    """``p.delay_samples`` must be the host loop's sample plus a design model's ``input_delay`` (the
+    gray box's identified one; the trained model's ``train.input_delay``; docs/control.md); otherwise
+    a :class:`~pipeline.errors.ConfigError` naming both. ``what`` names the delay (``{d}``: its value)."""
     if p.delay_samples != 1 + input_delay:
-        raise ConfigError(f"{where}: design.delay_samples: expected 1 (host in the loop) + the gray box's input delay "
-                          f"{input_delay} (identify.input_delay) = {1 + input_delay}, got {p.delay_samples}")
+        raise ConfigError(f"{where}: design.delay_samples: expected 1 (host in the loop) + "
+                          f"{what.format(d=input_delay)} = {1 + input_delay}, got {p.delay_samples}")
 
 
 def design_controllers(model: Any, p: DesignParams, source: str) -> dict[str, dict[str, Any]]:

@@ -201,6 +201,9 @@ class MLPControlModel:
         d2act = _D2ACT[self.activation]
         mu = lam[list(self.net_idx)].copy()           # the weight of each net output in lam . f
         pos = {i: j for j, i in enumerate(self.net_idx)}
+        for i in self.int_idx:                        # an integrated state the net sees: its integral replaces
+            if i in pos:                              # the net's prediction, whose weight is 0
+                mu[pos[i]] = 0.0
         for i, iv in zip(self.int_idx, self.vel_idx):
             mu[pos[iv]] += lam[i] * (0.5 * self.ts if self.integration == "mean" else self.ts)
         feats, dfeat = self._features(x, u)

@@ -15,8 +15,8 @@ from typing import ClassVar
 
 from pipeline.errors import ConfigError
 
-__all__ = ["DesignParams", "LoopParams", "PolynomialParams", "LQIParams", "EKFParams", "MPCParams", "EvaluateParams",
-           "EvaluateSizes"]
+__all__ = ["DesignParams", "LoopParams", "PolynomialParams", "LQIParams", "EKFParams", "MPCParams", "BlackBoxWeights",
+           "EvaluateParams", "EvaluateSizes"]
 
 NX, NU, NY = 6, 2, 2
 
@@ -80,6 +80,32 @@ class MPCParams:
 
 
 @dataclasses.dataclass(frozen=True)
+class BlackBoxWeights:
+    """``design.black_box``: the trained model's own LQI and MPC sections (its designs need gentler
+    weights than the gray box's: docs/control.md); a key not given takes the section's default
+    below, not ``design.lqi``'s or ``design.mpc``'s."""
+
+    lqi: LQIParams = LQIParams(r=(5.0, 5.0))
+    mpc: MPCParams = MPCParams(q=(1.0, 1.0))
+
+
+def _check_lqi(lqi: LQIParams, key: str) -> None:
+    _vector(lqi.q, NX + NY, f"{key}.q")
+    _vector(lqi.r, NU, f"{key}.r", positive=True)
+
+
+def _check_mpc(m: MPCParams, key: str) -> None:
+    _need(isinstance(m.horizon, int) and 1 <= m.horizon <= 200, f"{key}.horizon", "an int in [1, 200]", m.horizon)
+    _vector(m.q, NY, f"{key}.q")
+    _vector(m.r, NU, f"{key}.r")
+    _vector(m.r_du, NU, f"{key}.r_du")
+    _need(isinstance(m.max_iter, int) and 1 <= m.max_iter <= 1000, f"{key}.max_iter", "an int in [1, 1000]",
+          m.max_iter)
+    _need(m.terminal in ("riccati", "none"), f"{key}.terminal", "riccati or none", m.terminal)
+    _need(m.backend in ("auto", "c", "numpy"), f"{key}.backend", "auto, c or numpy", m.backend)
+
+
+@dataclasses.dataclass(frozen=True)
 class DesignParams:
     """The ``design`` section of params.yaml."""
 
@@ -97,6 +123,7 @@ class DesignParams:
     lqi: LQIParams = LQIParams()
     ekf: EKFParams = EKFParams()
     mpc: MPCParams = MPCParams()
+    black_box: BlackBoxWeights = BlackBoxWeights()
     evaluate: "EvaluateParams" = dataclasses.field(default_factory=lambda: EvaluateParams())
 
     def __post_init__(self) -> None:
@@ -119,20 +146,20 @@ class DesignParams:
         self.polynomial.phi.check("polynomial.phi")
         _need(math.isfinite(self.polynomial.cancel_tol) and 0 <= self.polynomial.cancel_tol < 0.5,
               "polynomial.cancel_tol", "a number in [0, 0.5)", self.polynomial.cancel_tol)
-        _vector(self.lqi.q, NX + NY, "lqi.q")
-        _vector(self.lqi.r, NU, "lqi.r", positive=True)
+        _check_lqi(self.lqi, "lqi")
         _vector(self.ekf.q_std, NX, "ekf.q_std", positive=True)
         _vector(self.ekf.r_std, NY, "ekf.r_std", positive=True)
         _vector(self.ekf.p0_std, NX, "ekf.p0_std", positive=True)
-        m = self.mpc
-        _need(isinstance(m.horizon, int) and 1 <= m.horizon <= 200, "mpc.horizon", "an int in [1, 200]", m.horizon)
-        _vector(m.q, NY, "mpc.q")
-        _vector(m.r, NU, "mpc.r")
-        _vector(m.r_du, NU, "mpc.r_du")
-        _need(isinstance(m.max_iter, int) and 1 <= m.max_iter <= 1000, "mpc.max_iter", "an int in [1, 1000]",
-              m.max_iter)
-        _need(m.terminal in ("riccati", "none"), "mpc.terminal", "riccati or none", m.terminal)
-        _need(m.backend in ("auto", "c", "numpy"), "mpc.backend", "auto, c or numpy", m.backend)
+        _check_mpc(self.mpc, "mpc")
+        _check_lqi(self.black_box.lqi, "black_box.lqi")
+        _check_mpc(self.black_box.mpc, "black_box.mpc")
+
+    def for_source(self, source: str) -> "DesignParams":
+        """The params a design from ``source`` uses: ``black_box`` takes ``design.black_box``'s
+        LQI and MPC sections; ``gray_box`` (and any other) these as they are."""
+        if source != "black_box":
+            return self
+        return dataclasses.replace(self, lqi=self.black_box.lqi, mpc=self.black_box.mpc)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,7 +32,7 @@ from pipeline.errors import RigtwinError
 
 __all__ = ["ModelError", "DynamicalModel", "Normaliser", "ACTIVATIONS", "mlp"]
 
-_CONFIG_KEYS = ("family", "ts", "structure", "names", "normalisation")
+_CONFIG_KEYS = ("family", "ts", "structure", "names", "normalisation", "input_delay")
 _NAME_KEYS = ("states", "inputs", "outputs")
 
 
@@ -105,6 +105,10 @@ class DynamicalModel(nn.Module):
     """
 
     family: ClassVar[str] = ""
+    #: samples from a logged input to the input this model takes (``u`` of :meth:`step` is the logged
+    #: input of ``k - input_delay``): set by the training recipe (``train.input_delay``), saved in
+    #: config.json (only when not 0), read by every consumer that feeds the model logged inputs
+    input_delay: int = 0
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
     output_names: tuple[str, ...]
@@ -231,7 +235,7 @@ class DynamicalModel(nn.Module):
             "names": {"states": list(self.state_names), "inputs": list(self.input_names),
                       "outputs": list(self.output_names)},
             "normalisation": {k: getattr(self, f"norm_{k}").to_config() for k in self._norm_keys},
-        }
+        } | ({"input_delay": self.input_delay} if self.input_delay else {})
 
     @classmethod
     def from_config(cls, cfg: dict) -> "DynamicalModel":
@@ -253,7 +257,12 @@ class DynamicalModel(nn.Module):
         bad = sorted(set(structure) - set(allowed))
         if bad:
             raise ModelError(f"{who}.from_config: structure: unknown key {bad[0]!r}; expected keys {allowed}")
-        return cls(ts=cfg["ts"], names=cfg.get("names"), normalisation=cfg.get("normalisation"), **structure)
+        delay = cfg.get("input_delay", 0)
+        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+            raise ModelError(f"{who}.from_config: input_delay: expected an int >= 0 (samples), got {delay!r}")
+        model = cls(ts=cfg["ts"], names=cfg.get("names"), normalisation=cfg.get("normalisation"), **structure)
+        model.input_delay = delay
+        return model
 
     def parameter_counts(self) -> dict:
         """``trainable`` (all trainable scalars), ``connection_weights`` (entries of weight

@@ -45,7 +45,7 @@ class NNSSModel(DynamicalModel):
     def __init__(self, *, ts: float = 0.05, names: dict | None = None, normalisation: dict | None = None,
                  hidden: Sequence[int] = (132,), activation: str = "sigmoid", increments: bool = False,
                  trig_states: Sequence[str] = ("psi",), integrated: dict | None = None,
-                 integration: str = "mean") -> None:
+                 integration: str = "mean", blind: Sequence[str] | None = None) -> None:
         super().__init__()
         who = "NNSSModel"
         n = self._init_common(ts, names, _CE150)
@@ -67,7 +67,16 @@ class NNSSModel(DynamicalModel):
         si = self.state_names.index
         self._int_idx = [si(s) for s in integrated]                 # integrated states
         self._vel_idx = [si(v) for v in integrated.values()]        # their velocities
-        self._net_idx = [i for i in range(self.nx) if i not in self._int_idx]  # states the net predicts
+        if blind is None:  # default: the integrated states outside the trig layer (the seed's phi)
+            blind = [s for s in integrated if s not in self.trig_states]
+        for name in blind:
+            if name not in integrated:
+                raise ModelError(f"{who}: blind: state {name!r} is not integrated ({list(integrated)}); the net must "
+                                 f"predict every state it is blind to")
+        self.blind = tuple(blind)
+        # the states the net sees and predicts: all but the blind ones; the integral replaces the net's
+        # prediction of an integrated state that it sees
+        self._net_idx = [i for i in range(self.nx) if self.state_names[i] not in self.blind]
         self._trig = [s in self.trig_states for s in (self.state_names[i] for i in self._net_idx)]
         self.n_features = len(self._net_idx) + sum(self._trig) + self.nu
         self.n_net_out = len(self._net_idx)
@@ -77,7 +86,7 @@ class NNSSModel(DynamicalModel):
     def structure(self) -> dict:
         return {"hidden": list(self.hidden), "activation": self.activation, "increments": self.increments,
                 "trig_states": list(self.trig_states), "integrated": dict(self.integrated),
-                "integration": self.integration}
+                "integration": self.integration, "blind": list(self.blind)}
 
     def features(self, x: Tensor, u: Tensor) -> Tensor:
         """Net input (B, n_features) in physical units: trig layer applied, integrated states out."""

@@ -11,8 +11,9 @@ tables the deploy bundle ships), ``OUT_DIR/graybox/{polynomial,lqi,mpc}.json`` a
 ``max_abs_pole``, the operating points' residual). A refused design (a closed-loop pole of the
 linearised loop on or outside the unit circle at some operating point) is written with its
 reason, and the deploy stage never ships it. ``design.delay_samples`` must be the host loop's
-sample plus the gray box's identified input delay (``graybox.json`` ``input_delay``): another
-value is a one-line error naming both.
+sample plus the gray box's identified input delay (``graybox.json`` ``input_delay``) and plus the
+trained model's (``train.input_delay``, in its config.json): another value is a one-line error
+naming both.
 """
 
 from __future__ import annotations
@@ -46,13 +47,15 @@ def run(params: Path, paths: Paths) -> None:
     p = load_section(params, DesignParams)
     if not (paths.model_dir / "config.json").is_file():
         raise RigtwinError(f"design: {paths.model_dir}: no trained model (run the train stage first)")
-    black = from_dynamical_model(load_model(paths.model_dir))
+    trained = load_model(paths.model_dir)
+    black = from_dynamical_model(trained)
     gray = GrayBoxControlModel(load_graybox(paths.graybox_dir), ts=black.ts, substeps=2)  # as the identification fits it
     check_loop_delay(p, load_graybox_delay(paths.graybox_dir), str(params))
+    check_loop_delay(p, trained.input_delay, str(params), "the trained model's input delay {d} (train.input_delay)")
     designs, seconds = {}, {}
     for source, model in (("black_box", black), ("gray_box", gray)):
         t0 = time.perf_counter()
-        designs[source] = design_controllers(model, p, source)
+        designs[source] = design_controllers(model, p.for_source(source), source)
         seconds[source] = round(time.perf_counter() - t0, 3)
     metrics: dict = {}
     with atomic_dir(paths.out_dir) as tmp:

@@ -82,28 +82,37 @@ class TrainData:
     @classmethod
     def from_dataset(cls, dataset: object, states: Sequence[str], inputs: Sequence[str] | None = None, *,
                      length: int = 50, stride: int | None = None,
-                     locks: dict[str, Sequence[str]] | None = None) -> TrainData:
+                     locks: dict[str, Sequence[str]] | None = None, input_delay: int = 0) -> TrainData:
         """Cut ``dataset`` (a :class:`pipeline.datasets.Dataset`) into sequences of ``length``
         steps starting every ``stride`` rows (default ``length``: no overlap) inside each piece;
         the tail of a piece shorter than ``length`` is dropped. ``inputs`` default: the
         dataset's inputs. ``locks``: flag column -> state columns it masks where it is set
-        (e.g. ``{"psi_locked": ("x_psi", "x_dpsi")}``); absent flag columns mask nothing."""
+        (e.g. ``{"psi_locked": ("x_psi", "x_dpsi")}``); absent flag columns mask nothing.
+        ``input_delay`` ``d``: the input at step ``k`` is the logged input of ``k - d`` (windows of
+        ``length + d`` rows, inside one piece: a sequence's first input is logged ``d`` rows before
+        its first state)."""
         inputs = tuple(inputs) if inputs is not None else tuple(dataset.inputs)  # type: ignore[attr-defined]
         states = tuple(states)
         flags = [c for c in (locks or {}) if c in dataset.frame.columns]  # type: ignore[attr-defined]
-        win = dataset.windows(length, (*inputs, *states, *flags), stride=stride or length)  # type: ignore[attr-defined]
+        d = int(input_delay)
+        if d < 0:
+            raise TrainingError(f"train data: input_delay: expected an int >= 0, got {input_delay!r}")
+        win = dataset.windows(length + d, (*inputs, *states, *flags), stride=stride or length)  # type: ignore[attr-defined]
         if len(win) == 0:
-            raise TrainingError(f"train data: the dataset has no piece of {length} steps")
+            raise TrainingError(f"train data: the dataset has no piece of {length + d} steps")
+        data = win.data
+        if d:  # states and flags from row d on, inputs d rows earlier
+            data = np.concatenate([data[:, :length, :len(inputs)], data[:, d:, len(inputs):]], axis=2)
         nu, nx = len(inputs), len(states)
         mask = None
         if flags:
-            mask = np.ones(win.data[:, :, nu:nu + nx].shape)
+            mask = np.ones(data[:, :, nu:nu + nx].shape)
             for j, flag in enumerate(flags):
-                on = win.data[:, :, nu + nx + j] > 0  # (S, L)
+                on = data[:, :, nu + nx + j] > 0  # (S, L)
                 for name in locks[flag]:  # type: ignore[index]
                     if name in states:
                         mask[:, :, states.index(name)][on] = 0.0
-        return cls(win.data[:, :, nu:nu + nx], win.data[:, :, :nu], states, inputs, win.ts, mask)
+        return cls(data[:, :, nu:nu + nx], data[:, :, :nu], states, inputs, win.ts, mask)
 
     def pairs(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """One-step pairs: x(k) (P, nx), u(k) (P, nu), x(k+1) (P, nx), P = S * (L - 1)."""

@@ -4,7 +4,8 @@ Contract: the dataclass's fields are the section's keys (an unknown key is a
 :class:`~pipeline.errors.ConfigError` naming it, :func:`pipeline.config.load_section`); the
 defaults are the seed's (seed 000: one hidden layer of 132 sigmoid neurons, early stopping after 5
 epochs without improvement); ``sizes`` holds the epochs per profile. Values are checked on
-construction: a value out of range (NaN and inf included) is a ConfigError naming the key's path
+construction (``integrated``, ``blind`` and ``input_delay`` depart from the seed: chosen on the rig
+val split for the design, docs/training.md): a value out of range (NaN and inf included) is a ConfigError naming the key's path
 (``train.sizes.quick.epochs_pretrain: expected an int >= 1, got 0``), expected and actual value.
 """
 
@@ -29,6 +30,9 @@ DEFAULT_STRUCTURES: dict[str, dict[str, Any]] = {
     "rnn": {"cell": "gru", "hidden": 32},
 }
 
+
+#: The largest ``train.input_delay`` [samples] (0.5 s at the CE 150's 50 ms).
+MAX_INPUT_DELAY = 10
 
 #: The widest hidden layer ``train.hidden`` may ask for (the seed's best: 132; Table 1: 200).
 MAX_WIDTH = 4096
@@ -60,6 +64,10 @@ class TrainParams:
     hidden: tuple[int, ...] = (132,)  # seed 000: one hidden layer of 132 neurons ...
     activation: Literal["sigmoid", "tanh"] = "sigmoid"  # ... with sigmoid activations
     increments: bool = False
+    #: nnss: state -> the velocity it integrates (the seed: phi only; psi too makes a steady state exact, docs/training.md)
+    integrated: dict[str, str] = field(default_factory=lambda: {"phi": "dphi", "psi": "dpsi"})
+    blind: tuple[str, ...] | None = ()  # nnss: integrated states the net does not see (None: those outside the trig layer)
+    input_delay: int = 2  # samples from a logged rig input to the input the model takes (the fine-tuning's data)
     loss: Literal["one_step", "multi_step"] = "one_step"
     loss_finetune: Literal["one_step", "multi_step"] | None = "multi_step"  # the fine-tuning's loss (None: as ``loss``)
     horizon: int = 10
@@ -93,5 +101,10 @@ class TrainParams:
               self.seed)
         _need(self.prior_std is None or (math.isfinite(self.prior_std) and self.prior_std > 0), "train.prior_std",
               "a finite number > 0 or null", self.prior_std)
+        _need(0 <= self.input_delay <= MAX_INPUT_DELAY, "train.input_delay",
+              f"an int in [0, {MAX_INPUT_DELAY}] (samples)", self.input_delay)
+        _need(isinstance(self.integrated, dict) and all(isinstance(k, str) and isinstance(v, str)
+                                                        for k, v in self.integrated.items()),
+              "train.integrated", "a mapping state -> the velocity state it integrates", self.integrated)
         for profile, sizes in self.sizes.items():
             sizes.check(f"train.sizes.{profile}")

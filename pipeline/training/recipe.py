@@ -40,7 +40,8 @@ def family_structure(p: TrainParams, params_path: Path | str) -> dict[str, Any]:
     """The constructor arguments of ``p.family``: nnss from hidden/activation/increments, the
     others from ``train.structure.<family>`` (unknown keys are the model's to reject)."""
     if p.family == "nnss":
-        return {"hidden": list(p.hidden), "activation": p.activation, "increments": p.increments}
+        return {"hidden": list(p.hidden), "activation": p.activation, "increments": p.increments,
+                "integrated": dict(p.integrated), "blind": None if p.blind is None else list(p.blind)}
     if p.family not in p.structure:
         raise ConfigError(f"{params_path}: train.structure: no entry for family {p.family!r}; "
                           f"expected a mapping of its constructor arguments, e.g. {DEFAULT_STRUCTURES.get(p.family)}")
@@ -84,7 +85,8 @@ def train_twin(p: TrainParams, sizes: TrainSizes, splits: Path, *, tuned_path: P
             ds = ds.filter(pl.col("experiment").is_in(only))
             if len(ds) == 0:
                 raise TrainingError(f"train: {path}: no rows of the tuned training set's experiments {only}")
-        td = TrainData.from_dataset(ds, cols, INPUTS, length=p.window, locks=LOCKED_AXES)
+        td = TrainData.from_dataset(ds, cols, INPUTS, length=p.window, locks=LOCKED_AXES,
+                                    input_delay=p.input_delay if source == "rig" else 0)
         return dataclasses.replace(td, states=STATES)  # x_psi -> psi: the models' state names
 
     gen_train, gen_val = data("generated", "train"), data("generated", "val")
@@ -113,6 +115,7 @@ def train_twin(p: TrainParams, sizes: TrainSizes, splits: Path, *, tuned_path: P
     res = pretrain_then_finetune(net, *(v.data for v in views), cfg_pre, cfg_fine, log=log, progress=progress)
     seconds = time.perf_counter() - t0
     model = unwrap(net).to("cpu")
+    model.input_delay = p.input_delay
     phase = {name: {"epochs": r.epochs_run, "best_epoch": r.best_epoch, "stopped_early": r.stopped_early,
                     "initial_val_loss": r.initial_val_loss, "best_val_loss": r.best_val_loss,
                     "final_train_loss": r.history["train_loss"][-1]}

@@ -53,10 +53,10 @@ def _number(v: float) -> float | None:
 
 
 def _predictions(model: Any, w: NStepWindows, ts: float, gray_box: Any | None, truth_params: Any | None,
-                 gray_box_delay: int = 0) -> dict[str, np.ndarray]:
+                 gray_box_delay: int = 0, model_delay: int = 0) -> dict[str, np.ndarray]:
     from pipeline.plants.ce150 import CE150Nominal
 
-    preds = {"black_box": predict_model(model, w)}
+    preds = {"black_box": predict_model(model, w, input_delay=model_delay)}
     if gray_box is not None:
         preds["gray_box"] = predict_gray_box(w, CE150Nominal(gray_box), ts=ts, input_delay=gray_box_delay)
         preds["gray_box_datasheet"] = predict_gray_box(w, ts=ts)
@@ -78,7 +78,7 @@ def _at_n(by_h: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
 
 
 def free_run(model: Any, ds: Any, burn: int, gray_box: Any | None, truth_params: Any | None,
-             gray_box_delay: int = 0) -> dict[str, Any]:
+             gray_box_delay: int = 0, model_delay: int = 0) -> dict[str, Any]:
     """The free-run simulation error of every model over each contiguous piece of ``ds``: from the
     state at the piece's sample ``burn`` (``x_*``), each model runs on the measured inputs to the
     piece's end; the MSE [rad^2] over all those samples of all pieces, a locked axis's pieces
@@ -88,14 +88,14 @@ def free_run(model: Any, ds: Any, burn: int, gray_box: Any | None, truth_params:
     counts: dict[str, np.ndarray] = {}
     diverged: dict[str, int] = {}
     pieces = 0
-    hist = max(burn, history_needed(model), gray_box_delay)
+    hist = max(burn, history_needed(model), gray_box_delay, model_delay)
     for piece in ds.pieces():
         n = len(piece) - hist - 1
         if n < 1:
             continue
         w = NStepWindows.from_dataset(piece, n, len(piece), hist, where="free run")
         pieces += 1
-        for k, v in _predictions(model, w, ds.ts, gray_box, truth_params, gray_box_delay).items():
+        for k, v in _predictions(model, w, ds.ts, gray_box, truth_params, gray_box_delay, model_delay).items():
             sums.setdefault(k, np.zeros(2))
             counts.setdefault(k, np.zeros(2))
             diverged.setdefault(k, 0)
@@ -116,13 +116,16 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
     """Predict ``p.n_step`` steps from every start of ``ds`` with ``model``, the gray box
     (``gray_box``: identified CE150Params, else the datasheet's) and (when ``truth_params`` is
     given) the truth — the identified gray box with its input delay ``gray_box_delay`` [samples]
-    (:func:`~pipeline.identification.load_graybox_delay`); ``where`` prefixes errors about the data. ``p.start == "filter"`` needs
+    (:func:`~pipeline.identification.load_graybox_delay`); the model with its own ``input_delay``
+    (``train.input_delay``) on rig data (none on generated data, whose inputs act at once);
+    ``where`` prefixes errors about the data. ``p.start == "filter"`` needs
     ``filter_params`` (the reconstruct section's :class:`~pipeline.estimation.ekf.ReconstructParams`)."""
     from pipeline.plants.ce150 import CE150Nominal
     from pipeline.validation.causal import causal_states, settled
 
     t0 = time.perf_counter()
-    h = max(history_needed(model), gray_box_delay)
+    model_delay = int(getattr(model, "input_delay", 0)) if p.source == "rig" else 0
+    h = max(history_needed(model), gray_box_delay, model_delay)
     smoothed = NStepWindows.from_dataset(ds, p.n_step, p.stride, h, where=where)
     if p.start == "filter":
         if filter_params is None:
@@ -137,7 +140,7 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
         start_data, burn = filtered, int(round(p.burn_in_s / ds.ts))
     else:
         w, start_data, burn = smoothed, ds, 0
-    preds = _predictions(model, w, ds.ts, gray_box, truth_params, gray_box_delay)
+    preds = _predictions(model, w, ds.ts, gray_box, truth_params, gray_box_delay, model_delay)
     by_h = _by_horizon(preds, w)  # (n, 2)
     mse = _at_n(by_h)
     ratio = {a: mse["gray_box"][a] / mse["black_box"][a] for a in _ANGLES}
@@ -158,15 +161,15 @@ def evaluate(model: Any, ds: Any, p: ValidateParams, truth_params: Any | None = 
         "samples": len(w), "family": model.family, "source": p.source, "split": p.split, "stride": p.stride,
         "start": p.start, "burn_in_s": p.burn_in_s if p.start == "filter" else 0.0, "locked_axes": "excluded",
         "gray_box_source": "identified" if gray_box is not None else "datasheet",
-        "gray_box_input_delay": gray_box_delay if gray_box is not None else 0,
+        "gray_box_input_delay": gray_box_delay if gray_box is not None else 0, "model_input_delay": model_delay,
         "ratio_gray_to_black": ratio, "seed_ratio_gray_to_black": seed_ratio,
         "beats_seed_ratios": {a: ratio[a] >= seed_ratio[a] for a in _ANGLES},
         "seed_table_2": SEED_TABLE_2, "seconds": round(time.perf_counter() - t0, 2),
     }
-    metrics |= free_run(model, start_data, burn, gray_box, truth_params, gray_box_delay)
+    metrics |= free_run(model, start_data, burn, gray_box, truth_params, gray_box_delay, model_delay)
     if p.start == "filter":  # the second, labelled column: the same windows from the RTS-smoothed state
         metrics["mse_smoother_start"] = _at_n(_by_horizon(
-            _predictions(model, smoothed, ds.ts, gray_box, truth_params, gray_box_delay), smoothed))
+            _predictions(model, smoothed, ds.ts, gray_box, truth_params, gray_box_delay, model_delay), smoothed))
     if gray_box is not None:
         metrics["gray_box_datasheet"] = mse["gray_box_datasheet"]  # CONTRACTS: also at the top level
         metrics["ratio_gray_datasheet_to_black"] = {a: mse["gray_box_datasheet"][a] / mse["black_box"][a]

@@ -116,9 +116,10 @@ class NStepWindows:
 
 def history_needed(model: object) -> int:
     """Samples before k0 that ``model``'s initial state needs (>= 1)."""
-    if getattr(model, "family", None) == "narx":
-        return max(1, model.n_y_past - 1, model.n_u_past)  # type: ignore[attr-defined]
-    return 1
+    d = int(getattr(model, "input_delay", 0))
+    if getattr(model, "family", None) == "narx":  # its input lines hold inputs d samples late
+        return max(1, model.n_y_past - 1, model.n_u_past + d)  # type: ignore[attr-defined]
+    return max(1, d)
 
 
 def hold_locked(x: np.ndarray | torch.Tensor, locked: np.ndarray | None, start: np.ndarray,
@@ -148,18 +149,21 @@ def state_index(names: tuple[str, ...]) -> dict[str, int | None]:
 
 
 @torch.no_grad()
-def predict_model(model: object, w: NStepWindows, rows: int = 8192) -> np.ndarray:
+def predict_model(model: object, w: NStepWindows, rows: int = 8192, input_delay: int = 0) -> np.ndarray:
     """Outputs (W, n, 2) of a trained family model (see the module docstring); locked axes are
-    held at their start angle after every step."""
+    held at their start angle after every step. ``input_delay``: the model takes the logged input
+    of ``input_delay`` samples earlier (:func:`delayed_inputs`; a model trained with
+    ``train.input_delay``)."""
     fam = getattr(model, "family", None)
     dtype = next(model.parameters()).dtype  # type: ignore[attr-defined]
     index = state_index(tuple(model.state_names))  # type: ignore[attr-defined]
     order = [list(model.output_names).index(o) for o in OUTPUTS]  # type: ignore[attr-defined]
     out = []
+    u_all = delayed_inputs(w, input_delay)
     for a in range(0, len(w), rows):
         b = min(a + rows, len(w))
         x0 = torch.from_numpy(w.x0[a:b]).to(dtype)
-        u = torch.from_numpy(w.u[a:b]).to(dtype)
+        u = torch.from_numpy(np.ascontiguousarray(u_all[a:b])).to(dtype)
         if fam in ("nnss", "rnn_ff"):
             x = x0[:, [STATES.index(s) for s in model.state_names]]  # type: ignore[attr-defined]
         elif fam == "rnn":
@@ -168,12 +172,11 @@ def predict_model(model: object, w: NStepWindows, rows: int = 8192) -> np.ndarra
             y0 = x0[:, [STATES.index(o) for o in model.output_names]]  # type: ignore[attr-defined]
             x = model.initial_state(y0, u[:, 0])  # type: ignore[attr-defined]
         elif fam == "narx":
-            h = w.history
-            if h < history_needed(model):
-                raise ValidationError(f"narx: the windows carry {h} samples of history, the model needs "
-                                      f"{history_needed(model)}")
+            h, need = w.history, max(1, model.n_y_past - 1, model.n_u_past + input_delay)  # type: ignore[attr-defined]
+            if h < need:
+                raise ValidationError(f"narx: the windows carry {h} samples of history, the model needs {need}")
             py = torch.from_numpy(w.past_y[a:b]).to(dtype)
-            pu = torch.from_numpy(w.past_u[a:b]).to(dtype)
+            pu = torch.from_numpy(np.ascontiguousarray(w.past_u[a:b, :h - input_delay])).to(dtype)  # inputs acting before k0
             x = model.delay_state(py, pu)  # type: ignore[attr-defined]
         else:
             raise ValidationError(f"predict_model: no rule for family {fam!r}")

@@ -239,6 +239,9 @@ void rt_mlp_hessian(const rt_mlp *m, const rt_real *x, const rt_real *u, const r
     features(m, x, u, feat, coef, curv);
     /* the weight of each net output in lam . f (the integration adds its share to the velocities) */
     for (int j = 0; j < nout; j++) mu[j] = lam[m->net_idx[j]];
+    for (int k = 0; k < m->n_int; k++) /* an integrated state the net sees: the integral replaces its output */
+        for (int j = 0; j < nout; j++)
+            if (m->net_idx[j] == m->int_idx[k]) mu[j] = 0;
     for (int k = 0; k < m->n_int; k++)
         for (int j = 0; j < nout; j++)
             if (m->net_idx[j] == m->vel_idx[k])
