@@ -161,7 +161,9 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     assert deployed["c_max_rel_error"] <= 1e-4 and deployed["onnx_max_rel_error"] <= 1e-5, deployed
     info = json.loads(run(sys.executable, "-m", "pipeline.cli", "model", "info", "models/nnss", "--json",
                           cwd=dvc_repo).stdout)
-    assert info["family"] == "nnss" and info["ts"] == 0.05 and info["parameters"] == 8 * 16 + 16 + 16 * 5 + 5
+    # 9 -> 16 -> 6: omega_m, sin/cos psi, dpsi, omega_t, dphi, phi, u_m, u_t in (phi seen, train.blind: []); the six
+    # states out (psi and phi integrated, their net outputs unused)
+    assert info["family"] == "nnss" and info["ts"] == 0.05 and info["parameters"] == 9 * 16 + 16 + 16 * 6 + 6
 
     # nothing changed: nothing runs
     again = run("dvc", "repro", cwd=dvc_repo)
