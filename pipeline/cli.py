@@ -259,9 +259,9 @@ def model_info_cmd(
     if as_json:
         typer.echo(json.dumps(info))
         return
-    for key in ("family", "parameters", "states", "inputs", "outputs", "ts"):
+    for key in ("family", "parameters", "states", "inputs", "outputs", "ts", "input_delay"):
         value = info.get(key)
-        _out.print(f"{key:>10}: {', '.join(value) if isinstance(value, (list, tuple)) else value}", highlight=False)
+        _out.print(f"{key:>11}: {', '.join(value) if isinstance(value, (list, tuple)) else value}", highlight=False)
 
 
 @bench_app.command("list")

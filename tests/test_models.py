@@ -155,7 +155,7 @@ def test_a_model_s_input_delay_is_saved_and_checked(tmp_path):
     assert "input_delay" not in m.config()  # 0: config.json as before
     m.input_delay = 2
     save_model(m, tmp_path / "model")
-    assert load_model(tmp_path / "model").input_delay == 2
+    assert load_model(tmp_path / "model").input_delay == 2 and model_info(tmp_path / "model")["input_delay"] == 2
     cfg = json.loads((tmp_path / "model" / "config.json").read_text())
     cfg["input_delay"] = -1
     (tmp_path / "model" / "config.json").write_text(json.dumps(cfg))

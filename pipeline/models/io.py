@@ -147,7 +147,8 @@ def model_from_json(obj: dict, where: str = "model") -> DynamicalModel:
 
 def model_info(directory: str | os.PathLike) -> dict:
     """Summary for ``rigtwin model info DIR --json`` (docs/reference.md): family, parameters
-    (trainable count), states, inputs, outputs, ts, plus parameter_counts and structure."""
+    (trainable count), states, inputs, outputs, ts, input_delay (samples; 0 unless trained with
+    ``train.input_delay``), plus parameter_counts and structure."""
     model = load_model(directory)
     counts = model.parameter_counts()
     info = {
@@ -157,6 +158,7 @@ def model_info(directory: str | os.PathLike) -> dict:
         "inputs": list(model.input_names),
         "outputs": list(model.output_names),
         "ts": model.ts,
+        "input_delay": model.input_delay,
         "parameter_counts": counts,
         "structure": model.structure(),
     }

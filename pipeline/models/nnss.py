@@ -18,6 +18,13 @@ of Figure 12. ``integrated`` maps a state to the velocity state it integrates (d
 trapezoidal) or ``phi(k) + Ts dphi(k+1)`` with ``integration="explicit"`` (the seed's
 ``Phi(k+1) = Phi(k) + Ts dPhi(k+1)``).
 
+``blind`` lists the integrated states the net does not see (default: those outside the trig
+layer, i.e. phi). An integrated state the net sees stays among its inputs *and* outputs; the
+integral replaces its prediction (the output is unused, so one state list serves the net's
+inputs and outputs, as the generated C and the device image read it). The CE 150 pipeline's
+``integrated={"phi": "dphi", "psi": "dpsi"}, blind=[]`` makes a steady state exact (dpsi = 0
+holds psi) and lets the net see phi (the cable torque): 9 inputs, 6 outputs (docs/models.md).
+
 For CE 150 with the defaults: 8 net inputs (omega_m, sin psi, cos psi, dpsi, omega_t, dphi,
 u_m, u_t) and 5 net outputs (omega_m, psi, dpsi, omega_t, dphi).
 """
