@@ -5,7 +5,7 @@ structure = the seed's best network: 1 hidden layer of 132 sigmoid neurons.
 
 Layers, in order (physical units at both ends)::
 
-    features = [x without the integrated states, psi replaced by (sin psi, cos psi), u]
+    features = [x without the blind states, psi replaced by (sin psi, cos psi), u]
     z        = (features - mean_in) / std_in            # normalisation.inputs
     out      = MLP(z) * std_out + mean_out               # normalisation.outputs
     x_net(k+1) = out                 (increments=False)
@@ -13,7 +13,7 @@ Layers, in order (physical units at both ends)::
 
 ``trig_states`` (default ``["psi"]``) enter the net as (sin, cos): the trigonometric input layer
 of Figure 12. ``integrated`` maps a state to the velocity state it integrates (default
-``{"phi": "dphi"}``): the net neither sees nor predicts phi (the dynamics do not depend on it);
+``{"phi": "dphi"}``; with the default ``blind`` the net neither sees nor predicts phi);
 ``phi(k+1) = phi(k) + Ts (dphi(k) + dphi(k+1)) / 2`` with ``integration="mean"`` (default,
 trapezoidal) or ``phi(k) + Ts dphi(k+1)`` with ``integration="explicit"`` (the seed's
 ``Phi(k+1) = Phi(k) + Ts dPhi(k+1)``).
@@ -96,7 +96,7 @@ class NNSSModel(DynamicalModel):
                 "integration": self.integration, "blind": list(self.blind)}
 
     def features(self, x: Tensor, u: Tensor) -> Tensor:
-        """Net input (B, n_features) in physical units: trig layer applied, integrated states out."""
+        """Net input (B, n_features) in physical units: trig layer applied, blind states out."""
         cols = []
         for i, trig in zip(self._net_idx, self._trig):
             v = x[:, i : i + 1]  # (B, 1)
