@@ -4,7 +4,8 @@
                              [--march x86-64-v2,x86-64-v3]
 
 The problem is the MPC of docs/control.md (``pipeline.control.mpc``): the model, horizon 10, the weights
-and bounds of params.yaml's ``design.mpc``, in closed loop on the model itself (the model is its own
+its designs use (params.yaml's ``design.black_box.mpc`` for the trained model, ``design.mpc`` for the gray
+box) and the bounds of ``design``, in closed loop on the model itself (the model is its own
 plant, no noise) for ``--steps`` samples of a seeded random-trapezoid reference, warm started by
 shifting. The baseline solves the same problem at every step from the same shifted guess: CasADi + IPOPT
 (multiple shooting on the model rebuilt in CasADi) when ``casadi`` is installed (``pip install
@@ -179,7 +180,7 @@ def main() -> int:
 
         model = from_dynamical_model(load_model(args.model))
         name = f"nnss ({args.model})"
-    m = p.mpc
+    m = p.for_source("gray_box" if args.graybox is not None else "black_box").mpc  # the weights its designs use
     s = MPCSettings(horizon=m.horizon, q=m.q, r=m.r, r_du=m.r_du, u_low=p.u_low, u_high=p.u_high, max_iter=m.max_iter)
     steps = 20 if args.quick else args.steps
     ref = reference(steps, model.ts, 0, (-0.3, 0.3), (-0.5, 0.5))
