@@ -765,3 +765,36 @@ def test_stop_reasons_have_one_name_table():
     assert [stop_reason_name(r) for r in StopReason] == ["user", "completed", "fault", "host lost", "new session",
                                                          "watchdog"]
     assert stop_reason_name(200) == "200"  # an unknown code (a newer firmware) is reported as its number
+
+
+@settings(max_examples=60, deadline=None)
+@given(cut=st.integers(min_value=0, max_value=200), chunk=st.integers(min_value=1, max_value=64))
+def test_a_stream_joined_mid_frame_drops_the_fragment_without_an_error(cut, chunk):
+    """docs/protocol.md section 3: a host opening the port joins the device's stream anywhere (its
+    Heartbeats go out whether or not a host listens). The bytes before the first delimiter are the
+    tail of a frame, dropped and counted in ``sync_bytes``, or a whole frame, decoded; every frame
+    after them is decoded, no error is recorded; a later broken frame is an error as before. Without
+    ``sync`` the same tail is a frame error."""
+    enc = Encoder()
+    stream = b"".join(enc.encode(Heartbeat(1000 * i)) for i in range(20))
+    cut = min(cut, len(stream) - 1)
+    joined = stream[cut:]
+    parts = joined.split(b"\x00")[:-1]
+    frag = bool(parts[0]) and not (cut == 0 or stream[cut - 1] == 0)  # joined inside a frame's bytes
+    whole = not frag
+    d = FrameDecoder(sync=True)
+    got = [m for i in range(0, len(joined), chunk) for m in d.feed(joined[i:i + chunk])]
+    first_end = len(parts[0])
+    expected = sum(1 for q in parts if q) - (1 if frag else 0)
+    assert len(got) == expected and d.errors == [] and d.stats.rejected == 0
+    assert d.stats.sync_bytes == (first_end + 1 if frag else 0)
+    assert [m.time_us for m, _ in got] == [1000 * i for i in range(20 - expected, 20)]
+    bad = bytearray(enc.encode(Heartbeat(7)))
+    bad[2] ^= 0xFF
+    assert d.feed(bytes(bad)) == [] and d.stats.rejected == 1 and len(d.errors) == 1
+    if not whole:
+        plain = FrameDecoder()
+        plain.feed(joined)
+        assert plain.stats.rejected == 1 and plain.stats.sync_bytes == 0
+    d.reset()  # a fresh connection joins anew
+    assert d.feed(stream[5:]) and d.stats.sync_bytes > (0 if whole else first_end + 1) and d.stats.rejected == 1

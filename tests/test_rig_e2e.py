@@ -489,7 +489,8 @@ def test_two_loggers_on_one_port(sim, tmp_path):
     first.send_signal(signal.SIGINT)
     assert lines.rest() and first.returncode == 0
     data = read_log(out)
-    assert _events(data, "gap") == [] and _events(data, "crc_error") == [] and _events(data, "frame_error") == []
+    bad = [e for e in _events(data) if e["kind"] in ("gap", "crc_error", "frame_error")]
+    assert bad == [], bad
     _own_samples_only(data)
 
 

@@ -113,7 +113,7 @@ class _Session:
         self.status = status
         self.stats = LoggerStats(path=str(out))
         self.encoder = p.Encoder()
-        self.decoder = p.FrameDecoder()
+        self.decoder = p.FrameDecoder(sync=True)  # the port may be joined mid-frame
         self.info: p.DeviceInfo | None = None
         self.stop_requested = threading.Event()
         self.link: SerialLink | None = None
@@ -427,7 +427,7 @@ class _Session:
             attempts = self.link.reopen(deadline_s=RECONNECT_DEADLINE_S, stop=self.stop_requested, attempt=waiting)
         except LinkInterrupted:
             raise _Stop from None
-        self.decoder = p.FrameDecoder()
+        self.decoder = p.FrameDecoder(sync=True)  # the port may be joined mid-frame
         self._seen_errors = 0
         self._pending.clear()
         self.stats.reconnects += 1

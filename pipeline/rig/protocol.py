@@ -799,6 +799,8 @@ class DecoderStats:
     bad_messages: int = 0  #: intact frame (CRC ok) with unknown type or a body that does not fit
     lost: int = 0  #: frames missing according to sequence-number gaps
     bytes: int = 0  #: bytes fed
+    #: bytes dropped before the first delimiter of a stream joined mid-frame (``sync=True``; not an error)
+    sync_bytes: int = 0
 
     @property
     def rejected(self) -> int:
@@ -816,6 +818,11 @@ class FrameDecoder:
     listed in ``rejected`` as ``(type_code, seq, NackCode)`` so that a device can answer them
     with a Nack (the caller empties that list; it keeps at most ``max_errors`` entries).
 
+    ``sync=True`` (a host opening a port): the stream may be joined mid-frame (the device sends
+    whether or not a host listens), so the bytes before the first delimiter are a whole frame or the
+    tail of one. A whole frame is decoded; a tail is dropped and counted in ``stats.sync_bytes``,
+    not as an error. :meth:`reset` (a fresh connection) joins anew.
+
     Sequence numbers: after the first good frame, a frame whose seq is not the previous one + 1
     (mod 65536) adds the gap ``(seq - prev - 1) mod 65536`` to ``stats.lost`` when that gap is
     at most 32768; a larger gap (a repeated or older seq) is a restart of the sender and counts
@@ -823,7 +830,7 @@ class FrameDecoder:
     session), as does :meth:`reset_sequence`.
     """
 
-    def __init__(self, max_frame: int = MAX_FRAME, *, max_errors: int = 1000) -> None:
+    def __init__(self, max_frame: int = MAX_FRAME, *, max_errors: int = 1000, sync: bool = False) -> None:
         if not _MIN_FRAME <= max_frame:
             raise ProtocolError(f"max_frame must be at least {_MIN_FRAME}, got {max_frame}")
         self.max_frame = max_frame
@@ -835,6 +842,7 @@ class FrameDecoder:
         self._buf = b""
         self._discarding = False
         self._prev_seq: int | None = None
+        self._sync = self._joining = sync
 
     def reset_sequence(self) -> None:
         """Forget the last sequence number: the next frame starts a new run (no loss counted)."""
@@ -845,6 +853,7 @@ class FrameDecoder:
         self._buf = b""
         self._discarding = False
         self._prev_seq = None
+        self._joining = self._sync
 
     @property
     def pending(self) -> int:
@@ -856,6 +865,17 @@ class FrameDecoder:
         errors.append(text)
         if len(errors) > self.max_errors:
             del errors[0]
+
+    def _whole_frame(self, part: bytes) -> bool:
+        """Whether ``part`` (between delimiters, encoded) is a whole frame of a known type with its CRC."""
+        if len(part) > self._max_encoded:
+            return False
+        try:
+            raw = _cobs_decode_nozero(part)
+        except ProtocolError:
+            return False
+        return (_MIN_FRAME <= len(raw) <= self.max_frame and zlib.crc32(raw) == _CRC_RESIDUE
+                and raw[0] in _DECODERS)
 
     def feed(self, data: bytes) -> list[tuple[Message, int]]:
         """Decode the frames completed by ``data``; never raises for any input bytes."""
@@ -877,6 +897,11 @@ class FrameDecoder:
             tail = b""
             self._discarding = True
         self._buf = tail
+        if self._joining and parts:  # the first delimiter since the stream was joined
+            self._joining = False
+            if parts[0] and not self._whole_frame(parts[0]):
+                stats.sync_bytes += len(parts[0]) + 1
+                parts[0] = b""
         out: list[tuple[Message, int]] = []
         append = out.append
         max_encoded = self._max_encoded
