@@ -173,10 +173,10 @@ design:                    # seed paper 000, section 4: controllers from the tra
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
     backend: auto          # where the box-DDP runs: auto (C for the nnss black box, NumPy for the gray box) | c | numpy
   black_box:               # the trained model's own LQI and MPC sections: with the ones above its designs lose the loop
-    lqi:                   # with the identified gray box; these gentler ones were chosen there on the validation
-      q: [0.1, 30.0, 1.0, 0.1, 1.0, 30.0, 200.0, 200.0]   # reference (seed 1), docs/control.md
+    lqi:                   # and the virtual rig; these were chosen on the virtual rig with validation references
+      q: [0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0]    # (seeds 1 and 2, lift-off ramp), docs/control.md
       r: [5.0, 5.0]
-    mpc: {horizon: 10, q: [1.0, 1.0], r: [1.0, 1.0], r_du: [1.0, 1.0], max_iter: 20, terminal: riccati, backend: auto}
+    mpc: {horizon: 10, q: [20.0, 20.0], r: [1.0, 1.0], r_du: [1.0, 1.0], max_iter: 20, terminal: riccati, backend: auto}
 
   evaluate:                # seed paper 000, Tables 3-5: each accepted design in closed loop (the evaluate stage)
     seed: 0                # the reference trajectory's and the measurement noise's seed
@@ -184,6 +184,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     phi_range: [-1.0, 1.0] # azimuth levels [rad]
     noise_std: [0.000886, 0.000886]   # measurement noise psi, phi [rad] (as reconstruct.r_std_rig)
     settle_s: 10.0         # the loop holds the reference's first value this long first (lift-off); not scored
+    liftoff_s: 5.0         # its first seconds: the elevation reference ramps up from the lower stop (docs/control.md)
     perturbed_scale: {I: 1.2, I_phi: 1.2, B_psi: 0.8, B_phi: 0.8, a1: 0.8, b1: 0.8, a2: 1.2, b2: 1.2}  # rig column, perturbed truth
     realtime: [mpc]        # these also run on the rig in real time (--speed 1: the rig_realtime columns, deadline misses)
     deployed: [polynomial, lqi, mpc]  # these also run deployed: image uploaded, run onboard (the deployed columns)

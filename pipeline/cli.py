@@ -450,7 +450,8 @@ def control_cmd(
 ) -> None:
     """Run a designed controller on the rig, host in the loop (protocol mode 3), and record it to MCAP.
 
-    The reference is the evaluate stage's (seeded random trapezoids after a settling hold); the
+    The reference is the evaluate stage's (seeded random trapezoids after a settling hold whose first
+    design.evaluate.liftoff_s seconds ramp the elevation up from the lower stop); the
     figures printed are the seed's (MSE psi/phi over the scored part, V_E of the inputs), the
     host's compute time per step and the samples the device marked late. Ctrl-C stops cleanly."""
     import math
@@ -476,7 +477,9 @@ def control_cmd(
     ts = float(doc["ts"])
     n = int(round(duration / ts))
     n_settle = int(round((settle if settle is not None else ev.settle_s) / ts))
-    ref = evaluation_reference(n, n_settle, ts, ev.seed if seed is None else seed, ev.psi_range, ev.phi_range)
+    liftoff = min(int(round(ev.liftoff_s / ts)), n_settle)  # a shorter --settle shortens the lift-off ramp
+    ref = evaluation_reference(n, n_settle, ts, ev.seed if seed is None else seed, ev.psi_range, ev.phi_range,
+                               liftoff=liftoff)
     name = str(doc.get("controller"))
     control_model = design_model(doc, model)
     _err.print(f"running {name} (designed from the {str(doc.get('source')).replace('_', ' ')}) on {port}: "

@@ -333,3 +333,26 @@ def test_the_black_box_takes_its_own_weights_where_given() -> None:
     assert d.for_source("black_box").lqi == d.black_box.lqi != d.lqi and d.for_source("gray_box") == d
     with pytest.raises(ConfigError, match=re.escape("design.black_box.lqi.r[1]: expected a finite number > 0")):
         DesignParams(black_box=BlackBoxWeights(lqi=LQIParams(r=(5.0, 0.0))))
+
+
+def test_the_evaluation_lifts_off_along_a_ramp_from_the_lower_stop() -> None:
+    """design.evaluate.liftoff_s: the settling's first samples ramp the elevation reference from the
+    rest on the lower stop (-pi/4) to the reference's first value, then hold it; the azimuth and the
+    scored samples are the reference without the ramp. More ramp than settling is refused."""
+    import math
+
+    from pipeline.control.on_rig import evaluation_reference, rest_state
+    from pipeline.control.params import EvaluateParams
+    from pipeline.errors import ConfigError
+
+    flat = evaluation_reference(100, 40, 0.05, 3, (-0.4, 0.4), (-1.0, 1.0))
+    ramp = evaluation_reference(100, 40, 0.05, 3, (-0.4, 0.4), (-1.0, 1.0), liftoff=20)
+    assert np.array_equal(ramp[20:], flat[20:]) and np.array_equal(ramp[:, 1], flat[:, 1])
+    assert ramp[0, 0] == -math.pi / 4 and ramp[19, 0] == flat[0, 0] and np.all(np.diff(ramp[:20, 0]) > 0)
+    assert np.allclose(np.diff(ramp[:20, 0], 2), 0.0, atol=1e-12)  # linear
+    assert rest_state()[1] == -math.pi / 4 and not np.any(np.delete(rest_state(), 1))
+    with pytest.raises(ControlError, match=re.escape("liftoff: expected 0 to settle = 40 samples, got 41")):
+        evaluation_reference(100, 40, 0.05, 3, (-0.4, 0.4), (-1.0, 1.0), liftoff=41)
+    with pytest.raises(ConfigError, match=re.escape("design.evaluate.liftoff_s: expected a number of seconds in "
+                                                    "[0, settle_s = 2.0], got 3.0")):
+        EvaluateParams(settle_s=2.0, liftoff_s=3.0)

@@ -57,6 +57,7 @@ def dvc_repo(tmp_path) -> Path:
     params["design"]["grid"] = [-0.2, 0.0, 0.2]  # three operating points, a few seconds of closed loop
     params["design"]["evaluate"]["sizes"]["quick"] = {"duration_s": 2}
     params["design"]["evaluate"]["settle_s"] = 0.5  # half a second of lift-off before the scored seconds
+    params["design"]["evaluate"]["liftoff_s"] = 0.25
     params["design"]["mpc"]["max_iter"] = 5  # a few iterations are enough to test the plumbing
     params["design"]["evaluate"]["perturbed_scale"] = {}  # no perturbed rig column: 5 sim-rig runs fewer a repro
     params["design"]["evaluate"]["realtime"] = []  # no real-time runs (make repro has them; test_hostloop: speed 1)

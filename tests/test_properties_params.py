@@ -44,7 +44,7 @@ ZERO_OK = {"generate.seed", "generate.noise_std_deg[*]", "record.seed", "ingest.
            "design.polynomial.cancel_tol", "design.lqi.q[*]", "design.mpc.q[*]", "design.mpc.r[*]",
            "design.mpc.r_du[*]", "design.evaluate.seed", "design.evaluate.psi_range[*]",
            "design.evaluate.phi_range[*]", "design.evaluate.noise_std[*]", "design.delay_samples",
-           "design.evaluate.settle_s", "deploy.seed", "identify.input_delay", "train.input_delay",
+           "design.evaluate.settle_s", "design.evaluate.liftoff_s", "deploy.seed", "identify.input_delay", "train.input_delay",
            "design.black_box.lqi.q[*]", "design.black_box.mpc.q[*]", "design.black_box.mpc.r[*]",
            "design.black_box.mpc.r_du[*]"}
 #: Numbers that may be negative (an elevation, an input bound): only a huge negative must be refused.

@@ -85,8 +85,8 @@ class BlackBoxWeights:
     weights than the gray box's: docs/control.md); a key not given takes the section's default
     below, not ``design.lqi``'s or ``design.mpc``'s."""
 
-    lqi: LQIParams = LQIParams(r=(5.0, 5.0))
-    mpc: MPCParams = MPCParams(q=(1.0, 1.0))
+    lqi: LQIParams = LQIParams(q=(0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0), r=(5.0, 5.0))
+    mpc: MPCParams = MPCParams(q=(20.0, 20.0))
 
 
 def _check_lqi(lqi: LQIParams, key: str) -> None:
@@ -188,6 +188,10 @@ class EvaluateParams:
     #: seconds the loop runs on the reference's first value before the scored trajectory (lift-off
     #: from the rig's lower stop, the filter's start); recorded, not in the figures
     settle_s: float = 10.0
+    #: the first seconds of the settling: the elevation reference ramps from the rest on the lower stop
+    #: (-PSI_STOP) to the reference's first value (a step from rest loses the trained model's LQI and
+    #: MPC, docs/control.md); 0: the settling holds the first value from the start
+    liftoff_s: float = 5.0
     #: the perturbed truth of the rig column: rig.truth's fields multiplied by these factors (the
     #: validation study's "parametric" truth: inertias +20 %, damping -20 %, main rotor -20 %, tail +20 %);
     #: empty: no perturbed column
@@ -209,6 +213,9 @@ class EvaluateParams:
         _need_eval(isinstance(self.settle_s, (int, float)) and not isinstance(self.settle_s, bool)
                    and math.isfinite(self.settle_s) and 0 <= self.settle_s <= 600, "settle_s",
                    "a number of seconds in [0, 600]", self.settle_s)
+        _need_eval(isinstance(self.liftoff_s, (int, float)) and not isinstance(self.liftoff_s, bool)
+                   and math.isfinite(self.liftoff_s) and 0 <= self.liftoff_s <= self.settle_s, "liftoff_s",
+                   f"a number of seconds in [0, settle_s = {self.settle_s}]", self.liftoff_s)
         for i, v in enumerate(self.noise_std):
             _need_eval(math.isfinite(v) and 0 <= v <= 0.1, f"noise_std[{i}]", "a std in [0, 0.1] rad", v)
         from pipeline.plants.ce150 import CE150TruthParams

@@ -7,8 +7,9 @@ Each design of ``CONTROLLERS_DIR`` (the ``design`` stage's: from the black box, 
 (:func:`pipeline.control.closed_loop.run_closed_loop`) with the identified gray box of
 ``GRAYBOX_DIR`` as the plant — the seed's "simulation" — on the seeded reference of
 ``design.evaluate`` (random trapezoids on both axes, ``design.evaluate.sizes[profile]``
-seconds, after ``design.evaluate.settle_s`` seconds on its first value that the figures leave
-out: the loop lifts off and settles), with measurement noise, each input acting the design's
+seconds, after ``design.evaluate.settle_s`` seconds of settling that the figures leave out: from
+rest on the lower stop, as the rig, the elevation reference ramps up over ``design.evaluate.liftoff_s``
+seconds to its first value and holds it: the loop lifts off and settles), with measurement noise, each input acting the design's
 ``delay_samples`` later (the loop it was designed for). LQI and MPC run on an EKF built on the model they were
 designed from. Writes ``METRICS_JSON`` (CONTRACTS ``control.json``: ``{CONTROLLER: {ENV: {mse_psi,
 mse_phi, ve_um, ve_ut, step_ms, deadline_misses}}}``, ENV ``simulation`` for the black box's
@@ -70,7 +71,7 @@ def run(params: Path, paths: Paths) -> None:
     import polars as pl
 
     from pipeline.control.closed_loop import make_controller, run_closed_loop
-    from pipeline.control.on_rig import evaluation_reference
+    from pipeline.control.on_rig import evaluation_reference, rest_state
     from pipeline.control.model import GrayBoxControlModel, from_dynamical_model
     from pipeline.control.params import DesignParams
     from pipeline.identification import load_graybox
@@ -85,7 +86,8 @@ def run(params: Path, paths: Paths) -> None:
     gray = GrayBoxControlModel(gray_params, ts=black.ts, substeps=2)  # the gray-box designs' own model, as designed
     n = int(round(sizes.duration_s / black.ts))
     settle = int(round(ev.settle_s / black.ts))
-    ref = evaluation_reference(n, settle, black.ts, ev.seed, ev.psi_range, ev.phi_range)  # settle, then score
+    liftoff = int(round(ev.liftoff_s / black.ts))
+    ref = evaluation_reference(n, settle, black.ts, ev.seed, ev.psi_range, ev.phi_range, liftoff=liftoff)
     t = (np.arange(len(ref)) - settle) * black.ts
     designs = {folder: {name: _read_design(folder / f"{name}.json") for name in CONTROLLERS}
                for folder in (paths.controllers, paths.controllers / "graybox")}
@@ -99,8 +101,7 @@ def run(params: Path, paths: Paths) -> None:
                 metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
                 print(f"evaluate: {name} ({env}): not run, the design was refused: {doc.get('reason')}", flush=True)
                 continue
-            x0 = np.asarray(doc["operating_points"][len(doc["operating_points"]) // 2]["x0"], float)
-            x0[1] = ref[0, 0]
+            x0 = rest_state()  # as the rig: from rest on the lower stop
             res = run_closed_loop(make_controller(doc, model), plant, x0, ref, black.ts, ev.noise_std, ev.seed,
                                   np.asarray(p.u_low), np.asarray(p.u_high),
                                   delay_samples=int(doc.get("delay_samples", 0)), score_from=settle)
