@@ -142,7 +142,8 @@ def make_root(root: Path, seed: int = 0) -> Path:
                                    "gray_box": {"status": "accepted", "reason": None, "max_abs_pole": 0.97, "points": 6,
                                                 "max_residual": 1e-16}} for c in ("polynomial", "lqi", "mpc")})
     _json(m / "deploy.json", {"bundle_sha256": "ab" * 32, "c_max_rel_error": 1e-6,
-                              "c_step_us": {"ekf_lqi": 80.0, "ekf_mpc": 950.0}, "flash_bytes": 120_000, "ram_bytes": 9000})
+                              "c_step_us": {"ekf_lqi": 80.0, "ekf_mpc": 950.0}, "flash_bytes": 120_000, "ram_bytes": 9000,
+                              "refused": {}})  # every controller shipped
     _json(root / "datasets" / "manifest.json", {"version": 1, "splits": {
         src: {sp: {"rows": rows, "seconds": rows * TS, "experiments": ["interactions"], "logs": [log]}
               for sp, rows in (("train", 280), ("val", 60), ("test", 60))}
@@ -306,7 +307,8 @@ def test_sections_show_their_inputs(full):
     assert "1\u2009853" in section_html(html, "training")
     ctrl = section_html(html, "control")
     assert all(c in ctrl for c in ("polynomial", "lqi", "mpc", "simulation", "ve_um"))
-    assert "abab" in section_html(html, "deploy") and "c_step_us.ekf_mpc" in section_html(html, "deploy")
+    dep = section_html(html, "deploy")
+    assert "abab" in dep and "c_step_us.ekf_mpc" in dep and "refused" in dep and ">none<" in dep
 
 
 def test_durations_per_source_and_experiment(tmp_path):

@@ -419,6 +419,8 @@ def parse_deploy(obj: Any, where: str) -> dict[str, Any]:
     for k, v in flat.items():
         if isinstance(v, list) and all(scalar(x) for x in v):
             flat[k] = ", ".join(str(x) for x in v)
+        elif isinstance(v, dict) and not v:  # e.g. ``refused: {}`` when every controller ships
+            flat[k] = "none"
         elif not scalar(v):
             raise ReportInputError(f"{where}: field {k}: expected a number or a string, got {_kind(v)}")
     return flat
