@@ -169,7 +169,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     q: [100.0, 100.0]
     r: [1.0, 1.0]
     r_du: [1.0, 1.0]
-    max_iter: 20
+    max_iter: 1            # DDP iterations per sample: 1 is the real-time iteration (docs/control.md, MPC)
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
     backend: auto          # where the box-DDP runs: auto (C for the nnss black box, NumPy for the gray box) | c | numpy
   black_box:               # the trained model's own LQI and MPC sections: with the ones above its designs lose the loop

@@ -4,8 +4,8 @@
 
 For each accepted LQI and MPC design of ``models/controllers`` (from the trained black box) and
 ``models/controllers/graybox`` (from the identified gray box): a closed loop of ``--steps``
-samples (the evaluate stage's seeded reference after 5 s of settling, the gray box as the plant,
-encoder noise, the design's loop delay) with the Python controller
+samples (the evaluate stage's seeded reference after 5 s of settling, the design's own model as
+the plant as in the deploy bundle's test vectors, encoder noise, the design's loop delay) with the Python controller
 (:func:`pipeline.control.closed_loop.make_controller`, its MPC's DDP in C as the stage runs it)
 records the measurements; the C controller (:mod:`pipeline.control.ccontrol`: EKF + LQI, EKF + MPC)
 then replays them in one C call per run (``run``: no ctypes call per sample), so its time per step
@@ -35,15 +35,15 @@ sys.path.insert(0, str(ROOT))
 from pipeline.machine import cpu_model  # noqa: E402
 
 
-def _trace(doc, model, plant, steps: int, seed: int = 0):
-    """The Python controller in closed loop with ``plant`` (the deploy bundle's test vectors): measured
-    outputs, references, inputs and the Python controller's microseconds per step."""
+def _trace(doc, model, steps: int, seed: int = 0):
+    """The Python controller in closed loop with its design's model as the plant (the deploy bundle's
+    test vectors): measured outputs, references, inputs and the Python controller's microseconds per step."""
     from pipeline.control.on_rig import evaluation_reference
     from pipeline.deploy.bundle import closed_loop_vectors
 
     ref = evaluation_reference(steps - 100, 100, model.ts, seed, (-0.4, 0.4), (-1.0, 1.0))
     t0 = time.perf_counter()
-    v = closed_loop_vectors(doc, model, plant, ref, noise_std=(0.000886, 0.000886), seed=seed, u_low=(-1.0, -1.0),
+    v = closed_loop_vectors(doc, model, ref, noise_std=(0.000886, 0.000886), seed=seed, u_low=(-1.0, -1.0),
                             u_high=(1.0, 1.0))
     return v["y"], v["ref"], v["u"], (time.perf_counter() - t0) / len(ref) * 1e6
 
@@ -55,12 +55,9 @@ def main() -> int:
     args = ap.parse_args()
     from pipeline.control.ccontrol import CLQIController, CMPCController
     from pipeline.control.image import CImage, build_image
-    from pipeline.control.model import GrayBoxControlModel
     from pipeline.control.on_rig import design_model, read_design
-    from pipeline.identification import load_graybox
 
     steps = 300 if args.quick else args.steps
-    plant = GrayBoxControlModel(load_graybox(ROOT / "models" / "graybox"))
     rows, out, f32 = [], {}, {}
     image = CImage()
     for folder, mdir, tag in ((ROOT / "models" / "controllers" / "graybox", ROOT / "models" / "graybox", "gray box"),
@@ -71,7 +68,7 @@ def main() -> int:
                 rows.append((f"EKF + {name.upper()} ({tag})", None, None, None, None))
                 continue
             model = design_model(doc, mdir)
-            Y, ref, U, py_us = _trace(doc, model, plant, steps)
+            Y, ref, U, py_us = _trace(doc, model, steps)
             c = cls(doc, model)
             t0 = time.perf_counter()
             Uc = c.run(Y, ref)

@@ -5,10 +5,10 @@ Designs from the datasheet gray box (two samples of loop delay, as the pipeline'
 a closed loop of 2,000 samples with the gray box (RK4 in 10 steps) as the plant. The generated tables
 built with ``rt_real`` = double reproduce the Python model and controllers to rounding (1e-11 of each
 signal's range): the generator writes the same numbers the host's ctypes wrappers use. In float32 the
-model, the EKF + LQI and the polynomial controller (whose tables and arithmetic are double in every
-build: its numerator's coefficients cancel) stay within 1e-4 (deploy.max_rel_error); the MPC does not
-(docs/deploy.md: the DDP's float32 solution is ~1e-3 off) and is measured, not shipped, by the deploy
-stage. Where the Debian cross-compiler and QEMU are installed the bundle
+model, the EKF + LQI, the polynomial controller (whose tables and arithmetic are double in every
+build: its numerator's coefficients cancel) and the MPC in its real-time iteration (one DDP iteration
+per sample, design.mpc.max_iter: 1) stay within 1e-4 (deploy.max_rel_error); run to convergence the
+float32 DDP stops after other iterations than Python's and misses that bound (docs/deploy.md). Where the Debian cross-compiler and QEMU are installed the bundle
 builds for a Cortex-M4F (its flash and RAM reported) and its vectors run on QEMU's mps2-an386 with
 the host's float32 accuracy. A changed byte, a missing or unlisted file, a path out of the folder,
 another plant or sample period: refused, naming the file.
@@ -84,12 +84,29 @@ def test_the_generated_tables_reproduce_python_in_double(built):
     assert max(v for k, v in errors.items() if k != "model") <= 1e-4, errors
 
 
-def test_float32_model_lqi_and_polynomial_within_1e4_mpc_measured(built):
+def test_float32_model_and_every_controller_within_1e4(built):
     e = c_error(built[0])
     assert e["model"] <= 1e-6 and e["lqi"] <= 1e-4 and e["polynomial"] <= 1e-4, e
-    # the float32 DDP: under the bound on this (datasheet) model in closed loop, 9e-4 on the identified one
-    # (docs/deploy.md); the bound here catches a broken float build
-    assert e["mpc"] < 2e-2, e
+    assert e["mpc"] <= 1e-4 and e["image_mpc"] <= 1e-4, e  # the real-time iteration (design.mpc.max_iter 1)
+
+
+def test_the_float32_mpc_run_to_convergence_is_measured_not_hidden(built, tmp_path):
+    """The same bundle with its MPC run for up to 20 DDP iterations (the float32 and the double solver
+    stop after different iterations): its error is measured as it is — above the real-time iteration's
+    and still finite, a broken float build would give inf or nan."""
+    from pipeline.deploy.release import model_points
+
+    model = GrayBoxControlModel(substeps=2)
+    doc = dict(design_controllers(model, DesignParams(), "gray_box")["mpc"], max_iter=20)
+    ref = evaluation_reference(STEPS, 0, 0.05, 5, (-0.4, 0.4), (-1.0, 1.0))
+    vectors = {"mpc": closed_loop_vectors(doc, model, ref, noise_std=(0.000886, 0.000886), seed=5,
+                                          u_low=(-1.0, -1.0), u_high=(1.0, 1.0))}
+    build_bundle(tmp_path, model=model, designs={"mpc": doc}, refused={}, source="gray_box", torch_model=_twin(),
+                 vectors=vectors, model_points=model_points(model, 16, 5, doc["operating_points"]),
+                 metrics={"control": {}}, lock={}, names={"ts": 0.05, "state_names": list(model.state_names)},
+                 plant="ce150", root=tmp_path)
+    e = c_error(tmp_path)
+    assert np.isfinite(e["mpc"]) and e["mpc"] < 2e-2 and e["mpc"] > c_error(built[0])["mpc"], e
 
 
 def test_the_onnx_model_equals_torch(built):

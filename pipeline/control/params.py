@@ -74,7 +74,9 @@ class MPCParams:
     q: tuple[float, ...] = (100.0, 100.0)    # output error weights psi, phi (Q_MPC)
     r: tuple[float, ...] = (1.0, 1.0)        # input weights on u - u_ff(psi_ref) (R_MPC)
     r_du: tuple[float, ...] = (1.0, 1.0)     # input-increment weights
-    max_iter: int = 20
+    #: DDP iterations per sample; 1: the real-time iteration (one Gauss-Newton step from the shifted
+    #: previous solution; docs/control.md, MPC) that the deployed float32 C reproduces to 1e-4
+    max_iter: int = 1
     terminal: str = "riccati"                # riccati: the infinite-horizon cost-to-go as terminal cost | none
     backend: str = "auto"                    # auto: C where the model has a C form (nnss), else NumPy | c | numpy
 
@@ -86,7 +88,7 @@ class BlackBoxWeights:
     below, not ``design.lqi``'s or ``design.mpc``'s."""
 
     lqi: LQIParams = LQIParams(q=(0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0), r=(5.0, 5.0))
-    mpc: MPCParams = MPCParams(q=(20.0, 20.0))
+    mpc: MPCParams = MPCParams(q=(20.0, 20.0), max_iter=20)  # the Newton pass converges in 3-4
 
 
 def _check_lqi(lqi: LQIParams, key: str) -> None:

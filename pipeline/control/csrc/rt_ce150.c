@@ -13,17 +13,21 @@ size_t rt_ce150_work_reals(void) { return 1; /* everything on the stack */ }
 
 static rt_real clip1(rt_real v) { return v < -1 ? -1 : (v > 1 ? 1 : v); }
 
-static void rhs(const rt_ce150 *p, const rt_real *x, rt_real um, rt_real ut, rt_real *d) {
-    const rt_real wm = x[WM], psi = x[PSI], dpsi = x[DPSI], wt = x[WT], dphi = x[DPHI], phi = x[PHI];
+/* the right-hand side at x with sn = sin(psi), cs = cos(psi) given (the sensitivity pass needs them too) */
+static void rhs_sc(const rt_ce150 *p, const rt_real *x, rt_real um, rt_real ut, rt_real sn, rt_real cs, rt_real *d) {
+    const rt_real wm = x[WM], dpsi = x[DPSI], wt = x[WT], dphi = x[DPHI], phi = x[PHI];
     const rt_real dwm = (um - wm) / p->T_M;
     const rt_real awm = wm < 0 ? -wm : wm, awt = wt < 0 ? -wt : wt;
     d[WM] = dwm;
     d[PSI] = dpsi;
-    d[DPSI] = ((p->a1 * awm + p->b1) * wm - p->B_psi * dpsi - p->tau_g * RT_COS(psi) + p->K_gy * RT_SIN(psi) * dphi * wm)
-              / p->I;
+    d[DPSI] = ((p->a1 * awm + p->b1) * wm - p->B_psi * dpsi - p->tau_g * cs + p->K_gy * sn * dphi * wm) / p->I;
     d[WT] = (ut - wt) / p->T_T;
     d[DPHI] = ((p->a2 * awt + p->b2) * wt - p->B_phi * dphi - p->K_r * (wm + p->T_d * dwm) - p->k_c * phi) / p->I_phi;
     d[PHI] = dphi;
+}
+
+static void rhs(const rt_ce150 *p, const rt_real *x, rt_real um, rt_real ut, rt_real *d) {
+    rhs_sc(p, x, um, ut, RT_SIN(x[PSI]), RT_COS(x[PSI]), d);
 }
 
 static void stop(rt_real *x, int ia, int iv, rt_real low, rt_real high) {
@@ -55,41 +59,47 @@ static void integrate(const rt_ce150 *p, const rt_real *x0, const rt_real *u, rt
     }
 }
 
-/* the continuous-time Jacobians of rhs (CE150Nominal.jacobians): A (6 x 6), B (6 x 2), the saturation's
- * derivative 1 inside [-1, 1] and 0 outside */
-static void jac(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_real *A, rt_real *B) {
+enum { N = RT_CE150_NX, M = RT_CE150_NX + RT_CE150_NU };
+
+/* One RK4 stage at x: the right-hand side k, and d = A S + B E (E selects the input columns of the
+ * 6 x 8 sensitivity S) with A (6 x 6), B (6 x 2) the continuous-time Jacobians of rhs
+ * (CE150Nominal.jacobians; the saturation's derivative 1 inside [-1, 1] and 0 outside). A has 14
+ * non-zeros: only they are multiplied, in the dense product's order (its other terms add exact
+ * zeros), so d is the dense product's to the last bit at a third of its work. */
+static void stage(const rt_ce150 *p, const rt_real *x, const rt_real *u, const rt_real *S, rt_real *k, rt_real *d) {
     const rt_real wm = x[WM], psi = x[PSI], wt = x[WT], dphi = x[DPHI];
     const rt_real sm = (u[0] < 0 ? -u[0] : u[0]) <= 1 ? 1 : 0, st = (u[1] < 0 ? -u[1] : u[1]) <= 1 ? 1 : 0;
     const rt_real s = RT_SIN(psi), c = RT_COS(psi), awm = wm < 0 ? -wm : wm, awt = wt < 0 ? -wt : wt;
-    memset(A, 0, sizeof(rt_real) * RT_CE150_NX * RT_CE150_NX);
-    memset(B, 0, sizeof(rt_real) * RT_CE150_NX * RT_CE150_NU);
-    A[0 * 6 + 0] = -1 / p->T_M;
-    B[0 * 2 + 0] = sm / p->T_M;
-    A[1 * 6 + 2] = 1;
-    A[2 * 6 + 0] = (2 * p->a1 * awm + p->b1 + p->K_gy * s * dphi) / p->I;
-    A[2 * 6 + 1] = (p->tau_g * s + p->K_gy * c * dphi * wm) / p->I;
-    A[2 * 6 + 2] = -p->B_psi / p->I;
-    A[2 * 6 + 4] = p->K_gy * s * wm / p->I;
-    A[3 * 6 + 3] = -1 / p->T_T;
-    B[3 * 2 + 1] = st / p->T_T;
-    A[4 * 6 + 0] = -p->K_r * (1 - p->T_d / p->T_M) / p->I_phi;
-    A[4 * 6 + 3] = (2 * p->a2 * awt + p->b2) / p->I_phi;
-    A[4 * 6 + 4] = -p->B_phi / p->I_phi;
-    A[4 * 6 + 5] = -p->k_c / p->I_phi;
-    B[4 * 2 + 0] = -p->K_r * p->T_d * sm / (p->T_M * p->I_phi);
-    A[5 * 6 + 4] = 1;
-}
-
-enum { N = RT_CE150_NX, M = RT_CE150_NX + RT_CE150_NU };
-
-/* d = A S + B E (E selects the input columns of the 6 x 8 sensitivity) */
-static void sens(const rt_real *A, const rt_real *B, const rt_real *S, rt_real *d) {
-    for (int i = 0; i < N; i++)
-        for (int j = 0; j < M; j++) {
-            rt_real v = j >= N ? B[i * RT_CE150_NU + (j - N)] : 0;
-            for (int k = 0; k < N; k++) v += A[i * N + k] * S[k * M + j];
-            d[i * M + j] = v;
-        }
+    rhs_sc(p, x, clip1(u[0]), clip1(u[1]), s, c, k);
+    const rt_real a00 = -1 / p->T_M, b00 = sm / p->T_M;
+    const rt_real a20 = (2 * p->a1 * awm + p->b1 + p->K_gy * s * dphi) / p->I;
+    const rt_real a21 = (p->tau_g * s + p->K_gy * c * dphi * wm) / p->I;
+    const rt_real a22 = -p->B_psi / p->I, a24 = p->K_gy * s * wm / p->I;
+    const rt_real a33 = -1 / p->T_T, b31 = st / p->T_T;
+    const rt_real a40 = -p->K_r * (1 - p->T_d / p->T_M) / p->I_phi, a43 = (2 * p->a2 * awt + p->b2) / p->I_phi;
+    const rt_real a44 = -p->B_phi / p->I_phi, a45 = -p->k_c / p->I_phi;
+    const rt_real b40 = -p->K_r * p->T_d * sm / (p->T_M * p->I_phi);
+    const rt_real *S0 = S, *S1 = S + M, *S2 = S + 2 * M, *S3 = S + 3 * M, *S4 = S + 4 * M, *S5 = S + 5 * M;
+    for (int j = 0; j < M; j++) {
+        const int in = j >= N;
+        rt_real v0 = in && j == N ? b00 : 0, v2 = 0, v3 = in && j == N + 1 ? b31 : 0, v4 = in && j == N ? b40 : 0;
+        v0 += a00 * S0[j];
+        v2 += a20 * S0[j];
+        v2 += a21 * S1[j];
+        v2 += a22 * S2[j];
+        v2 += a24 * S4[j];
+        v3 += a33 * S3[j];
+        v4 += a40 * S0[j];
+        v4 += a43 * S3[j];
+        v4 += a44 * S4[j];
+        v4 += a45 * S5[j];
+        d[0 * M + j] = v0;
+        d[1 * M + j] = 0 + S2[j];
+        d[2 * M + j] = v2;
+        d[3 * M + j] = v3;
+        d[4 * M + j] = v4;
+        d[5 * M + j] = 0 + S4[j];
+    }
 }
 
 static void stop_sens(rt_real *x, rt_real *S, int ia, int iv, rt_real low, rt_real high) {
@@ -114,7 +124,7 @@ void rt_ce150_step(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_rea
     /* RK4's sensitivities S = d x / d [x0, u] (GrayBoxControlModel.f_and_jacobians) carried beside the
        state through the same steps: the state they end on is the step's */
     const rt_real h = p->ts / (rt_real)p->substeps, coef[3] = {(rt_real)0.5 * h, (rt_real)0.5 * h, h};
-    rt_real xs[N], S[N * M], xi[N], Si[N * M], k[4][N], d[4][N * M], Ac[N * N], Bc[N * RT_CE150_NU];
+    rt_real xs[N], S[N * M], xi[N], Si[N * M], k[4][N], d[4][N * M];
     memcpy(xs, x, sizeof xs);
     memset(S, 0, sizeof S);
     for (int i = 0; i < N; i++) S[i * M + i] = 1;
@@ -122,9 +132,7 @@ void rt_ce150_step(const rt_ce150 *p, const rt_real *x, const rt_real *u, rt_rea
         memcpy(xi, xs, sizeof xi);
         memcpy(Si, S, sizeof Si);
         for (int st = 0; st < 4; st++) {
-            jac(p, xi, u, Ac, Bc);
-            rhs(p, xi, clip1(u[0]), clip1(u[1]), k[st]);
-            sens(Ac, Bc, Si, d[st]);
+            stage(p, xi, u, Si, k[st], d[st]);
             if (st < 3) {
                 for (int i = 0; i < N; i++) xi[i] = xs[i] + coef[st] * k[st][i];
                 for (int i = 0; i < N * M; i++) Si[i] = S[i] + coef[st] * d[st][i];
