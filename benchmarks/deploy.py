@@ -1,6 +1,6 @@
 """One control step of the C controllers (pipeline/control/csrc) against the Python ones, same run.
 
-    python benchmarks/deploy.py [--steps 1000] [--quick]
+    python benchmarks/deploy.py [--steps 1000] [--quick] [--repeat 7]
 
 For each accepted LQI and MPC design of ``models/controllers`` (from the trained black box) and
 ``models/controllers/graybox`` (from the identified gray box): a closed loop of ``--steps``
@@ -9,7 +9,7 @@ the plant as in the deploy bundle's test vectors, encoder noise, the design's lo
 (:func:`pipeline.control.closed_loop.make_controller`, its MPC's DDP in C as the stage runs it)
 records the measurements; the C controller (:mod:`pipeline.control.ccontrol`: EKF + LQI, EKF + MPC)
 then replays them in one C call per run (``run``: no ctypes call per sample), so its time per step
-is the C code's alone; so does the design's controller image in the device's float32 build
+is the C code's alone (the fastest of ``--repeat`` replays); so does the design's controller image in the device's float32 build
 (:class:`pipeline.control.image.CImage`: ``rt_image.c``, ``-DRT_FLOAT``, what ``rigtwin deploy``
 uploads and the virtual rig runs onboard). Prints the CPU, per design the Python, C (double) and
 float32-image microseconds per step, the Python/C ratio and the largest input difference (the controllers see the same measurements; a loop that
@@ -22,6 +22,7 @@ for EKF + MPC is <= 50 us).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -48,10 +49,25 @@ def _trace(doc, model, steps: int, seed: int = 0):
     return v["y"], v["ref"], v["u"], (time.perf_counter() - t0) / len(ref) * 1e6
 
 
+def _best(make, Y, ref, repeat: int):
+    """The fastest of ``repeat`` replays of ``Y``, ``ref`` by a controller fresh from ``make()`` (its
+    construction not timed), in microseconds per step (a shared VM's scheduling only ever adds
+    time), and the first replay's inputs."""
+    best, first = float("inf"), None
+    for i in range(repeat):
+        ctrl = make()
+        t0 = time.perf_counter()
+        out = ctrl.run(Y, ref)
+        best = min(best, (time.perf_counter() - t0) / len(Y) * 1e6)
+        first = out if i == 0 else first
+    return best, first
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--quick", action="store_true", help="300 steps")
+    ap.add_argument("--repeat", type=int, default=7, help="replays of each C run; the fastest is reported")
     args = ap.parse_args()
     from pipeline.control.ccontrol import CLQIController, CMPCController
     from pipeline.control.image import CImage, build_image
@@ -69,15 +85,10 @@ def main() -> int:
                 continue
             model = design_model(doc, mdir)
             Y, ref, U, py_us = _trace(doc, model, steps)
-            c = cls(doc, model)
-            t0 = time.perf_counter()
-            Uc = c.run(Y, ref)
-            c_us = (time.perf_counter() - t0) / len(Y) * 1e6
+            c_us, Uc = _best(functools.partial(cls, doc, model), Y, ref, args.repeat)
             err = float(np.abs(np.clip(Uc, -1, 1) - U).max())
             image.load(build_image(doc, model))
-            t0 = time.perf_counter()
-            image.run(Y, ref)
-            f_us = (time.perf_counter() - t0) / len(Y) * 1e6
+            f_us, _ = _best(functools.partial(lambda im: im, image), Y, ref, args.repeat)  # CImage.run starts from reset
             rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, f_us, err))
             if tag == "gray box":
                 out[f"ekf_{name}_us"] = c_us

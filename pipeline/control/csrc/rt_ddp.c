@@ -297,13 +297,34 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
             lz[nx + j] = -2 * s->r_du[j] * d;
             lu[j] = 2 * s->r[j] * (ui[j] - p->u_ref[i * nu + j]) + 2 * s->r_du[j] * d;
         }
-        /* VxxA = Vxx A, VxxB = Vxx B */
+        /* VxxA = Vxx A, VxxB = Vxx B. A is sparse (the delay line is a shift, the CE 150's Jacobian has
+         * 14 non-zeros of 36): where it fits, only A's non-zeros are multiplied, each sum still taken
+         * over b in increasing order, so the result is the dense loop's to the last bit (its other
+         * terms add exact zeros) */
+        int nzc[RT_MAX_STATE * RT_MAX_STATE], nzn[RT_MAX_STATE];
+        const int sparse = nx <= RT_MAX_STATE;
+        if (sparse)
+            for (int b = 0; b < nx; b++) {
+                nzn[b] = 0;
+                for (int c = 0; c < nx; c++)
+                    if (A[b * nx + c] != 0) nzc[b * RT_MAX_STATE + nzn[b]++] = c;
+            }
         for (int a = 0; a < nx; a++) {
             const rt_real *Vrow = Vzz + (size_t)a * n;
-            for (int c = 0; c < nx; c++) {
-                rt_real t = 0;
-                for (int b = 0; b < nx; b++) t += Vrow[b] * A[b * nx + c];
-                w->VxxA[a * nx + c] = t;
+            rt_real *row = w->VxxA + a * nx;
+            if (sparse) {
+                for (int c = 0; c < nx; c++) row[c] = 0;
+                for (int b = 0; b < nx; b++) {
+                    const rt_real v = Vrow[b];
+                    const int *cols = nzc + b * RT_MAX_STATE;
+                    for (int q = 0; q < nzn[b]; q++) row[cols[q]] += v * A[b * nx + cols[q]];
+                }
+            } else {
+                for (int c = 0; c < nx; c++) {
+                    rt_real t = 0;
+                    for (int b = 0; b < nx; b++) t += Vrow[b] * A[b * nx + c];
+                    row[c] = t;
+                }
             }
             for (int c = 0; c < nu; c++) {
                 rt_real t = 0;
@@ -311,17 +332,32 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
                 w->VxxB[a * nu + c] = t;
             }
         }
-        /* Qz = lz + [A^T vx; 0], Qzz = Lzz + [[A^T Vxx A, 0], [0, 0]] */
+        /* Qz = lz + [A^T vx; 0], Qzz = Lzz + [[A^T Vxx A, 0], [0, 0]] (A^T Vxx A over A's non-zeros,
+         * in the same order of b) */
         memset(Qzz, 0, sizeof(rt_real) * (size_t)n * n);
         for (int a = 0; a < nx; a++) {
             rt_real t = lz[a];
             for (int b = 0; b < nx; b++) t += A[b * nx + a] * Vz[b];
             Qz[a] = t;
-            for (int c = 0; c < nx; c++) {
-                rt_real v = 0;
-                for (int b = 0; b < nx; b++) v += A[b * nx + a] * w->VxxA[b * nx + c];
-                Qzz[a * n + c] = v;
+        }
+        if (sparse) {
+            for (int b = 0; b < nx; b++) {
+                const rt_real *VA = w->VxxA + b * nx;
+                const int *cols = nzc + b * RT_MAX_STATE;
+                for (int q = 0; q < nzn[b]; q++) {
+                    const int a = cols[q];
+                    const rt_real Aba = A[b * nx + a];
+                    rt_real *Qrow = Qzz + a * n;
+                    for (int c = 0; c < nx; c++) Qrow[c] += Aba * VA[c];
+                }
             }
+        } else {
+            for (int a = 0; a < nx; a++)
+                for (int c = 0; c < nx; c++) {
+                    rt_real v = 0;
+                    for (int b = 0; b < nx; b++) v += A[b * nx + a] * w->VxxA[b * nx + c];
+                    Qzz[a * n + c] = v;
+                }
         }
         if (i > 0)
             for (int o = 0; o < ny; o++) Qzz[s->out_idx[o] * n + s->out_idx[o]] += 2 * s->q[o];
