@@ -88,7 +88,7 @@ def main() -> int:
             c_us, Uc = _best(functools.partial(cls, doc, model), Y, ref, args.repeat)
             err = float(np.abs(np.clip(Uc, -1, 1) - U).max())
             image.load(build_image(doc, model))
-            f_us, _ = _best(functools.partial(lambda im: im, image), Y, ref, args.repeat)  # CImage.run starts from reset
+            f_us, _ = _best(lambda: image, Y, ref, args.repeat)  # CImage.run starts from reset
             rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, f_us, err))
             if tag == "gray box":
                 out[f"ekf_{name}_us"] = c_us

@@ -341,7 +341,8 @@ def test_the_evaluation_lifts_off_along_a_ramp_from_the_lower_stop() -> None:
     scored samples are the reference without the ramp. More ramp than settling is refused."""
     import math
 
-    from pipeline.control.on_rig import evaluation_reference, rest_state
+    from pipeline.control.on_rig import evaluation_reference
+    from pipeline.plants.ce150 import CE150Nominal, CE150Params
     from pipeline.control.params import EvaluateParams
     from pipeline.errors import ConfigError
 
@@ -350,7 +351,8 @@ def test_the_evaluation_lifts_off_along_a_ramp_from_the_lower_stop() -> None:
     assert np.array_equal(ramp[20:], flat[20:]) and np.array_equal(ramp[:, 1], flat[:, 1])
     assert ramp[0, 0] == -math.pi / 4 and ramp[19, 0] == flat[0, 0] and np.all(np.diff(ramp[:20, 0]) > 0)
     assert np.allclose(np.diff(ramp[:20, 0], 2), 0.0, atol=1e-12)  # linear
-    assert rest_state()[1] == -math.pi / 4 and not np.any(np.delete(rest_state(), 1))
+    rest = CE150Nominal(CE150Params()).initial_state()  # where the evaluate stage's simulation starts
+    assert rest[1] == -math.pi / 4 and not np.any(np.delete(rest, 1))
     with pytest.raises(ControlError, match=re.escape("liftoff: expected 0 to settle = 40 samples, got 41")):
         evaluation_reference(100, 40, 0.05, 3, (-0.4, 0.4), (-1.0, 1.0), liftoff=41)
     with pytest.raises(ConfigError, match=re.escape("design.evaluate.liftoff_s: expected a number of seconds in "

@@ -14,8 +14,6 @@ Contract:
   (:func:`pipeline.control.closed_loop.reference`); with ``liftoff`` (<= ``settle``) samples, the
   elevation's first ``liftoff`` samples ramp linearly from ``rest_psi`` (the rig's rest on its lower
   stop) to that first value: the loop lifts off along the ramp, not from a step.
-* :func:`rest_state` — the CE 150 state at rest on the lower stop (rotors still, psi = ``psi_low``):
-  where the virtual rig starts every run, and the evaluate stage's simulation with it.
 * :func:`run_on_rig` — one accepted design in closed loop with the rig at ``port`` over the
   host-in-the-loop protocol (:func:`pipeline.rig.hostloop.run_host_loop`; docs/protocol.md 7.8),
   recorded to ``out``; returns the seed's figures over the samples after the settling
@@ -47,7 +45,7 @@ from pipeline.control.closed_loop import checked_step, make_controller, referenc
 from pipeline.control.model import ControlError, GrayBoxControlModel, from_dynamical_model
 from pipeline.plants.ce150.constants import PSI_STOP
 
-__all__ = ["read_design", "design_model", "evaluation_reference", "rest_state", "run_on_rig", "run_deployed"]
+__all__ = ["read_design", "design_model", "evaluation_reference", "run_on_rig", "run_deployed"]
 
 
 def read_design(path: str | Path, *, accepted: bool = False) -> dict[str, Any]:
@@ -92,13 +90,6 @@ def evaluation_reference(n: int, settle: int, ts: float, seed: int, psi_range: t
     if liftoff:
         settling[:liftoff, 0] = np.linspace(rest_psi, scored[0, 0], liftoff)
     return np.vstack([settling, scored])
-
-
-def rest_state(psi_low: float = -PSI_STOP) -> np.ndarray:
-    """(6,) ``(omega_m, psi, dpsi, omega_t, dphi, phi)`` at rest on the lower stop."""
-    x = np.zeros(6)
-    x[1] = psi_low
-    return x
 
 
 def run_on_rig(doc: dict[str, Any], model: Any, port: str, out: str | Path, ref: np.ndarray, settle: int, *,

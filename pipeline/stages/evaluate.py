@@ -8,10 +8,10 @@ Each design of ``CONTROLLERS_DIR`` (the ``design`` stage's: from the black box, 
 ``GRAYBOX_DIR`` as the plant — the seed's "simulation" — on the seeded reference of
 ``design.evaluate`` (random trapezoids on both axes, ``design.evaluate.sizes[profile]``
 seconds, after ``design.evaluate.settle_s`` seconds of settling that the figures leave out: from
-rest on the lower stop, as the rig, the elevation reference ramps up over ``design.evaluate.liftoff_s``
-seconds to its first value and holds it: the loop lifts off and settles), with measurement noise, each input acting the design's
-``delay_samples`` later (the loop it was designed for). LQI and MPC run on an EKF built on the model they were
-designed from. Writes ``METRICS_JSON`` (CONTRACTS ``control.json``: ``{CONTROLLER: {ENV: {mse_psi,
+rest on the lower stop, as the rig, the elevation reference ramps up over
+``design.evaluate.liftoff_s`` seconds to its first value and holds it: the loop lifts off and
+settles), with measurement noise, each input acting the design's ``delay_samples`` later (the
+loop it was designed for). LQI and MPC run on an EKF built on the model they were designed from. Writes ``METRICS_JSON`` (CONTRACTS ``control.json``: ``{CONTROLLER: {ENV: {mse_psi,
 mse_phi, ve_um, ve_ut, step_ms, deadline_misses}}}``, ENV ``simulation`` for the black box's
 designs and ``simulation_graybox_design`` for the gray box's; a refused design appears with
 ``status: refused`` and its reason, no figures) and ``OUT_DIR/traces.parquet`` (time, reference,
@@ -71,11 +71,12 @@ def run(params: Path, paths: Paths) -> None:
     import polars as pl
 
     from pipeline.control.closed_loop import make_controller, run_closed_loop
-    from pipeline.control.on_rig import evaluation_reference, rest_state
+    from pipeline.control.on_rig import evaluation_reference
     from pipeline.control.model import GrayBoxControlModel, from_dynamical_model
     from pipeline.control.params import DesignParams
     from pipeline.identification import load_graybox
     from pipeline.models import load_model
+    from pipeline.plants.ce150 import CE150Nominal
 
     p = load_section(params, DesignParams)
     ev = p.evaluate
@@ -84,6 +85,7 @@ def run(params: Path, paths: Paths) -> None:
     gray_params = load_graybox(paths.graybox_dir)
     plant = GrayBoxControlModel(gray_params, ts=black.ts)  # the plant: RK4 in 10 steps per sample
     gray = GrayBoxControlModel(gray_params, ts=black.ts, substeps=2)  # the gray-box designs' own model, as designed
+    rest = CE150Nominal(gray_params).initial_state()  # on the lower stop, rotors still
     n = int(round(sizes.duration_s / black.ts))
     settle = int(round(ev.settle_s / black.ts))
     liftoff = int(round(ev.liftoff_s / black.ts))
@@ -101,7 +103,7 @@ def run(params: Path, paths: Paths) -> None:
                 metrics.setdefault(name, {})[env] = {"status": "refused", "reason": doc.get("reason")}
                 print(f"evaluate: {name} ({env}): not run, the design was refused: {doc.get('reason')}", flush=True)
                 continue
-            x0 = rest_state()  # as the rig: from rest on the lower stop
+            x0 = rest  # as the rig: from rest on the lower stop
             res = run_closed_loop(make_controller(doc, model), plant, x0, ref, black.ts, ev.noise_std, ev.seed,
                                   np.asarray(p.u_low), np.asarray(p.u_high),
                                   delay_samples=int(doc.get("delay_samples", 0)), score_from=settle)
