@@ -297,27 +297,43 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
             lz[nx + j] = -2 * s->r_du[j] * d;
             lu[j] = 2 * s->r[j] * (ui[j] - p->u_ref[i * nu + j]) + 2 * s->r_du[j] * d;
         }
-        /* VxxA = Vxx A, VxxB = Vxx B. A is sparse (the delay line is a shift, the CE 150's Jacobian has
-         * 14 non-zeros of 36): where it fits, only A's non-zeros are multiplied, each sum still taken
-         * over b in increasing order, so the result is the dense loop's to the last bit (its other
-         * terms add exact zeros) */
-        int nzc[RT_MAX_STATE * RT_MAX_STATE], nzn[RT_MAX_STATE];
+        /* VxxA = Vxx A, VxxB = Vxx B. A and B are sparse (the delay line is a shift and B feeds only
+         * its first inputs; the CE 150's Jacobian has 14 non-zeros of 36): where it fits, only their
+         * non-zeros are multiplied, each sum still taken over b in increasing order, so VxxA, VxxB and
+         * Qz are the dense loops' to the last bit (their other terms add exact zeros). Quz's two sums
+         * and Vzz's one triangle are the dense results to rounding (tests/test_control_cmpc.py holds
+         * the C to NumPy's DDP at 1e-9) */
+        int nzc[RT_MAX_STATE * RT_MAX_STATE], nzn[RT_MAX_STATE], nzr[RT_MAX_STATE * RT_MAX_STATE], nzm[RT_MAX_STATE];
+        rt_real nzv[RT_MAX_STATE * RT_MAX_STATE]; /* per column c of A: its non-zeros' rows and values */
+        int bzr[RT_MAX_NU * RT_MAX_STATE], bzm[RT_MAX_NU]; /* per column j of B: its non-zeros' rows */
         const int sparse = nx <= RT_MAX_STATE;
-        if (sparse)
+        if (sparse) {
+            for (int j = 0; j < nu; j++) {
+                bzm[j] = 0;
+                for (int b = 0; b < nx; b++)
+                    if (B[b * nu + j] != 0) bzr[j * RT_MAX_STATE + bzm[j]++] = b;
+            }
+            for (int c = 0; c < nx; c++) nzm[c] = 0;
             for (int b = 0; b < nx; b++) {
                 nzn[b] = 0;
                 for (int c = 0; c < nx; c++)
-                    if (A[b * nx + c] != 0) nzc[b * RT_MAX_STATE + nzn[b]++] = c;
+                    if (A[b * nx + c] != 0) {
+                        nzc[b * RT_MAX_STATE + nzn[b]++] = c;
+                        nzr[c * RT_MAX_STATE + nzm[c]] = b;
+                        nzv[c * RT_MAX_STATE + nzm[c]++] = A[b * nx + c];
+                    }
             }
+        }
         for (int a = 0; a < nx; a++) {
             const rt_real *Vrow = Vzz + (size_t)a * n;
             rt_real *row = w->VxxA + a * nx;
             if (sparse) {
-                for (int c = 0; c < nx; c++) row[c] = 0;
-                for (int b = 0; b < nx; b++) {
-                    const rt_real v = Vrow[b];
-                    const int *cols = nzc + b * RT_MAX_STATE;
-                    for (int q = 0; q < nzn[b]; q++) row[cols[q]] += v * A[b * nx + cols[q]];
+                for (int c = 0; c < nx; c++) {
+                    const int *rows = nzr + c * RT_MAX_STATE;
+                    const rt_real *vals = nzv + c * RT_MAX_STATE;
+                    rt_real t = 0;
+                    for (int q = 0; q < nzm[c]; q++) t += Vrow[rows[q]] * vals[q];
+                    row[c] = t;
                 }
             } else {
                 for (int c = 0; c < nx; c++) {
@@ -328,7 +344,10 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
             }
             for (int c = 0; c < nu; c++) {
                 rt_real t = 0;
-                for (int b = 0; b < nx; b++) t += Vrow[b] * B[b * nu + c];
+                if (sparse)
+                    for (int q = 0; q < bzm[c]; q++) t += Vrow[bzr[c * RT_MAX_STATE + q]] * B[bzr[c * RT_MAX_STATE + q] * nu + c];
+                else
+                    for (int b = 0; b < nx; b++) t += Vrow[b] * B[b * nu + c];
                 w->VxxB[a * nu + c] = t;
             }
         }
@@ -337,7 +356,10 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
         memset(Qzz, 0, sizeof(rt_real) * (size_t)n * n);
         for (int a = 0; a < nx; a++) {
             rt_real t = lz[a];
-            for (int b = 0; b < nx; b++) t += A[b * nx + a] * Vz[b];
+            if (sparse)
+                for (int q = 0; q < nzm[a]; q++) t += nzv[a * RT_MAX_STATE + q] * Vz[nzr[a * RT_MAX_STATE + q]];
+            else
+                for (int b = 0; b < nx; b++) t += A[b * nx + a] * Vz[b];
             Qz[a] = t;
         }
         if (sparse) {
@@ -377,7 +399,16 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
             }
             for (int c = 0; c < nx; c++) {
                 rt_real v = 0;
-                for (int b = 0; b < nx; b++) v += B[b * nu + j] * w->VxxA[b * nx + c] + Vzz[(nx + j) * n + b] * A[b * nx + c];
+                if (sparse) { /* the two sums over B's and A's non-zeros (the dense sum to rounding) */
+                    for (int q = 0; q < bzm[j]; q++) {
+                        const int b = bzr[j * RT_MAX_STATE + q];
+                        v += B[b * nu + j] * w->VxxA[b * nx + c];
+                    }
+                    for (int q = 0; q < nzm[c]; q++)
+                        v += Vzz[(nx + j) * n + nzr[c * RT_MAX_STATE + q]] * nzv[c * RT_MAX_STATE + q];
+                } else
+                    for (int b = 0; b < nx; b++)
+                        v += B[b * nu + j] * w->VxxA[b * nx + c] + Vzz[(nx + j) * n + b] * A[b * nx + c];
                 Quz[j * n + c] = v;
             }
             for (int c = 0; c < nu; c++) Quz[j * n + nx + c] = j == c ? -2 * s->r_du[j] : 0;
@@ -430,17 +461,13 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
                 for (int b = 0; b < nu; b++) t += Quu[j * nu + b] * K[b * n + c];
                 QuuK[j * n + c] = t;
             }
+        /* the upper triangle, mirrored: Vzz is symmetric (to rounding, which the mirror settles) */
         for (int a = 0; a < n; a++)
-            for (int c = 0; c < n; c++) {
-                rt_real t = Qzz[a * n + c];
+            for (int c = a; c < n; c++) {
+                rt_real t = (rt_real)0.5 * (Qzz[a * n + c] + Qzz[c * n + a]);
                 for (int j = 0; j < nu; j++)
                     t += K[j * n + a] * QuuK[j * n + c] + K[j * n + a] * Quz[j * n + c] + Quz[j * n + a] * K[j * n + c];
-                Vzz[a * n + c] = t;
-            }
-        for (int a = 0; a < n; a++)
-            for (int c = a + 1; c < n; c++) {
-                const rt_real v = (rt_real)0.5 * (Vzz[a * n + c] + Vzz[c * n + a]);
-                Vzz[a * n + c] = Vzz[c * n + a] = v;
+                Vzz[a * n + c] = Vzz[c * n + a] = t;
             }
     }
     dV[0] = dV1, dV[1] = dV2;
@@ -521,7 +548,7 @@ rt_ddp_result rt_ddp_solve(const rt_model *m, const rt_ddp_settings *s, const rt
         memcpy(u, w.u_new, sizeof(rt_real) * (size_t)H * nu);
         cost = cost_new;
         if (decrease < s->tol * (cost + decrease)) { res.converged = 1; break; }
-        linearise(&p, x, u, &w);
+        if (it < s->max_iter) linearise(&p, x, u, &w); /* for the next iteration only (the real-time one has none) */
     }
     res.cost = cost;
     return res;
