@@ -171,12 +171,14 @@ design:                    # seed paper 000, section 4: controllers from the tra
     r_du: [1.0, 1.0]
     max_iter: 1            # DDP iterations per sample: 1 is the real-time iteration (docs/control.md, MPC)
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
+    ki: [0.5, 0.0]         # offset-free [1/s]: it follows ref + ki * (the error's integral); 0: none (docs/control.md, MPC)
     backend: auto          # where the box-DDP runs: auto (C for the nnss black box, NumPy for the gray box) | c | numpy
   black_box:               # the trained model's own LQI and MPC sections: with the ones above its designs lose the loop
     lqi:                   # and the virtual rig; these were chosen on the virtual rig with validation references
       q: [0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0]    # (seeds 1 and 2, lift-off ramp), docs/control.md
       r: [5.0, 5.0]
-    mpc: {horizon: 10, q: [20.0, 20.0], r: [1.0, 1.0], r_du: [1.0, 1.0], max_iter: 20, terminal: riccati, backend: auto}
+    mpc: {horizon: 10, q: [20.0, 5.0], r: [1.0, 1.0], r_du: [1.0, 1.0], max_iter: 20, terminal: riccati, ki: [0.25, 0.0],
+          backend: auto}         # phi 5 and ki: the perturbed truth on validation references (docs/control.md)
 
   evaluate:                # seed paper 000, Tables 3-5: each accepted design in closed loop (the evaluate stage)
     seed: 0                # the reference trajectory's and the measurement noise's seed

@@ -41,7 +41,11 @@ def test_delayed_model_shifts_the_inputs_and_its_jacobians_match_finite_differen
 
 
 def test_delay_aware_polynomial_places_the_requested_poles_and_the_delay_at_zero() -> None:
-    p = DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=2)
+    from pipeline.control.params import LoopParams, PolynomialParams
+
+    # distinct dominant poles (zeta < 1: a double root, as zeta = 1 asks, is found only to ~sqrt(eps))
+    p = DesignParams(grid=(-0.3, 0.0, 0.3), delay_samples=2,
+                     polynomial=PolynomialParams(psi=LoopParams(5.0, 0.9, 0.7), phi=LoopParams(1.0, 0.9, 0.7)))
     doc = design_controllers(GrayBoxControlModel(substeps=2), p, "gray_box")["polynomial"]
     assert doc["status"] == "accepted" and doc["delay_samples"] == 2
     from pipeline.control.design import loop_specs

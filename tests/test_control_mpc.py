@@ -418,3 +418,45 @@ def test_the_riccati_terminal_cost_makes_the_first_move_the_infinite_horizon_one
         ddp.solve(x0, np.zeros(2), np.zeros(nu), u_prev, terminal=(np.eye(3), np.zeros(nx + nu)))
     with pytest.raises(ControlError, match="positive semi-definite"):
         ddp.solve(x0, np.zeros(2), np.zeros(nu), u_prev, terminal=(-np.eye(nx + nu), np.zeros(nx + nu)))
+
+
+def test_the_integral_makes_the_mpc_offset_free_on_a_plant_with_a_weaker_main_rotor():
+    """``design.mpc.ki`` (pipeline.control.closed_loop.mpc_integral_gains; docs/control.md, MPC): the
+    datasheet gray box's MPC on a plant whose main rotor gives 20 % less thrust (a1, b1 x 0.8, the
+    evaluation's perturbed truth) sags under a held elevation reference without it, and holds the
+    reference with it; on the design's own plant the integral changes next to nothing."""
+    import dataclasses
+
+    from pipeline.control.closed_loop import make_controller, run_closed_loop
+    from pipeline.control.design import design_controllers
+    from pipeline.control.model import GrayBoxControlModel
+    from pipeline.control.params import DesignParams, MPCParams
+
+    from pipeline.plants.ce150 import CE150Params
+
+    model, base = GrayBoxControlModel(substeps=2), CE150Params()
+    weak = GrayBoxControlModel(dataclasses.replace(base, a1=0.8 * base.a1, b1=0.8 * base.b1), substeps=2)
+    ref = np.tile([0.2, 0.0], (400, 1))
+    mean_err = {}
+    for ki in (0.0, 0.5):
+        p = DesignParams(grid=(-0.1, 0.1, 0.3), delay_samples=0, mpc=MPCParams(ki=(ki, 0.0)))
+        doc = design_controllers(model, p, "gray_box")["mpc"]
+        assert doc["status"] == "accepted" and doc["ki"] == [ki, 0.0]
+        for name, plant in (("own", model), ("weak", weak)):
+            x0 = np.asarray(doc["operating_points"][2]["x0"], float)
+            res = run_closed_loop(make_controller(doc, model), plant, x0, ref, 0.05, (1e-3, 1e-3), 0,
+                                  np.array([-1.0, -1.0]), np.array([1.0, 1.0]), score_from=200)
+            mean_err[ki, name] = float(np.mean(res.ref[200:, 0] - res.y[200:, 0]))
+    assert mean_err[0.0, "weak"] > 0.02                       # it sags under the reference
+    assert abs(mean_err[0.5, "weak"]) < 0.1 * mean_err[0.0, "weak"]  # offset-free
+    assert abs(mean_err[0.5, "own"]) < 2e-3 and abs(mean_err[0.0, "own"]) < 2e-3, mean_err
+
+
+def test_integral_gains_must_pair_outputs_with_inputs():
+    from pipeline.control.closed_loop import mpc_integral_gains
+
+    doc = {"output_index": [1, 5], "u_low": [-1.0, -1.0]}
+    assert mpc_integral_gains(doc | {"ki": [0.0, 0.0]}) is None and mpc_integral_gains(doc) is None
+    np.testing.assert_array_equal(mpc_integral_gains(doc | {"ki": [0.5, 0.0]}), [0.5, 0.0])
+    with pytest.raises(ControlError, match=r"mpc: ki: expected 2 gains"):
+        mpc_integral_gains(doc | {"ki": [0.5]})

@@ -28,6 +28,7 @@ import torch
 
 from pipeline.control.design import design_controllers
 from pipeline.control.model import GrayBoxControlModel
+from pipeline.control.image import IMAGE_VERSION
 from pipeline.control.on_rig import evaluation_reference
 from pipeline.control.params import DesignParams
 from pipeline.deploy.bundle import BundleError, build_bundle, c_error, closed_loop_vectors, onnx_error, verify_bundle
@@ -230,7 +231,7 @@ def _parse(blob: bytes):
     return head, recs
 
 
-def _craft(recs, *, magic=b"RTCI", version=1, controller=2, model=2, ts_us=50_000, flags=0, plant=b"ce150"):
+def _craft(recs, *, magic=b"RTCI", version=2, controller=2, model=2, ts_us=50_000, flags=0, plant=b"ce150"):
     """An image from records, written from docs/deploy.md's layout (not by pipeline.control.image)."""
     body = b"".join(struct.pack("<B", len(n)) + n.encode() + struct.pack("<BI", t, len(v))
                     + np.asarray(v, TYPES[t]).tobytes() for n, t, v in recs)
@@ -259,7 +260,7 @@ def test_the_images_follow_the_documented_layout_and_are_the_bundles(built, imag
     out, manifest, _, _ = built
     for name, blob in images.items():
         head, recs = _parse(blob)
-        assert head[0] == b"RTCI" and head[1] == 1 and head[4] == 50_000 and head[6].rstrip(b"\0") == b"ce150"
+        assert head[0] == b"RTCI" and head[1] == IMAGE_VERSION and head[4] == 50_000 and head[6].rstrip(b"\0") == b"ce150"
         assert _craft(recs, controller=head[2], model=head[3]) == blob  # the layout, byte for byte
         assert (out / manifest["images"][name]["file"]).read_bytes() == blob  # deterministic: the bundle's bytes
         assert manifest["images"][name]["digest"] == head[7].hex()
@@ -278,7 +279,7 @@ LQI_CASES = [
     ("length", lambda h, r: _craft(r)[:60], "length: refused by the device's loader: truncated"),
     ("crc", lambda h, r: (lambda b: b[:100] + bytes([b[100] ^ 1]) + b[101:])(_craft(r)), "crc32: .*CRC-32 mismatch"),
     ("magic", lambda h, r: _craft(r, magic=b"RTCX"), "magic: .*not a controller image"),
-    ("version", lambda h, r: _craft(r, version=2), "version: .*another image version"),
+    ("version", lambda h, r: _craft(r, version=IMAGE_VERSION + 1), "version: .*another image version"),
     ("plant", lambda h, r: _craft(r, plant=b"hover"), "plant: .*built for another plant"),
     ("ts", lambda h, r: _craft(r, ts_us=10_000), "ts_us: .*built for another sample period"),
     ("controller", lambda h, r: _craft(r, controller=9), "controller: .*unknown controller or model"),
@@ -307,6 +308,31 @@ def test_the_loader_refuses_a_bad_image_naming_the_field(images, case, make, mat
         loader.load(make(head, recs))
     with pytest.raises(ImageError, match="no image is loaded"):  # a refused image leaves nothing to run
         loader.step([0.0, 0.0], [0.0, 0.0])
+
+
+def test_an_mpc_image_carries_its_offset_free_integral(images):
+    """The MPC's image holds mpc.integral = 1 with ki and ts (docs/deploy.md): without ki the loader
+    refuses it naming the field; with integral 0 (and neither) it loads the uncorrected MPC: the
+    same inputs while the measured outputs equal the reference, others once an error integrates."""
+    from pipeline.control.image import CImage, ImageError
+
+    head, recs = _parse(images["mpc"])
+    fields = {n: v for n, _, v in recs}
+    assert int(fields["mpc.integral"][0]) == 1 and float(fields["mpc.ki"][0]) == pytest.approx(DesignParams().mpc.ki[0])
+    loader = CImage()
+    with pytest.raises(ImageError, match="mpc.ki: .*missing field"):
+        loader.load(_craft([r for r in recs if r[0] != "mpc.ki"], controller=3))
+    plain = _craft([(n, t, [0] if n == "mpc.integral" else v) for n, t, v in recs if n not in ("mpc.ki", "mpc.ts")],
+                   controller=3)
+    runs = {}
+    for case, y in (("tracked", [0.1, 0.0]), ("offset", [0.0, 0.0])):  # measured; the reference is (0.1, 0)
+        Y, REF = np.tile([y], (40, 1)), np.tile([[0.1, 0.0]], (40, 1))
+        for name, blob in (("ki", images["mpc"]), ("plain", plain)):
+            loader.load(blob)
+            runs[case, name] = loader.run(Y, REF)
+    # no error, nothing integrated: the same inputs to the bit; an error integrates and moves them
+    np.testing.assert_array_equal(runs["tracked", "ki"], runs["tracked", "plain"])
+    assert np.abs(runs["offset", "ki"] - runs["offset", "plain"]).max() > 1e-3
 
 
 def test_an_image_needs_finite_tables():

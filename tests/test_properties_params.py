@@ -42,7 +42,7 @@ ZERO_OK = {"generate.seed", "generate.noise_std_deg[*]", "record.seed", "ingest.
            "tune.complexity_weight", "train.seed", "identify.seed", "identify.spread", "identify.burn_in_s", "validate.burn_in_s",
            "design.grid[*]", "design.u_low[*]", "design.u_high[*]", "design.polynomial.*.extra",
            "design.polynomial.cancel_tol", "design.lqi.q[*]", "design.mpc.q[*]", "design.mpc.r[*]",
-           "design.mpc.r_du[*]", "design.evaluate.seed", "design.evaluate.psi_range[*]",
+           "design.mpc.r_du[*]", "design.mpc.ki[*]", "design.black_box.mpc.ki[*]", "design.evaluate.seed", "design.evaluate.psi_range[*]",
            "design.evaluate.phi_range[*]", "design.evaluate.noise_std[*]", "design.delay_samples",
            "design.evaluate.settle_s", "design.evaluate.liftoff_s", "deploy.seed", "identify.input_delay", "train.input_delay",
            "design.black_box.lqi.q[*]", "design.black_box.mpc.q[*]", "design.black_box.mpc.r[*]",

@@ -118,13 +118,13 @@ class CPolynomialController:
 
 class _MPC(ctypes.Structure):
     _fields_ = [("ddp", ctypes.c_void_p), ("n_points", ctypes.c_int), ("ff_n", ctypes.c_int), ("grid", _D),
-                ("ff", _D), ("P_T", _D), ("X0", _D)]
+                ("ff", _D), ("P_T", _D), ("X0", _D), ("ki", _D), ("ts", ctypes.c_double)]
 
 
 class _MPCLoop(ctypes.Structure):
     _fields_ = [("x", ctypes.c_double * MAX_STATE), ("P", ctypes.c_double * (MAX_STATE * MAX_STATE)),
                 ("given", ctypes.c_double * ((MAX_STATE + 1) * MAX_NU)), ("u_warm", ctypes.c_double * (MAX_H * MAX_NU)),
-                ("started", ctypes.c_int), ("warm", ctypes.c_int), ("iterations", ctypes.c_int)]
+                ("integral", ctypes.c_double * MAX_NY), ("started", ctypes.c_int), ("warm", ctypes.c_int), ("iterations", ctypes.c_int)]
 
 
 _V, _C = ctypes.c_void_p, ctypes.c_int

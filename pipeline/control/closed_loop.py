@@ -36,7 +36,7 @@ from pipeline.control.lqi import EKF, LQIController
 from pipeline.control.model import ControlError
 from pipeline.control.polynomial import PolynomialController, feedforward_at
 
-__all__ = ["reference", "make_controller", "run_closed_loop", "tracking_metrics", "checked_step", "ClosedLoop"]
+__all__ = ["reference", "make_controller", "mpc_integral_gains", "run_closed_loop", "tracking_metrics", "checked_step", "ClosedLoop"]
 
 
 def reference(n: int, ts: float, seed: int, psi_range: tuple[float, float],
@@ -98,10 +98,16 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
         X0 = np.array([pt["x0"] for pt in pts], float)
         out_idx = list(doc["output_index"])
         solver = mpc_solver(DelayedControlModel(model, d) if d else model, mpc_settings(doc), doc.get("backend", "auto"))
+        ki, integral = mpc_integral_gains(doc), np.zeros(len(out_idx))
+        lo, hi, ts = np.asarray(doc["u_low"], float), np.asarray(doc["u_high"], float), float(doc["ts"])
 
         def step_mpc(y: np.ndarray, ref: np.ndarray) -> np.ndarray:
             z = estimate(y)
             u_ref = feedforward_at(doc["feedforward"], grid, ref[0])
+            if ki is not None:  # offset-free: the outputs' reference shifted by the error's integral
+                free = (lo < state["u"]) & (state["u"] < hi) if state["u"] is not None else np.ones(len(lo), bool)
+                integral[free] += ts * (np.asarray(ref, float)[free] - np.asarray(y, float)[free])
+                ref = np.asarray(ref, float) + ki * integral
             u_prev = state["u"] if state["u"] is not None else u_ref
             terminal = None
             if P_T is not None:  # the tail's cost-to-go at the reference's point (scheduled as the LQI)
@@ -112,6 +118,22 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
 
         return step_mpc
     raise ControlError(f"make_controller: controller: expected polynomial, lqi or mpc, got {name!r}")
+
+
+def mpc_integral_gains(doc: dict[str, Any]) -> np.ndarray | None:
+    """The MPC design's integral gains ``ki`` [1/s], one per output, or ``None`` where every gain is 0
+    (the seed's MPC). The MPC tracks ``ref + ki * s`` with ``s = sum ts (ref - y)`` over the samples
+    whose last input of the output's paired input (the same index) was inside its bounds
+    (conditional integration): at a steady state the measured output equals the reference, whatever
+    the model's error (offset-free)."""
+    ki = np.asarray(doc.get("ki", []), float)
+    if not ki.size or not ki.any():
+        return None
+    ny, nu = len(doc["output_index"]), len(doc["u_low"])
+    if ki.shape != (ny,) or ny != nu:
+        raise ControlError(f"mpc: ki: expected {ny} gains, one per output paired with the input of the same index "
+                           f"({nu} inputs), got {ki.tolist()}")
+    return ki
 
 
 @dataclass(frozen=True)

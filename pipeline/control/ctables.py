@@ -150,6 +150,8 @@ def mpc_settings(doc: dict[str, Any]) -> Any:
 def mpc_tables(doc: dict[str, Any], model: Any) -> dict[str, Any]:
     """``{"mpc": rt_mpc (without its ddp), "settings", "delay", "noise", "x_start", "p0_var", "n"}`` of an
     accepted mpc design on ``model`` (its base)."""
+    from pipeline.control.closed_loop import mpc_integral_gains
+
     _accepted(doc, "mpc", "C MPC")
     d, n, nu, H = int(doc.get("delay_samples", 0)), model.nx, model.nu, int(doc["horizon"])
     nx = n + d * nu
@@ -162,5 +164,8 @@ def mpc_tables(doc: dict[str, Any], model: Any) -> dict[str, Any]:
     mpc = {"n_points": len(pts), "ff_n": ff_n, "grid": reals([pt["value"] for pt in pts]),
            "ff": reals([[0.0] * (ff_n - len(c)) + list(c) for c in doc["feedforward"]]).ravel(),
            "P_T": reals([pt["P_terminal"] for pt in pts]).ravel() if terminal else None,
-           "X0": reals([pt["x0"] for pt in pts]).ravel()}
+           "X0": reals([pt["x0"] for pt in pts]).ravel(), "ki": None, "ts": float(doc["ts"])}
+    ki = mpc_integral_gains(doc)
+    if ki is not None:
+        mpc["ki"] = reals(ki)
     return {"mpc": mpc, "settings": mpc_settings(doc), "delay": d, **_ekf(doc, n)}

@@ -209,7 +209,7 @@ def _mpc(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
             pt["P_terminal"] = P.tolist()
         points.append(pt)
     doc = base | {"controller": "mpc", "horizon": m.horizon, "q": list(m.q), "r": list(m.r), "r_du": list(m.r_du),
-                  "terminal": m.terminal,
+                  "terminal": m.terminal, "ki": list(m.ki),
                   "max_iter": m.max_iter, "solver": "box-DDP (pipeline.control.mpc)", "backend": m.backend,
                   "points": points,
                   "ekf": {"q_std": list(p.ekf.q_std), "r_std": list(p.ekf.r_std), "p0_std": list(p.ekf.p0_std)}}

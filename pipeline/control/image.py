@@ -40,7 +40,7 @@ __all__ = ["ImageError", "build_image", "image_info", "with_flags", "CImage", "C
            "IMAGE_VERSION", "PLANT"]
 
 MAGIC = b"RTCI"
-IMAGE_VERSION = 1
+IMAGE_VERSION = 2
 HEADER = 68
 FORCED = 1
 PLANT = "ce150"
@@ -90,6 +90,9 @@ def _records(doc: dict[str, Any], model: Any) -> tuple[int, list[tuple[str, np.n
         t = mpc_tables(doc, model)
         mpc = dict(t["mpc"])
         mpc["terminal"] = int(mpc.get("P_T") is not None)
+        mpc["integral"] = int(mpc.get("ki") is not None)
+        if mpc["ki"] is None:
+            mpc["ts"] = None
         add("ddp", ddp_table(t["settings"], list(doc["output_index"]),
                              bool(t["settings"].second_order) and isinstance(model, MLPControlModel)))
         add("mpc", mpc)

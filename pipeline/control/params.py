@@ -78,6 +78,9 @@ class MPCParams:
     #: previous solution; docs/control.md, MPC) that the deployed float32 C reproduces to 1e-4
     max_iter: int = 1
     terminal: str = "riccati"                # riccati: the infinite-horizon cost-to-go as terminal cost | none
+    #: offset-free tracking [1/s] per output: the MPC follows ref + ki * (the error's integral), input j's
+    #: integral held while it is at a bound (docs/control.md, MPC); 0: none (the seed's MPC)
+    ki: tuple[float, ...] = (0.5, 0.0)
     backend: str = "auto"                    # auto: C where the model has a C form (nnss), else NumPy | c | numpy
 
 
@@ -88,7 +91,9 @@ class BlackBoxWeights:
     below, not ``design.lqi``'s or ``design.mpc``'s."""
 
     lqi: LQIParams = LQIParams(q=(0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0), r=(5.0, 5.0))
-    mpc: MPCParams = MPCParams(q=(20.0, 20.0), max_iter=20)  # the Newton pass converges in 3-4
+    #: the Newton pass converges in 3-4 iterations; phi's weight 5 (was 20) keeps the perturbed truth on a
+    #: fast azimuth ramp (validation seed 2), ki 0.25 its offset-free integral (docs/control.md)
+    mpc: MPCParams = MPCParams(q=(20.0, 5.0), max_iter=20, ki=(0.25, 0.0))
 
 
 def _check_lqi(lqi: LQIParams, key: str) -> None:
@@ -101,6 +106,7 @@ def _check_mpc(m: MPCParams, key: str) -> None:
     _vector(m.q, NY, f"{key}.q")
     _vector(m.r, NU, f"{key}.r")
     _vector(m.r_du, NU, f"{key}.r_du")
+    _vector(m.ki, NY, f"{key}.ki")
     _need(isinstance(m.max_iter, int) and 1 <= m.max_iter <= 1000, f"{key}.max_iter", "an int in [1, 1000]",
           m.max_iter)
     _need(m.terminal in ("riccati", "none"), f"{key}.terminal", "riccati or none", m.terminal)

@@ -194,16 +194,19 @@ void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt
 /* The MPC loop (make_controller's "mpc"): the EKF on the base model, the box-DDP on the delayed one, the
  * feedforward (ff: (nu, ff_n), highest power first) at the reference's elevation as u_ref, the terminal
  * cost P_T ((n_points, nx + nu, nx + nu); NULL: none) and state X0 ((n_points, nx)) scheduled on it,
- * warm start by shifting. */
+ * warm start by shifting. ki (ny; NULL: none): offset-free tracking, the MPC follows ref + ki * s with
+ * s += ts (ref - y) while the output's paired input (the same index) was inside its bounds
+ * (mpc_integral_gains of pipeline/control/closed_loop.py). */
 #define RT_MAX_H 64
 typedef struct {
     const rt_ddp_settings *ddp;
     int n_points, ff_n;
-    const rt_real *grid, *ff, *P_T, *X0;
+    const rt_real *grid, *ff, *P_T, *X0, *ki;
+    rt_real ts;
 } rt_mpc;
 typedef struct {
     rt_real x[RT_MAX_STATE], P[RT_MAX_STATE * RT_MAX_STATE], given[(RT_MAX_STATE + 1) * RT_MAX_NU];
-    rt_real u_warm[RT_MAX_H * RT_MAX_NU];
+    rt_real u_warm[RT_MAX_H * RT_MAX_NU], integral[RT_MAX_NY];
     int started, warm, iterations;
 } rt_mpc_loop;
 size_t rt_mpc_loop_work_reals(const rt_model *base, const rt_model *delayed, const rt_ddp_settings *s);

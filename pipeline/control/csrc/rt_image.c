@@ -277,6 +277,12 @@ static void load_mpc(parser *p, rt_image *img) {
     if (int1(p, "mpc.terminal", 0, 2))
         c->P_T = reals(p, "mpc.P_T", (size_t)c->n_points * (nx + nu) * (nx + nu));
     c->X0 = reals(p, "mpc.X0", (size_t)c->n_points * nx);
+    c->ki = NULL;
+    if (int1(p, "mpc.integral", 0, 2)) {
+        if (!p->err && s->ny != nu) fail(p, RT_IMAGE_E_RANGE, "mpc.integral");
+        c->ki = reals(p, "mpc.ki", (size_t)s->ny);
+        c->ts = real(p, "mpc.ts");
+    }
     load_ekf(p, img, n, s->ny);
     img->ny = s->ny;
     img->nu = nu;

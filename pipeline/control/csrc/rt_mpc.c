@@ -32,9 +32,19 @@ int rt_mpc_loop_step(const rt_mpc *c, const rt_model *base, const rt_model *dela
     rt_real sv = ref[0];
     sv = sv < c->grid[0] ? c->grid[0] : (sv > c->grid[G - 1] ? c->grid[G - 1] : sv);
     for (int r = 0; r < nu; r++) u_ref[r] = rt_polyval(c->ff + r * c->ff_n, c->ff_n, sv);
+    rt_real rs[RT_MAX_NY]; /* the reference the MPC follows: offset-free, shifted by the error's integral */
+    memcpy(rs, ref, sizeof(rt_real) * (size_t)ny);
+    if (c->ki) {
+        if (ny != nu) return RT_E_ARGS;
+        for (int o = 0; o < ny; o++) {
+            if (!s->started || (ds->u_low[o] < s->given[o] && s->given[o] < ds->u_high[o]))
+                s->integral[o] += c->ts * (ref[o] - y[o]);
+            rs[o] = ref[o] + c->ki[o] * s->integral[o];
+        }
+    }
     const rt_real *u_prev = s->started ? s->given : u_ref;
     for (int i = 0; i < H; i++) {
-        memcpy(yr + i * ny, ref, sizeof(rt_real) * (size_t)ny);
+        memcpy(yr + i * ny, rs, sizeof(rt_real) * (size_t)ny);
         memcpy(ur + i * nu, u_ref, sizeof(rt_real) * (size_t)nu);
     }
     if (!s->warm) memcpy(s->u_warm, ur, sizeof(rt_real) * (size_t)(H * nu)); /* cold: the feedforward */
@@ -43,11 +53,11 @@ int rt_mpc_loop_step(const rt_mpc *c, const rt_model *base, const rt_model *dela
     if (c->P_T) { /* the tail's cost-to-go at the reference's point, scheduled like the LQI's tables */
         int i, j;
         rt_real w;
-        rt_schedule_weights(c->grid, G, ref[0], &i, &j, &w);
+        rt_schedule_weights(c->grid, G, rs[0], &i, &j, &w);
         const int m = nx + nu;
         for (int a = 0; a < m * m; a++) Pt[a] = (1 - w) * c->P_T[(size_t)i * m * m + a] + w * c->P_T[(size_t)j * m * m + a];
         for (int a = 0; a < nx; a++) zt[a] = (1 - w) * c->X0[i * nx + a] + w * c->X0[j * nx + a];
-        for (int o = 0; o < ny; o++) zt[ds->out_idx[o]] = ref[o];
+        for (int o = 0; o < ny; o++) zt[ds->out_idx[o]] = rs[o];
         memcpy(zt + nx, u_ref, sizeof(rt_real) * (size_t)nu);
         P = Pt;
     }
