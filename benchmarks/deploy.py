@@ -12,8 +12,10 @@ then replays them in one C call per run (``run``: no ctypes call per sample), so
 is the C code's alone (the fastest of ``--repeat`` replays); so does the design's controller image in the device's float32 build
 (:class:`pipeline.control.image.CImage`: ``rt_image.c``, ``-DRT_FLOAT``, what ``rigtwin deploy``
 uploads and the virtual rig runs onboard). Prints the CPU, per design the Python, C (double) and
-float32-image microseconds per step, the Python/C ratio and the largest input difference (the controllers see the same measurements; a loop that
-does not track can separate at rounding level, the trained black box's MPC does), and as the last
+float32-image microseconds per step, the Python/C ratio and the largest input difference of the C
+controller (double) closing the same loop with the same noise (``closed_loop_replay``, as the deploy
+check: the open-loop replay of an EKF-based controller grows any rounding; a loop that does not
+track can still separate at rounding level, the trained black box's MPC did), and as the last
 line the CONTRACTS JSON ``{"bench": "deploy", "ekf_lqi_us", "ekf_mpc_us", "float32": {...}, ...}``
 (the gray-box designs' C step, double precision, and the float32 image's, this machine; the target
 for EKF + MPC is <= 50 us).
@@ -46,7 +48,7 @@ def _trace(doc, model, steps: int, seed: int = 0):
     t0 = time.perf_counter()
     v = closed_loop_vectors(doc, model, ref, noise_std=(0.000886, 0.000886), seed=seed, u_low=(-1.0, -1.0),
                             u_high=(1.0, 1.0))
-    return v["y"], v["ref"], v["u"], (time.perf_counter() - t0) / len(ref) * 1e6
+    return v, (time.perf_counter() - t0) / len(ref) * 1e6
 
 
 def _best(make, Y, ref, repeat: int):
@@ -72,6 +74,7 @@ def main() -> int:
     from pipeline.control.ccontrol import CLQIController, CMPCController
     from pipeline.control.image import CImage, build_image
     from pipeline.control.on_rig import design_model, read_design
+    from pipeline.deploy.bundle import closed_loop_replay
 
     steps = 300 if args.quick else args.steps
     rows, out, f32 = [], {}, {}
@@ -84,9 +87,11 @@ def main() -> int:
                 rows.append((f"EKF + {name.upper()} ({tag})", None, None, None, None))
                 continue
             model = design_model(doc, mdir)
-            Y, ref, U, py_us = _trace(doc, model, steps)
-            c_us, Uc = _best(functools.partial(cls, doc, model), Y, ref, args.repeat)
-            err = float(np.abs(np.clip(Uc, -1, 1) - U).max())
+            v, py_us = _trace(doc, model, steps)
+            Y, ref = v["y"], v["ref"]
+            c_us, _ = _best(functools.partial(cls, doc, model), Y, ref, args.repeat)
+            # the C controller closing the same loop (not the open-loop replay, which grows any rounding)
+            err = float(np.abs(closed_loop_replay(cls(doc, model).step, model.f, v) - v["u"]).max())
             image.load(build_image(doc, model))
             f_us, _ = _best(lambda: image, Y, ref, args.repeat)  # CImage.run starts from reset
             rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, f_us, err))

@@ -302,11 +302,12 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
          * non-zeros are multiplied, each sum still taken over b in increasing order, so VxxA, VxxB and
          * Qz are the dense loops' to the last bit (their other terms add exact zeros). Quz's two sums
          * and Vzz's one triangle are the dense results to rounding (tests/test_control_cmpc.py holds
-         * the C to NumPy's DDP at 1e-9) */
+         * the C to NumPy's DDP at 1e-9). An A more than half full (the network's) takes the dense
+         * loops: with indices they ran 1.5x slower there (benchmarks/mpc.py) */
         int nzc[RT_MAX_STATE * RT_MAX_STATE], nzn[RT_MAX_STATE], nzr[RT_MAX_STATE * RT_MAX_STATE], nzm[RT_MAX_STATE];
         rt_real nzv[RT_MAX_STATE * RT_MAX_STATE]; /* per column c of A: its non-zeros' rows and values */
         int bzr[RT_MAX_NU * RT_MAX_STATE], bzm[RT_MAX_NU]; /* per column j of B: its non-zeros' rows */
-        const int sparse = nx <= RT_MAX_STATE;
+        int sparse = nx <= RT_MAX_STATE, nnz = 0;
         if (sparse) {
             for (int j = 0; j < nu; j++) {
                 bzm[j] = 0;
@@ -318,11 +319,13 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
                 nzn[b] = 0;
                 for (int c = 0; c < nx; c++)
                     if (A[b * nx + c] != 0) {
+                        nnz++;
                         nzc[b * RT_MAX_STATE + nzn[b]++] = c;
                         nzr[c * RT_MAX_STATE + nzm[c]] = b;
                         nzv[c * RT_MAX_STATE + nzm[c]++] = A[b * nx + c];
                     }
             }
+            sparse = 2 * nnz <= nx * nx; /* a dense A (the network's) takes the dense loops: they vectorise */
         }
         for (int a = 0; a < nx; a++) {
             const rt_real *Vrow = Vzz + (size_t)a * n;
