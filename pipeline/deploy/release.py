@@ -14,7 +14,7 @@ verifies it: the manifest's hashes, the float32 C against every vector (largest 
 ``deploy.max_rel_error``, else a BundleError and no bundle) and ``model.onnx`` under onnxruntime
 against torch. Returns ``deploy.json`` (CONTRACTS): ``bundle_sha256`` (of ``manifest.json``),
 ``c_max_rel_error`` (and ``c_errors`` per vector; a design not shipped has its image's), ``onnx_max_rel_error``, ``c_step_us`` (``ekf_lqi``,
-``ekf_mpc``, ``polynomial``: the median float32 C step on this machine over the vectors; None for a
+``ekf_mpc``, ``polynomial``: the float32 C's mean step on this machine over the vectors, the best of 7 runs; None for a
 controller not shipped), ``flash_bytes``, ``ram_bytes`` (the Cortex-M4F build; None without the
 cross-compiler), ``qemu`` (each shipped controller's vectors on QEMU's mps2-an386 Cortex-M4F: error,
 instructions per step and the milliseconds they take at 168 MHz; held to ``deploy.max_rel_error`` too;
@@ -42,6 +42,8 @@ from pipeline.deploy.target import qemu_run
 
 __all__ = ["release", "model_points", "lock_hashes", "STEP_KEYS"]
 
+#: runs of the vectors each c_step_us is the best of (as benchmarks/deploy.py's --repeat)
+TIMING_RUNS = 7
 #: deploy.json's c_step_us key of each controller
 STEP_KEYS = {"lqi": "ekf_lqi", "mpc": "ekf_mpc", "polynomial": "polynomial"}
 
@@ -77,7 +79,7 @@ def lock_hashes(lock: Path, paths: list[str]) -> dict[str, Any]:
 
 def _step_us(bundle: Path, name: str, vectors: dict[str, np.ndarray]) -> float:
     """One float32 C step's mean time over the vectors: ``rt_bundle_<name>_run`` in one call (no ctypes call
-    per step), the best of 3 runs."""
+    per step), the best of :data:`TIMING_RUNS` runs (a shared machine's scheduling only ever adds time)."""
     from pipeline.cbuild import shared_library
     from pipeline.deploy.bundle import C_FLAGS
 
@@ -90,7 +92,7 @@ def _step_us(bundle: Path, name: str, vectors: dict[str, np.ndarray]) -> float:
     R = np.ascontiguousarray(vectors["ref"], np.float32)
     U = np.zeros((len(Y), vectors["u"].shape[1]), np.float32)
     best = np.inf
-    for _ in range(3):
+    for _ in range(TIMING_RUNS):
         t0 = time.perf_counter()
         run(len(Y), Y.ctypes.data_as(fp), R.ctypes.data_as(fp), U.ctypes.data_as(fp))
         best = min(best, time.perf_counter() - t0)
