@@ -157,6 +157,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     psi: {omega_n: 5.0, zeta: 0.9, extra: 0.7}   # omega_n of both loops and the LQI's angle weights chosen on the
     phi: {omega_n: 1.0, zeta: 0.9, extra: 0.7}   # virtual rig with a validation reference (seed 1, docs/control.md)
     cancel_tol: 0.05       # pole-zero pairs of the loop's transfer function closer than this cancel
+    feedforward_at: reference  # eq. 13's u_ff at the elevation reference | measured (the seed's; docs/control.md)
   lqi:                     # eqs. 15-16: Q on (omega_m, psi, dpsi, omega_t, dphi, phi, int e_psi, int e_phi), R on (u_m, u_t)
     q: [0.1, 30.0, 1.0, 0.1, 1.0, 30.0, 200.0, 200.0]
     r: [1.0, 1.0]

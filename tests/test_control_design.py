@@ -151,6 +151,31 @@ def test_feedforward_fits_the_steady_inputs():
     np.testing.assert_allclose(np.polyval(ff[0], v), u0[:, 0], atol=1e-12)
 
 
+def test_the_polynomial_feedforward_is_taken_at_the_reference_or_the_measurement():
+    """``design.polynomial.feedforward_at`` (docs/control.md): with ``reference`` eq. 13's u_ff is the
+    feedforward polynomials at the elevation reference, with ``measured`` (the seed's) at the measured
+    elevation; the feedback and its scheduling on the measured elevation are the same in both, so the
+    first inputs differ by exactly u_ff(ref) - u_ff(y). A design without the key is the seed's."""
+    from pipeline.control.design import design_controllers
+    from pipeline.control.params import DesignParams, PolynomialParams
+    from pipeline.control.polynomial import feedforward_at
+
+    g = GrayBoxControlModel(substeps=2)
+    docs = {at: design_controllers(g, DesignParams(polynomial=PolynomialParams(feedforward_at=at)), "gray_box")["polynomial"]
+            for at in ("reference", "measured")}
+    assert docs["reference"]["feedforward_at"] == "reference" and docs["measured"]["feedforward_at"] == "measured"
+    y, ref = np.array([0.1, 0.0]), np.array([0.101, 0.0])  # a small error: no input at its bound (the gains are high)
+    u = {at: PolynomialController.from_design(doc).step(y, ref) for at, doc in docs.items()}
+    grid = [pt["value"] for pt in docs["reference"]["points"]]
+    shift = feedforward_at(docs["reference"]["feedforward"], grid, 0.101) - feedforward_at(docs["reference"]["feedforward"], grid, 0.1)
+    assert abs(shift[0]) > 1e-5 and np.all(np.abs(u["measured"]) < 1)   # the two angles ask for other inputs
+    np.testing.assert_allclose(u["reference"] - u["measured"], shift, atol=1e-12)
+    old = {k: v for k, v in docs["reference"].items() if k != "feedforward_at"}
+    np.testing.assert_array_equal(PolynomialController.from_design(old).step(y, ref), u["measured"])
+    with pytest.raises(ControlError, match="feedforward_at: expected reference or measured, got 'ref'"):
+        PolynomialController.from_design(docs["reference"] | {"feedforward_at": "ref"})
+
+
 def test_lqi_equals_the_riccati_solution_of_the_extended_system():
     g = GrayBoxControlModel()
     op = operating_point(g, "psi", -0.2, guess_x=HOVER_X, guess_u=HOVER_U, **OP_KW)

@@ -84,7 +84,7 @@ class CLQIController:
 
 class _Poly(ctypes.Structure):
     _fields_ = [("n_points", ctypes.c_int), ("n_loops", ctypes.c_int), ("n_coef", ctypes.c_int), ("nu", ctypes.c_int),
-                ("ny", ctypes.c_int), ("sched", ctypes.c_int), ("ff_n", ctypes.c_int), ("grid", _D), ("p", _D),
+                ("ny", ctypes.c_int), ("sched", ctypes.c_int), ("ff_n", ctypes.c_int), ("ff_ref", ctypes.c_int), ("grid", _D), ("p", _D),
                 ("q", _D), ("ff", _D), ("u_low", _D), ("u_high", _D), ("loop_out", _I), ("loop_in", _I)]
 
 

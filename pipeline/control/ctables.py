@@ -133,6 +133,7 @@ def poly_table(doc: dict[str, Any]) -> dict[str, Any]:
     ff_n = max(len(c) for c in py.ff)
     return {"n_points": len(py.grid), "n_loops": len(py.loops), "n_coef": n, "nu": len(py.input_names),
             "ny": len(py.output_names), "sched": py.output_names.index(py.schedule), "ff_n": ff_n,
+            "ff_ref": int(py.feedforward_at == "reference"),
             "grid": reals(py.grid), "p": reals(pad(py.p)).ravel(), "q": reals(pad(py.q)).ravel(),
             "ff": reals([[0.0] * (ff_n - len(c)) + list(c) for c in py.ff]).ravel(), "u_low": reals(py.u_low),
             "u_high": reals(py.u_high), "loop_out": ints([py.output_names.index(lp.output) for lp in py.loops]),

@@ -107,7 +107,7 @@ def _polynomial(model: Any, p: DesignParams, ops: list[OperatingPoint], base: di
             pt["error"] = str(exc)
         points.append(pt)
     doc = base | {"controller": "polynomial", "loops": [l.__dict__ | {"states": list(l.states)} for l in loops],
-                  "points": points}
+                  "feedforward_at": p.polynomial.feedforward_at, "points": points}
     return _verdict(doc, "polynomial")
 
 

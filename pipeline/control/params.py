@@ -53,6 +53,9 @@ class PolynomialParams:
     psi: LoopParams = LoopParams(5.0, 0.9, 0.7)   # elevation loop: psi by u_m
     phi: LoopParams = LoopParams(1.0, 0.9, 0.7)   # azimuth loop: phi by u_t
     cancel_tol: float = 0.05                      # pole-zero pairs closer than this cancel (minreal)
+    #: where eq. 13's feedforward u_ff is evaluated: reference (the elevation reference; chosen on
+    #: validation references, docs/control.md) | measured (the measured elevation, as the seed)
+    feedforward_at: str = "reference"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,6 +157,8 @@ class DesignParams:
         self.polynomial.phi.check("polynomial.phi")
         _need(math.isfinite(self.polynomial.cancel_tol) and 0 <= self.polynomial.cancel_tol < 0.5,
               "polynomial.cancel_tol", "a number in [0, 0.5)", self.polynomial.cancel_tol)
+        _need(self.polynomial.feedforward_at in ("reference", "measured"), "polynomial.feedforward_at",
+              "reference or measured", self.polynomial.feedforward_at)
         _check_lqi(self.lqi, "lqi")
         _vector(self.ekf.q_std, NX, "ekf.q_std", positive=True)
         _vector(self.ekf.r_std, NY, "ekf.r_std", positive=True)

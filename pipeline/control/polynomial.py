@@ -176,6 +176,13 @@ def feedforward_at(ff: Sequence[Sequence[float]], grid: Sequence[float], s: floa
     return np.array([np.polyval(c, s) for c in ff])
 
 
+def _feedforward_at(doc: dict[str, Any]) -> str:
+    at = doc.get("feedforward_at", "measured")  # a design written before the key: the seed's
+    if at not in ("reference", "measured"):
+        raise ControlError(f"polynomial: feedforward_at: expected reference or measured, got {at!r}")
+    return at
+
+
 @dataclass
 class PolynomialController:
     """The scheduled law of eq. 13 (see the module docstring); ``step(y, ref) -> u``."""
@@ -190,6 +197,7 @@ class PolynomialController:
     schedule: str
     u_low: np.ndarray
     u_high: np.ndarray
+    feedforward_at: str = "measured"       # u_ff at the scheduling output's reference | its measurement
     _e: np.ndarray = field(init=False, repr=False)
     _ufb: np.ndarray = field(init=False, repr=False)
 
@@ -205,7 +213,8 @@ class PolynomialController:
                    q=_padded([[pt["controllers"][i]["q"] for pt in pts] for i in range(len(loops))]),
                    ff=doc["feedforward"], input_names=tuple(doc["input_names"]),
                    output_names=tuple(doc["output_names"]), schedule=doc["schedule"],
-                   u_low=np.asarray(doc["u_low"], float), u_high=np.asarray(doc["u_high"], float))
+                   u_low=np.asarray(doc["u_low"], float), u_high=np.asarray(doc["u_high"], float),
+                   feedforward_at=_feedforward_at(doc))
 
     def reset(self) -> None:
         n = self.q.shape[2]  # coefficients per polynomial: the highest controller order + 1
@@ -223,9 +232,10 @@ class PolynomialController:
     def step(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         """The input for the measured outputs ``y`` and references ``ref`` (both in output order)."""
         y, ref = np.asarray(y, float), np.asarray(ref, float)
-        s = y[self.output_names.index(self.schedule)]
+        sched = self.output_names.index(self.schedule)
+        s = y[sched]
         p, q = self.coefficients(s)
-        ff = self.u_ff(s)
+        ff = self.u_ff(ref[sched] if self.feedforward_at == "reference" else s)
         u = ff.copy()
         fb = np.zeros(len(self.loops))
         for li, loop in enumerate(self.loops):

@@ -182,6 +182,7 @@ typedef double rt_wide;
 #define RT_MAX_COEF 16
 typedef struct {
     int n_points, n_loops, n_coef, nu, ny, sched, ff_n;
+    int ff_ref;              /* 1: the feedforward at ref[sched] (else at the measured y[sched]), clamped to the grid */
     const rt_wide *grid, *p, *q, *ff, *u_low, *u_high; /* p, q: (n_loops, n_points, n_coef); ff: (nu, ff_n) */
     const int *loop_out, *loop_in;
 } rt_poly;

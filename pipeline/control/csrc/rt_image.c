@@ -199,6 +199,7 @@ static void load_poly(parser *p, rt_poly *c) {
     c->ny = int1(p, "poly.ny", 1, RT_MAX_NY + 1);
     c->sched = int1(p, "poly.sched", 0, c->ny);
     c->ff_n = int1(p, "poly.ff_n", 1, 17);
+    c->ff_ref = int1(p, "poly.ff_ref", 0, 2);
     if (p->err) return;
     const size_t table = (size_t)c->n_loops * c->n_points * c->n_coef;
     c->grid = wides(p, "poly.grid", (size_t)c->n_points);

@@ -171,7 +171,9 @@ void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt
         k = k < 0 ? 0 : (k > G - 2 ? G - 2 : k);
         i = k, j = k + 1, w = (sc - c->grid[k]) / (c->grid[k + 1] - c->grid[k]);
     }
-    for (int r = 0; r < nu; r++) u[r] = ff[r] = polyval_wide(c->ff + r * c->ff_n, c->ff_n, sc); /* feedforward */
+    const rt_wide fv = c->ff_ref ? (rt_wide)ref[c->sched] : sv; /* the feedforward's angle, clamped to the grid */
+    const rt_wide fc = fv < c->grid[0] ? c->grid[0] : (fv > c->grid[G - 1] ? c->grid[G - 1] : fv);
+    for (int r = 0; r < nu; r++) u[r] = ff[r] = polyval_wide(c->ff + r * c->ff_n, c->ff_n, fc); /* feedforward */
     for (int l = 0; l < L; l++) {
         const rt_wide *pi = c->p + ((size_t)l * G + i) * n, *pj = c->p + ((size_t)l * G + j) * n;
         const rt_wide *qi = c->q + ((size_t)l * G + i) * n, *qj = c->q + ((size_t)l * G + j) * n;
