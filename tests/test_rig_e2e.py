@@ -330,7 +330,10 @@ def test_parameter_upload_over_the_pty(sim):
     assert isinstance(early, p.Nack) and early.code == p.NackCode.LENGTH and early.detail == ask(p.ParamEnd(upload_id=10)).detail
     assert isinstance(ask(p.ParamBegin(upload_id=11, kind=0, total_len=0, crc32=0)), p.Nack)  # nothing to upload
     # a controller image whose plant field is empty: the device's loader refuses it, naming the field
-    image = b"RTCI" + b"\x01\x00\x02\x02" + (50_000).to_bytes(4, "little") + bytes(56) + bytes(4)
+    from pipeline.control.image import IMAGE_VERSION
+
+    image = (b"RTCI" + IMAGE_VERSION.to_bytes(2, "little") + b"\x02\x02" + (50_000).to_bytes(4, "little") + bytes(56)
+             + bytes(4))
     image += zlib.crc32(image).to_bytes(4, "little")
     assert isinstance(ask(p.ParamBegin(upload_id=12, kind=1, total_len=len(image), crc32=zlib.crc32(image))), p.Ack)
     assert isinstance(ask(p.ParamChunk(upload_id=12, offset=0, data=image)), p.Ack)
