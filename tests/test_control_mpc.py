@@ -460,3 +460,50 @@ def test_integral_gains_must_pair_outputs_with_inputs():
     np.testing.assert_array_equal(mpc_integral_gains(doc | {"ki": [0.5, 0.0]}), [0.5, 0.0])
     with pytest.raises(ControlError, match=r"mpc: ki: expected 2 gains"):
         mpc_integral_gains(doc | {"ki": [0.5]})
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_reference_gain_is_how_the_first_input_moves_with_a_shifted_reference(seed):
+    """:func:`lq_reference_gain` against the DDP on a linear model (bounds inactive, the Riccati
+    terminal cost with its point's outputs at the reference): shifting the outputs' reference by
+    ``dr`` moves the first input by ``G dr``, from any state; the horizon's terminal cost included."""
+    from pipeline.control.design import lq_first_gain, lq_reference_gain, lq_terminal
+
+    rng = np.random.default_rng(seed)
+    nx, nu, H = 4, 2, 6
+    A, B = np.eye(nx) + 0.15 * rng.standard_normal((nx, nx)), 0.5 * rng.standard_normal((nx, nu))
+    q, r, r_du, out = (2.0, 0.5), (0.1, 0.3), (0.2, 0.05), (0, 2)
+    P = lq_terminal(A, B, out, q, r, r_du)
+    K = lq_first_gain(A, B, out, q, r, r_du, H, terminal=P)
+    G = lq_reference_gain(A, B, out, q, r, r_du, H, terminal=P)
+    s = MPCSettings(horizon=H, q=q, r=r, r_du=r_du, u_low=(-1e6, -1e6), u_high=(1e6, 1e6), max_iter=50)
+    ddp = BoxDDP(LinearModel(A, B, out), s)
+    x0, u_prev, dr = rng.standard_normal(nx), rng.standard_normal(nu), rng.standard_normal(2)
+    z_T = np.zeros(nx + nu)
+    z_T[list(out)] = dr
+    sol = ddp.solve(x0, dr, np.zeros(nu), u_prev, terminal=(P, z_T))
+    assert sol.converged
+    np.testing.assert_allclose(sol.u[0], -K @ np.concatenate([x0, u_prev]) + G @ dr, rtol=0, atol=1e-7)
+    G0 = lq_reference_gain(A, B, out, q, r, r_du, H)  # and without a terminal cost
+    plain = ddp.solve(x0, dr, np.zeros(nu), u_prev)
+    K0 = lq_first_gain(A, B, out, q, r, r_du, H)
+    np.testing.assert_allclose(plain.u[0], -K0 @ np.concatenate([x0, u_prev]) + G0 @ dr, rtol=0, atol=1e-7)
+
+
+def test_an_mpc_whose_integral_destabilises_the_loop_is_refused_naming_the_point():
+    """The design stage checks the MPC's loop with its integral (:func:`mpc_extended_poles`): the
+    default gain gives a stable loop with a pole per integrated output; a gain 200 times larger is
+    refused, the point named."""
+    from pipeline.control.design import design_controllers
+    from pipeline.control.model import GrayBoxControlModel
+    from pipeline.control.params import DesignParams, MPCParams
+
+    model = GrayBoxControlModel(substeps=2)
+    ok = design_controllers(model, DesignParams(grid=(-0.1, 0.1), delay_samples=0), "gray_box")["mpc"]
+    plain = design_controllers(model, DesignParams(grid=(-0.1, 0.1), delay_samples=0, mpc=MPCParams(ki=(0.0, 0.0))),
+                               "gray_box")["mpc"]
+    assert ok["status"] == "accepted" and plain["status"] == "accepted"
+    assert len(ok["points"][0]["poles"]) == len(plain["points"][0]["poles"]) + 1  # psi's integral (phi's gain is 0)
+    bad = design_controllers(model, DesignParams(grid=(-0.1, 0.1), delay_samples=0, mpc=MPCParams(ki=(100.0, 0.0))),
+                             "gray_box")["mpc"]
+    assert bad["status"] == "refused" and "psi = -0.1" in bad["reason"], bad.get("reason")

@@ -46,7 +46,8 @@ from pipeline.control.polynomial import (LoopSpec, closed_loop_poles, design_loo
                                          siso_plant)
 from pipeline.errors import ConfigError
 
-__all__ = ["check_loop_delay", "design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_terminal"]
+__all__ = ["check_loop_delay", "design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_terminal",
+           "lq_reference_gain", "mpc_extended_poles"]
 
 FORMAT = "rigtwin-controller/1"
 _GUESS_X = np.array([0.55, 0.0, 0.0, 0.03, 0.0, 0.0])
@@ -187,6 +188,51 @@ def lq_first_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_
     return K
 
 
+def lq_reference_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int,
+                      terminal: np.ndarray | None = None) -> np.ndarray:
+    """``G`` (nu, ny): how the first input of :func:`lq_first_gain`'s problem moves with a shift ``dr``
+    of the output reference over the whole horizon (the terminal cost's point shifted with it: its
+    outputs at the reference), ``u = -K z + G dr``; by the same backward recursion with the cost's
+    linear term (the cost-to-go ``z'Pz - 2 p'z``, ``p`` linear in ``dr``). The offset-free MPC's
+    integral acts through it (:func:`mpc_extended_poles`)."""
+    nx, nu = B.shape
+    Az, Bz, Qz, R, Rd, S = _lq_problem(A, B, out_idx, q, r, r_du)
+    n, ny = nx + nu, len(out_idx)
+    E = np.zeros((n, ny))
+    E[list(out_idx), np.arange(ny)] = 1.0                      # the outputs' rows of z
+    CQ = E @ np.diag(q)                                        # C_z' Q
+    P = np.zeros((n, n)) if terminal is None else np.asarray(terminal, float)
+    pv = P @ E                                                 # p of the terminal cost (z - E dr)' P (z - E dr)
+    G = np.zeros((nu, ny))
+    for _ in range(horizon):
+        W, w = Qz + P, CQ + pv
+        H = R + Rd + Bz.T @ W @ Bz
+        K = np.linalg.solve(H, Bz.T @ W @ Az - Rd @ S)
+        G = np.linalg.solve(H, Bz.T @ w)                       # u = -K z + G dr
+        Acl = Az - Bz @ K
+        pv = Acl.T @ w - Acl.T @ W @ Bz @ G + K.T @ R @ G + (K + S).T @ Rd @ G
+        P = Acl.T @ W @ Acl + K.T @ R @ K + (K + S).T @ Rd @ (K + S)
+        P = 0.5 * (P + P.T)
+    return G
+
+
+def mpc_extended_poles(A: np.ndarray, B: np.ndarray, out_idx: Any, K: np.ndarray, G: np.ndarray, ki: Any,
+                       ts: float) -> np.ndarray:
+    """The poles of the linearised loop of the offset-free MPC (no bound active): ``z+ = Az z + Bz u``,
+    ``u = -K z + G diag(ki) s``, ``s+ = s - ts C z`` (the error's integral at a fixed reference), over
+    the outputs whose gain is not 0."""
+    nx, nu = B.shape
+    ki = np.asarray(ki, float)
+    used = np.flatnonzero(ki)  # an output whose gain is 0 integrates nothing the loop sees
+    Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
+    Bz = np.vstack([B, np.eye(nu)])
+    Cz = np.zeros((len(used), nx + nu))
+    Cz[np.arange(len(used)), np.asarray(out_idx)[used]] = 1.0
+    Gi = G[:, used] * ki[used]
+    M = np.block([[Az - Bz @ K, Bz @ Gi], [-ts * Cz, np.eye(len(used))]])
+    return np.linalg.eigvals(M)
+
+
 def _mpc(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str, Any]) -> dict[str, Any]:
     m = p.mpc
     points = []
@@ -201,9 +247,13 @@ def _mpc(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
             continue
         K = lq_first_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon, terminal=P)
         nx, nu = op.B.shape
-        Az = np.block([[op.A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
-        Bz = np.vstack([op.B, np.eye(nu)])
-        poles = np.linalg.eigvals(Az - Bz @ K)
+        if any(m.ki):  # the loop with its integral (the error integrated at a fixed reference)
+            G = lq_reference_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon, terminal=P)
+            poles = mpc_extended_poles(op.A, op.B, model.output_index, K, G, m.ki, model.ts)
+        else:
+            Az = np.block([[op.A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
+            Bz = np.vstack([op.B, np.eye(nu)])
+            poles = np.linalg.eigvals(Az - Bz @ K)
         pt.update(K_unconstrained=K.tolist(), poles=_complex(poles), max_abs_pole=float(np.max(np.abs(poles))))
         if P is not None:
             pt["P_terminal"] = P.tolist()
