@@ -53,16 +53,14 @@ def _trace(doc, model, steps: int, seed: int = 0):
 
 def _best(make, Y, ref, repeat: int):
     """The fastest of ``repeat`` replays of ``Y``, ``ref`` by a controller fresh from ``make()`` (its
-    construction not timed), in microseconds per step (a shared VM's scheduling only ever adds
-    time), and the first replay's inputs."""
-    best, first = float("inf"), None
-    for i in range(repeat):
+    construction not timed), in microseconds per step (a shared VM's scheduling only ever adds time)."""
+    best = float("inf")
+    for _ in range(repeat):
         ctrl = make()
         t0 = time.perf_counter()
-        out = ctrl.run(Y, ref)
+        ctrl.run(Y, ref)
         best = min(best, (time.perf_counter() - t0) / len(Y) * 1e6)
-        first = out if i == 0 else first
-    return best, first
+    return best
 
 
 def main() -> int:
@@ -89,11 +87,11 @@ def main() -> int:
             model = design_model(doc, mdir)
             v, py_us = _trace(doc, model, steps)
             Y, ref = v["y"], v["ref"]
-            c_us, _ = _best(functools.partial(cls, doc, model), Y, ref, args.repeat)
+            c_us = _best(functools.partial(cls, doc, model), Y, ref, args.repeat)
             # the C controller closing the same loop (not the open-loop replay, which grows any rounding)
             err = float(np.abs(closed_loop_replay(cls(doc, model).step, model.f, v) - v["u"]).max())
             image.load(build_image(doc, model))
-            f_us, _ = _best(lambda: image, Y, ref, args.repeat)  # CImage.run starts from reset
+            f_us = _best(lambda: image, Y, ref, args.repeat)  # CImage.run starts from reset
             rows.append((f"EKF + {name.upper()} ({tag})", py_us, c_us, f_us, err))
             if tag == "gray box":
                 out[f"ekf_{name}_us"] = c_us

@@ -464,18 +464,17 @@ def test_integral_gains_must_pair_outputs_with_inputs():
 
 @pytest.mark.parametrize("seed", range(3))
 def test_the_reference_gain_is_how_the_first_input_moves_with_a_shifted_reference(seed):
-    """:func:`lq_reference_gain` against the DDP on a linear model (bounds inactive, the Riccati
+    """``G`` of :func:`lq_first_gains` against the DDP on a linear model (bounds inactive, the Riccati
     terminal cost with its point's outputs at the reference): shifting the outputs' reference by
     ``dr`` moves the first input by ``G dr``, from any state; the horizon's terminal cost included."""
-    from pipeline.control.design import lq_first_gain, lq_reference_gain, lq_terminal
+    from pipeline.control.design import lq_first_gains, lq_terminal
 
     rng = np.random.default_rng(seed)
     nx, nu, H = 4, 2, 6
     A, B = np.eye(nx) + 0.15 * rng.standard_normal((nx, nx)), 0.5 * rng.standard_normal((nx, nu))
     q, r, r_du, out = (2.0, 0.5), (0.1, 0.3), (0.2, 0.05), (0, 2)
     P = lq_terminal(A, B, out, q, r, r_du)
-    K = lq_first_gain(A, B, out, q, r, r_du, H, terminal=P)
-    G = lq_reference_gain(A, B, out, q, r, r_du, H, terminal=P)
+    K, G = lq_first_gains(A, B, out, q, r, r_du, H, terminal=P)
     s = MPCSettings(horizon=H, q=q, r=r, r_du=r_du, u_low=(-1e6, -1e6), u_high=(1e6, 1e6), max_iter=50)
     ddp = BoxDDP(LinearModel(A, B, out), s)
     x0, u_prev, dr = rng.standard_normal(nx), rng.standard_normal(nu), rng.standard_normal(2)
@@ -484,9 +483,8 @@ def test_the_reference_gain_is_how_the_first_input_moves_with_a_shifted_referenc
     sol = ddp.solve(x0, dr, np.zeros(nu), u_prev, terminal=(P, z_T))
     assert sol.converged
     np.testing.assert_allclose(sol.u[0], -K @ np.concatenate([x0, u_prev]) + G @ dr, rtol=0, atol=1e-7)
-    G0 = lq_reference_gain(A, B, out, q, r, r_du, H)  # and without a terminal cost
+    K0, G0 = lq_first_gains(A, B, out, q, r, r_du, H)  # and without a terminal cost
     plain = ddp.solve(x0, dr, np.zeros(nu), u_prev)
-    K0 = lq_first_gain(A, B, out, q, r, r_du, H)
     np.testing.assert_allclose(plain.u[0], -K0 @ np.concatenate([x0, u_prev]) + G0 @ dr, rtol=0, atol=1e-7)
 
 

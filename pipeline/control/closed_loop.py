@@ -105,9 +105,10 @@ def make_controller(doc: dict[str, Any], model: Any) -> Callable[[np.ndarray, np
             z = estimate(y)
             u_ref = feedforward_at(doc["feedforward"], grid, ref[0])
             if ki is not None:  # offset-free: the outputs' reference shifted by the error's integral
+                ref, y = np.asarray(ref, float), np.asarray(y, float)
                 free = (lo < state["u"]) & (state["u"] < hi) if state["u"] is not None else np.ones(len(lo), bool)
-                integral[free] += ts * (np.asarray(ref, float)[free] - np.asarray(y, float)[free])
-                ref = np.asarray(ref, float) + ki * integral
+                integral[free] += ts * (ref[free] - y[free])
+                ref = ref + ki * integral
             u_prev = state["u"] if state["u"] is not None else u_ref
             terminal = None
             if P_T is not None:  # the tail's cost-to-go at the reference's point (scheduled as the LQI)

@@ -162,11 +162,10 @@ def mpc_tables(doc: dict[str, Any], model: Any) -> dict[str, Any]:
     pts = doc["points"]
     ff_n = max(len(c) for c in doc["feedforward"])
     terminal = doc.get("terminal", "none") == "riccati"
+    ki = mpc_integral_gains(doc)
     mpc = {"n_points": len(pts), "ff_n": ff_n, "grid": reals([pt["value"] for pt in pts]),
            "ff": reals([[0.0] * (ff_n - len(c)) + list(c) for c in doc["feedforward"]]).ravel(),
            "P_T": reals([pt["P_terminal"] for pt in pts]).ravel() if terminal else None,
-           "X0": reals([pt["x0"] for pt in pts]).ravel(), "ki": None, "ts": float(doc["ts"])}
-    ki = mpc_integral_gains(doc)
-    if ki is not None:
-        mpc["ki"] = reals(ki)
+           "X0": reals([pt["x0"] for pt in pts]).ravel(), "ki": None if ki is None else reals(ki),
+           "ts": float(doc["ts"])}
     return {"mpc": mpc, "settings": mpc_settings(doc), "delay": d, **_ekf(doc, n)}

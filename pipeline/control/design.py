@@ -46,8 +46,8 @@ from pipeline.control.polynomial import (LoopSpec, closed_loop_poles, design_loo
                                          siso_plant)
 from pipeline.errors import ConfigError
 
-__all__ = ["check_loop_delay", "design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_terminal",
-           "lq_reference_gain", "mpc_extended_poles"]
+__all__ = ["check_loop_delay", "design_controllers", "FORMAT", "loop_specs", "lq_first_gain", "lq_first_gains",
+           "lq_terminal", "mpc_extended_poles"]
 
 FORMAT = "rigtwin-controller/1"
 _GUESS_X = np.array([0.55, 0.0, 0.0, 0.03, 0.0, 0.0])
@@ -129,14 +129,21 @@ def _lqi(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
     return _verdict(doc, "lqi")
 
 
+def _z_system(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Az, Bz)``: the linearisation with the last input in the state, ``z = [dx; u_prev]``,
+    ``z+ = Az z + Bz u`` (the MPC's increment weight needs it)."""
+    nx, nu = B.shape
+    Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
+    return Az, np.vstack([B, np.eye(nu)])
+
+
 def _lq_problem(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any) -> tuple:
     """The MPC's problem on a linearisation: ``z = [dx; u_prev]``, ``z+ = Az z + Bz u``; stage cost
     ``z+' Qz z+ + u'Ru + (u - S z)' R_du (u - S z)`` (outputs of the next state, input, increment)."""
     nx, nu = B.shape
     C = np.eye(nx)[list(out_idx)]
     Q, R, Rd = np.diag(q), np.diag(r), np.diag(r_du)
-    Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
-    Bz = np.vstack([B, np.eye(nu)])
+    Az, Bz = _z_system(A, B)
     Qz = np.zeros((nx + nu, nx + nu))
     Qz[:nx, :nx] = C.T @ Q @ C
     S = np.hstack([np.zeros((nu, nx)), np.eye(nu)])
@@ -165,36 +172,17 @@ def lq_terminal(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du
     return 0.5 * (P + P.T)
 
 
-def lq_first_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int,
-                  terminal: np.ndarray | None = None) -> np.ndarray:
-    """The first-step feedback gain of the MPC's problem on a linear model with no bound active.
+def lq_first_gains(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int,
+                   terminal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, G)``: the first-step law ``u = -K z + G dr`` of the MPC's problem on a linear model with
+    no bound active, by the backward Riccati recursion.
 
-    State ``[dx; u_prev]`` (for the increment weight), input ``du``-free form: stage cost
-    ``y'Qy`` on the next state's outputs, ``u'Ru`` and ``(u - u_prev)' R_du (u - u_prev)``, and the
-    terminal cost ``terminal`` (``P_T`` of :func:`lq_terminal`, or none); returns ``K``
-    (nu, nx + nu) with ``u = -K [dx; u_prev]``, by the backward Riccati recursion."""
-    nx, nu = B.shape
-    Az, Bz, Qz, R, Rd, S = _lq_problem(A, B, out_idx, q, r, r_du)
-    P = np.zeros((nx + nu, nx + nu)) if terminal is None else np.asarray(terminal, float)
-    K = np.zeros((nu, nx + nu))
-    for _ in range(horizon):
-        W = Qz + P
-        H = R + Rd + Bz.T @ W @ Bz
-        G = Bz.T @ W @ Az - Rd @ S
-        K = np.linalg.solve(H, G)
-        Acl = Az - Bz @ K
-        P = Acl.T @ W @ Acl + K.T @ R @ K + (K + S).T @ Rd @ (K + S)
-        P = 0.5 * (P + P.T)
-    return K
-
-
-def lq_reference_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int,
-                      terminal: np.ndarray | None = None) -> np.ndarray:
-    """``G`` (nu, ny): how the first input of :func:`lq_first_gain`'s problem moves with a shift ``dr``
-    of the output reference over the whole horizon (the terminal cost's point shifted with it: its
-    outputs at the reference), ``u = -K z + G dr``; by the same backward recursion with the cost's
-    linear term (the cost-to-go ``z'Pz - 2 p'z``, ``p`` linear in ``dr``). The offset-free MPC's
-    integral acts through it (:func:`mpc_extended_poles`)."""
+    State ``z = [dx; u_prev]`` (for the increment weight): stage cost ``y'Qy`` on the next state's
+    outputs less the reference shift ``dr``, ``u'Ru`` and ``(u - u_prev)' R_du (u - u_prev)``, and the
+    terminal cost ``terminal`` (``P_T`` of :func:`lq_terminal`, or none) around its point with the
+    outputs at ``dr``. ``K`` (nu, nx + nu) is the feedback; ``G`` (nu, ny) how the first input moves
+    with ``dr`` over the whole horizon (the cost-to-go ``z'Pz - 2 p'z``, ``p`` linear in ``dr``): the
+    offset-free MPC's integral acts through it (:func:`mpc_extended_poles`)."""
     nx, nu = B.shape
     Az, Bz, Qz, R, Rd, S = _lq_problem(A, B, out_idx, q, r, r_du)
     n, ny = nx + nu, len(out_idx)
@@ -203,30 +191,36 @@ def lq_reference_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any
     CQ = E @ np.diag(q)                                        # C_z' Q
     P = np.zeros((n, n)) if terminal is None else np.asarray(terminal, float)
     pv = P @ E                                                 # p of the terminal cost (z - E dr)' P (z - E dr)
-    G = np.zeros((nu, ny))
+    K, G = np.zeros((nu, n)), np.zeros((nu, ny))
     for _ in range(horizon):
         W, w = Qz + P, CQ + pv
         H = R + Rd + Bz.T @ W @ Bz
         K = np.linalg.solve(H, Bz.T @ W @ Az - Rd @ S)
-        G = np.linalg.solve(H, Bz.T @ w)                       # u = -K z + G dr
+        G = np.linalg.solve(H, Bz.T @ w)
         Acl = Az - Bz @ K
         pv = Acl.T @ w - Acl.T @ W @ Bz @ G + K.T @ R @ G + (K + S).T @ Rd @ G
         P = Acl.T @ W @ Acl + K.T @ R @ K + (K + S).T @ Rd @ (K + S)
         P = 0.5 * (P + P.T)
-    return G
+    return K, G
+
+
+def lq_first_gain(A: np.ndarray, B: np.ndarray, out_idx: Any, q: Any, r: Any, r_du: Any, horizon: int,
+                  terminal: np.ndarray | None = None) -> np.ndarray:
+    """``K`` of :func:`lq_first_gains`: ``u = -K [dx; u_prev]`` at the reference."""
+    return lq_first_gains(A, B, out_idx, q, r, r_du, horizon, terminal)[0]
 
 
 def mpc_extended_poles(A: np.ndarray, B: np.ndarray, out_idx: Any, K: np.ndarray, G: np.ndarray, ki: Any,
                        ts: float) -> np.ndarray:
     """The poles of the linearised loop of the offset-free MPC (no bound active): ``z+ = Az z + Bz u``,
     ``u = -K z + G diag(ki) s``, ``s+ = s - ts C z`` (the error's integral at a fixed reference), over
-    the outputs whose gain is not 0."""
-    nx, nu = B.shape
+    the outputs whose gain is not 0; with none, those of ``Az - Bz K`` (the MPC without integral)."""
+    Az, Bz = _z_system(A, B)
     ki = np.asarray(ki, float)
     used = np.flatnonzero(ki)  # an output whose gain is 0 integrates nothing the loop sees
-    Az = np.block([[A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
-    Bz = np.vstack([B, np.eye(nu)])
-    Cz = np.zeros((len(used), nx + nu))
+    if not used.size:
+        return np.linalg.eigvals(Az - Bz @ K)
+    Cz = np.zeros((len(used), Az.shape[0]))
     Cz[np.arange(len(used)), np.asarray(out_idx)[used]] = 1.0
     Gi = G[:, used] * ki[used]
     M = np.block([[Az - Bz @ K, Bz @ Gi], [-ts * Cz, np.eye(len(used))]])
@@ -245,15 +239,8 @@ def _mpc(model: Any, p: DesignParams, ops: list[OperatingPoint], base: dict[str,
             pt["error"] = str(exc)
             points.append(pt)
             continue
-        K = lq_first_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon, terminal=P)
-        nx, nu = op.B.shape
-        if any(m.ki):  # the loop with its integral (the error integrated at a fixed reference)
-            G = lq_reference_gain(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon, terminal=P)
-            poles = mpc_extended_poles(op.A, op.B, model.output_index, K, G, m.ki, model.ts)
-        else:
-            Az = np.block([[op.A, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.zeros((nu, nu))]])
-            Bz = np.vstack([op.B, np.eye(nu)])
-            poles = np.linalg.eigvals(Az - Bz @ K)
+        K, G = lq_first_gains(op.A, op.B, model.output_index, m.q, m.r, m.r_du, m.horizon, terminal=P)
+        poles = mpc_extended_poles(op.A, op.B, model.output_index, K, G, m.ki, model.ts)  # with its integral
         pt.update(K_unconstrained=K.tolist(), poles=_complex(poles), max_abs_pole=float(np.max(np.abs(poles))))
         if P is not None:
             pt["P_terminal"] = P.tolist()

@@ -158,12 +158,17 @@ static rt_wide polyval_wide(const rt_wide *c, int n, rt_wide s) {
     return v;
 }
 
+/* s clamped to the schedule's grid */
+static rt_wide on_grid(const rt_poly *c, rt_wide s) {
+    return s < c->grid[0] ? c->grid[0] : (s > c->grid[c->n_points - 1] ? c->grid[c->n_points - 1] : s);
+}
+
 void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt_real *ref, rt_real *u_out) {
     const int G = c->n_points, L = c->n_loops, n = c->n_coef, nu = c->nu;
     const rt_wide sv = (rt_wide)y[c->sched];
     rt_wide w = 0, ff[RT_MAX_NU], u[RT_MAX_NU];
     int i = 0, j = 0;
-    const rt_wide sc = sv < c->grid[0] ? c->grid[0] : (sv > c->grid[G - 1] ? c->grid[G - 1] : sv);
+    const rt_wide sc = on_grid(c, sv);
     if (G > 1) { /* rt_schedule_weights in double: searchsorted(grid, s) - 1, clamped to [0, G - 2] */
         int k = 0;
         while (k < G && c->grid[k] < sc) k++;
@@ -171,8 +176,7 @@ void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt
         k = k < 0 ? 0 : (k > G - 2 ? G - 2 : k);
         i = k, j = k + 1, w = (sc - c->grid[k]) / (c->grid[k + 1] - c->grid[k]);
     }
-    const rt_wide fv = c->ff_ref ? (rt_wide)ref[c->sched] : sv; /* the feedforward's angle, clamped to the grid */
-    const rt_wide fc = fv < c->grid[0] ? c->grid[0] : (fv > c->grid[G - 1] ? c->grid[G - 1] : fv);
+    const rt_wide fc = c->ff_ref ? on_grid(c, (rt_wide)ref[c->sched]) : sc; /* the feedforward's angle */
     for (int r = 0; r < nu; r++) u[r] = ff[r] = polyval_wide(c->ff + r * c->ff_n, c->ff_n, fc); /* feedforward */
     for (int l = 0; l < L; l++) {
         const rt_wide *pi = c->p + ((size_t)l * G + i) * n, *pj = c->p + ((size_t)l * G + j) * n;
