@@ -173,7 +173,7 @@ design:                    # seed paper 000, section 4: controllers from the tra
     max_iter: 1            # DDP iterations per sample: 1 is the real-time iteration (docs/control.md, MPC)
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
     ki: [0.5, 0.0]         # offset-free [1/s]: it follows ref + ki * (the error's integral); 0: none (docs/control.md, MPC)
-    backend: auto          # where the box-DDP runs: auto (C for the nnss black box, NumPy for the gray box) | c | numpy
+    backend: auto          # where the box-DDP runs: auto (C where the model has a C form: the nnss network and the CE 150 gray box) | c | numpy
   black_box:               # the trained model's own LQI and MPC sections: with the ones above its designs lose the loop
     lqi:                   # and the virtual rig; these were chosen on the virtual rig with validation references
       q: [0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0]    # (seeds 1 and 2, lift-off ramp), docs/control.md

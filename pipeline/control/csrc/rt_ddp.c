@@ -355,7 +355,8 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
             }
         }
         /* Qz = lz + [A^T vx; 0], Qzz = Lzz + [[A^T Vxx A, 0], [0, 0]] (A^T Vxx A over A's non-zeros,
-         * in the same order of b) */
+         * in the same order of b). Qzz is symmetric: only its upper triangle (c >= a) is formed, and
+         * only that triangle is read below */
         memset(Qzz, 0, sizeof(rt_real) * (size_t)n * n);
         for (int a = 0; a < nx; a++) {
             rt_real t = lz[a];
@@ -373,12 +374,12 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
                     const int a = cols[q];
                     const rt_real Aba = A[b * nx + a];
                     rt_real *Qrow = Qzz + a * n;
-                    for (int c = 0; c < nx; c++) Qrow[c] += Aba * VA[c];
+                    for (int c = a; c < nx; c++) Qrow[c] += Aba * VA[c];
                 }
             }
         } else {
             for (int a = 0; a < nx; a++)
-                for (int c = 0; c < nx; c++) {
+                for (int c = a; c < nx; c++) {
                     rt_real v = 0;
                     for (int b = 0; b < nx; b++) v += A[b * nx + a] * w->VxxA[b * nx + c];
                     Qzz[a * n + c] = v;
@@ -456,22 +457,26 @@ static int backward(const problem *p, const rt_real *x, const rt_real *u, rt_rea
             for (int j = 0; j < nu; j++) t += K[j * n + a] * (Quuk[j] + Qu[j]) + Quz[j * n + a] * ki[j];
             Vz[a] = t;
         }
-        /* Vzz = Qzz + K^T Quu K + K^T Quz + Quz^T K, symmetrised; tmp = Quu K (nu x n) */
-        rt_real *QuuK = w->tmp;
+        /* Vzz = Qzz + K^T (Quu K + Quz) + Quz^T K; tmp = M = Quu K + Quz (nu x n) */
+        rt_real *M = w->tmp;
         for (int j = 0; j < nu; j++)
             for (int c = 0; c < n; c++) {
-                rt_real t = 0;
+                rt_real t = Quz[j * n + c];
                 for (int b = 0; b < nu; b++) t += Quu[j * nu + b] * K[b * n + c];
-                QuuK[j * n + c] = t;
+                M[j * n + c] = t;
             }
-        /* the upper triangle, mirrored: Vzz is symmetric (to rounding, which the mirror settles) */
+        /* the upper triangle, input by input (contiguous rows), then mirrored: Vzz is symmetric */
+        for (int a = 0; a < n; a++) memcpy(Vzz + a * n + a, Qzz + a * n + a, sizeof(rt_real) * (size_t)(n - a));
+        for (int j = 0; j < nu; j++) {
+            const rt_real *Kj = K + j * n, *Mj = M + j * n, *Qj = Quz + j * n;
+            for (int a = 0; a < n; a++) {
+                const rt_real ka = Kj[a], qa = Qj[a];
+                rt_real *row = Vzz + a * n;
+                for (int c = a; c < n; c++) row[c] += ka * Mj[c] + qa * Kj[c];
+            }
+        }
         for (int a = 0; a < n; a++)
-            for (int c = a; c < n; c++) {
-                rt_real t = (rt_real)0.5 * (Qzz[a * n + c] + Qzz[c * n + a]);
-                for (int j = 0; j < nu; j++)
-                    t += K[j * n + a] * QuuK[j * n + c] + K[j * n + a] * Quz[j * n + c] + Quz[j * n + a] * K[j * n + c];
-                Vzz[a * n + c] = Vzz[c * n + a] = t;
-            }
+            for (int c = a + 1; c < n; c++) Vzz[c * n + a] = Vzz[a * n + c];
     }
     dV[0] = dV1, dV[1] = dV2;
     return 1;
