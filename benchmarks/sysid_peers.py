@@ -8,9 +8,10 @@ For each benchmark (Cascaded Tanks, Silverbox, EMPS by default; ``--quick``: Cas
 record as in the benchmarks case (``cases/benchmarks/params.yaml``). Then, one after the other on
 one thread each, with the same budget of wall-clock seconds of training:
 
-- **rigtwin** ``nnss`` with the case's setup (:func:`pipeline.sysid.fit.fit` with ``max_seconds``;
-  constant learning rate, since the iteration count is open; the pipeline's stability check on the
-  whole training record), seed 0;
+- **rigtwin** ``nnss`` and ``pnarx`` with the case's setup (:func:`pipeline.sysid.fit.fit` with
+  ``max_seconds``; constant learning rate, since the iteration count is open; the pipeline's
+  stability check on the whole training record; ``pnarx``'s least-squares start counts in its
+  budget), seed 0;
 - **deepSI** SUBNET (``deepsi==0.4.4``; nx 4, na = nb = min(20, n_init), T 50, Adam), seed 0;
 - **SysIdentPy** polynomial NARX (``sysidentpy==0.9.0``; FROLS + least squares, degree and lags
   chosen on the validation record).
@@ -20,7 +21,9 @@ benchmarks/peers-requirements.txt) because they pin older nonlinear-benchmarks a
 rigtwin. Test sets are used for the printed RMSE only, never for a choice. Prints a table
 (simulation RMSE in the benchmark's unit, training seconds, ours / peer) and, last, one JSON line
 ``{"bench": "sysid_peers", "budget_s", "cpu", "results": {TEST: {PEER: {"rmse", "seconds"}}}, "ratios": {TEST:
-{PEER: ours / peer}}}``; ``--json-out`` also writes the ``results`` to a file
+{OURS: {PEER: ours / peer}}}}`` (OURS: ``rigtwin_nnss``, ``rigtwin_pnarx``; a model of ours whose
+training kept no weights within the budget, every candidate failing the long-record check, has
+``rmse`` null, its reason in ``failed`` and null ratios); ``--json-out`` also writes the ``results`` to a file
 (``reports/benchmarks_peers.json``: the peers column of the report).
 """
 
@@ -28,10 +31,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.sysid.catalog import BENCHMARKS  # noqa: E402
-from pipeline.sysid.fit import FitSettings, fit, score  # noqa: E402
+from pipeline.sysid.fit import FitSettings, SysidFitError, fit, score  # noqa: E402
 from pipeline.sysid.models import build  # noqa: E402
 from pipeline.sysid.params import BenchmarksParams, load_case_params  # noqa: E402
 from pipeline.sysid.source import load_benchmark  # noqa: E402
@@ -73,15 +78,22 @@ def _split(name: str, params: BenchmarksParams, tmp: Path) -> tuple[Path, dict]:
     return path, {"data": data, "cut": cut}
 
 
-def _ours(name: str, params: BenchmarksParams, split: dict, budget: float) -> dict:
+def _ours(name: str, params: BenchmarksParams, split: dict, budget: float, family: str = "nnss") -> dict:
     setup, rec = params.setup[name], split["data"].train[0]
     cut = split["cut"]
-    structure = {"nx": setup.nx, "hidden": list(setup.hidden), "increments": setup.increments}
-    model = build("nnss", rec.ts, structure, setup.n_past)
-    s = FitSettings(iterations=10**7, batch_size=setup.batch_size, horizon=setup.horizon, lr=setup.lr,
-                    lr_final=setup.lr, val_every=params.val_every, seed=0, max_seconds=budget)
-    r = fit(model, [(rec.u[:cut], rec.y[:cut])], (rec.u[cut - setup.n_past:], rec.y[cut - setup.n_past:]), s,
-            label=name, stability=(rec.u, rec.y))
+    if family == "pnarx":
+        structure, lr = {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree}, setup.pnarx_lr
+    else:
+        structure, lr = {"nx": setup.nx, "hidden": list(setup.hidden), "increments": setup.increments}, setup.lr
+    model = build(family, rec.ts, structure, setup.n_past)
+    s = FitSettings(iterations=10**7, batch_size=setup.batch_size, horizon=setup.horizon, lr=lr,
+                    lr_final=lr, val_every=params.val_every, seed=0, max_seconds=budget)
+    t0 = time.monotonic()
+    try:
+        r = fit(model, [(rec.u[:cut], rec.y[:cut])], (rec.u[cut - setup.n_past:], rec.y[cut - setup.n_past:]), s,
+                label=name, stability=(rec.u, rec.y))
+    except SysidFitError as exc:   # no weights passed the checks within the budget: say so, keep going
+        return {"seconds": time.monotonic() - t0, "failed": str(exc), "tests": {k: None for k in split["data"].tests}}
     # r.seconds: the training loop (the peers' figure also counts from the start of their fit call)
     return {"seconds": r.seconds, "tests": {k: score(model, t.u, t.y, t.n_init) for k, t in split["data"].tests.items()}}
 
@@ -119,21 +131,32 @@ def main(argv: list[str] | None = None) -> int:
             npz, split = _split(name, params, tmp)
             n_init = min(t.n_init for t in split["data"].tests.values())
             runs = {"rigtwin_nnss": _ours(name, params, split, budget),
+                    "rigtwin_pnarx": _ours(name, params, split, budget, "pnarx"),
                     "deepsi_subnet": _peer("deepsi_driver", npz, budget, ["--na", str(min(20, n_init))], tmp),
                     "sysidentpy_frols": _peer("sysidentpy_driver", npz, budget, [], tmp)}
             for test in b.tests:
-                results[test] = {peer: {"rmse": r["tests"][test] * b.scale, "seconds": round(r["seconds"], 1)}
-                                 for peer, r in runs.items()}
+                results[test] = {}
+                for peer, r in runs.items():
+                    v = r["tests"][test]
+                    diverged = v is not None and not math.isfinite(v)
+                    results[test][peer] = {"rmse": None if v is None or diverged else v * b.scale,
+                                           "seconds": round(r["seconds"], 1)}
+                    if "failed" in r or diverged:
+                        results[test][peer]["failed"] = r.get("failed", f"the free run over the test record diverges (RMSE {v})")
                 for peer, v in results[test].items():
                     rows.append((test, peer, v["rmse"], b.unit, v["seconds"]))
-    ratios = {t: {p: r["rigtwin_nnss"]["rmse"] / v["rmse"] for p, v in r.items() if p != "rigtwin_nnss"}
+    ours = ("rigtwin_nnss", "rigtwin_pnarx")
+    ratios = {t: {o: {p: (r[o]["rmse"] / v["rmse"] if r[o]["rmse"] is not None and v["rmse"] is not None else None)
+                      for p, v in r.items() if p not in ours} for o in ours}
               for t, r in results.items()}
     print(f"simulation RMSE on the official test sets, {budget:.0f} s of training each, one thread, {_cpu()}")
     print(f"{'test set':<34} {'model':<18} {'RMSE':>10} {'unit':<4} {'seconds':>8}")
     for test, peer, rmse, unit, sec in rows:
-        print(f"{test:<34} {peer:<18} {rmse:>10.4g} {unit:<4} {sec:>8.1f}")
+        shown = f"{rmse:>10.4g}" if rmse is not None else f"{'no model':>10}"
+        print(f"{test:<34} {peer:<18} {shown} {unit:<4} {sec:>8.1f}")
     for test, r in ratios.items():
-        print(f"{test}: ours / " + ", ".join(f"{p} {v:.2f}" for p, v in r.items()))
+        for o, rr in r.items():
+            print(f"{test}: {o} / " + ", ".join(f"{p} {v:.2f}" if v is not None else f"{p} -" for p, v in rr.items()))
     if a.json_out is not None:
         a.json_out.parent.mkdir(parents=True, exist_ok=True)
         a.json_out.write_text(json.dumps({"budget_s": budget, "cpu": _cpu(), "results": results}, indent=2) + "\n")

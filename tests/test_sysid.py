@@ -20,6 +20,7 @@ import pytest
 import torch
 
 from pipeline.errors import RigtwinError
+from pipeline.models.base import ModelError
 from pipeline.sysid.catalog import BENCHMARKS, PUBLISHED, TESTS
 from pipeline.sysid.fit import FitSettings, SysidFitError, fit, score, simulate_record
 from pipeline.sysid.models import FAMILIES, build, from_config
@@ -134,9 +135,12 @@ def test_a_log_that_is_no_benchmark_record_is_refused(tmp_path):
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_every_family_is_causal_and_round_trips_its_config(family):
     torch.manual_seed(0)
-    structure = {"hidden": [8]} if family == "narx" else {"nx": 3, "hidden": [8]}
+    structure = {"narx": {"hidden": [8]}, "pnarx": {"na": 2, "nb": 3, "degree": 3}}.get(family, {"nx": 3, "hidden": [8]})
     m = build(family, 0.1, structure, 5)
     m.set_normalisation(torch.randn(100, 1) * 2 + 1, torch.randn(100, 1) * 3 - 2)
+    if family == "pnarx":   # its weights start at zero (least squares sets them): make them matter
+        with torch.no_grad():
+            m.theta.normal_(0.0, 0.1)
     u, y = torch.randn(2, 30, 1), torch.randn(2, 30, 1)
     out = m.simulate(m.initial_state(u[:, :5], y[:, :5]), u[:, 5:])
     assert out.shape == (2, 25, 1)
@@ -179,6 +183,32 @@ def test_fit_learns_a_nonlinear_oscillator_and_is_deterministic():
     assert score(models[0], *val, 10) == pytest.approx(r.best_val_rmse, rel=1e-6)
     for a, b in zip(models[0].state_dict().values(), models[1].state_dict().values()):
         assert torch.equal(a, b)   # the same call gives the same weights
+
+
+def _poly_narx_system(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """An exact polynomial NARX system (lags 2 and 2, degree 3), noise-free."""
+    rng = np.random.default_rng(seed)
+    u, y = rng.standard_normal(n), np.zeros(n)
+    for k in range(2, n):
+        y[k] = 0.5 * y[k - 1] - 0.2 * y[k - 2] + 0.8 * u[k - 1] + 0.1 * u[k - 2] ** 2 - 0.05 * y[k - 1] ** 3
+    return u.reshape(-1, 1), y.reshape(-1, 1)
+
+
+def test_pnarx_least_squares_recovers_a_polynomial_narx_system_and_fit_starts_from_it():
+    u, y = _poly_narx_system(2000, 0)
+    m = build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3}, 4)
+    assert m.parameter_count() == 35          # C(4 + 3, 3) monomials of 4 regressors up to degree 3
+    ut, yt = torch.as_tensor(u, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
+    m.set_normalisation(ut, yt)
+    m.initialise([(ut[:1500], yt[:1500])])
+    # the free run of the least-squares model over the unseen end: float32 rounding only
+    assert score(m, u[1500:], y[1500:], 4) < 1e-5 * float(np.std(y))
+    # fit() gives the family its least-squares start before Adam: iteration 0's validation RMSE is that model's
+    s = FitSettings(iterations=20, batch_size=16, horizon=20, lr=1e-4, lr_final=1e-5, val_every=10, seed=0)
+    r = fit(build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3}, 4), [(u[:1500], y[:1500])], (u[1500:], y[1500:]), s)
+    assert r.history[0]["val_rmse"] < 1e-5 * float(np.std(y)) and r.best_val_rmse <= r.history[0]["val_rmse"]
+    with pytest.raises(ModelError, match=r"PolyNARX: nb: expected an integer in \[1, 4\], got 5"):
+        build("pnarx", 1.0, {"na": 2, "nb": 5, "degree": 3}, 4)
 
 
 def test_the_protocol_gives_the_model_only_the_initial_window():
@@ -237,6 +267,8 @@ def test_the_case_params_file_is_the_code_defaults_and_bad_values_name_their_key
         ("benchmarks:\n  sizes:\n    quick: {benchmarks: [wh], families: [nnss], iterations: 1}\n",
          r"benchmarks\.sizes\.quick\.benchmarks: expected distinct names from"),
         ("benchmarks:\n  setup:\n    ced: {}\n", r"benchmarks\.setup: expected keys from"),
+        ("benchmarks:\n  setup:\n    emps: {pnarx_lags: [2, 30]}\n",
+         r"benchmarks\.setup\.emps\.pnarx_lags: expected \[na, nb\], each an int in \[1, n_past = 20\], got \[2, 30\]"),
         ("benchmarks:\n  sed: [1]\n", r"params\.yaml: benchmarks\.sed: unknown key"),
         ("train:\n  lr: 1\n", r"params\.yaml: train: unknown key; expected profile and benchmarks"),
         ("profile: huge\n", r"profile: expected one of"),
@@ -247,12 +279,42 @@ def test_the_case_params_file_is_the_code_defaults_and_bad_values_name_their_key
             load_case_params(p)
 
 
+def test_a_seed_that_diverges_on_a_test_set_is_reported_as_diverged_never_averaged_away(tmp_path):
+    from pipeline.sysid.evaluate import family_summary
+    from pipeline.sysid.report import build_benchmarks_report
+
+    fine = family_summary([{"seed": 0, "rmse": 0.5}, {"seed": 1, "rmse": 0.7}])
+    assert fine["mean"] == pytest.approx(0.6) and fine["std"] == pytest.approx(np.std([0.5, 0.7], ddof=1))
+    assert fine["diverged"] == 0
+    bad = family_summary([{"seed": 0, "rmse": 0.5}, {"seed": 1, "rmse": None}])
+    assert bad["mean"] is None and bad["std"] is None and bad["diverged"] == 1
+    doc = {"cascaded_tanks": {"unit": "V", "n_init": 50, "published": PUBLISHED["cascaded_tanks"],
+                              "ours": {"nnss": fine, "pnarx": bad}}}
+    (tmp_path / "b.json").write_text(json.dumps(doc))
+    html = build_benchmarks_report(tmp_path / "b.json", None, tmp_path / "b.html").read_text()
+    assert "diverged on 1 of 2 seeds (the others: 0.5)" in html and "0.6 ± 0.14" in html
+    assert "Our best family&#x27;s mean is 0.6 V" in html or "Our best family's mean is 0.6 V" in html
+    doc["cascaded_tanks"]["ours"]["pnarx"] = {"mean": None, "std": None, "diverged": 0, "seeds": []}
+    (tmp_path / "b.json").write_text(json.dumps(doc))
+    with pytest.raises(BenchmarkDataError, match=r"cascaded_tanks\.ours\.pnarx: expected numbers mean and std, or "
+                                                 r"both null with a count 'diverged' > 0"):
+        build_benchmarks_report(tmp_path / "b.json", None, tmp_path / "c.html")
+    assert not (tmp_path / "c.html").exists()
+
+
 def test_a_malformed_peers_file_is_refused_naming_the_entry(tmp_path):
-    from pipeline.sysid.case import _peers
+    from pipeline.sysid.evaluate import _peers
 
     p = tmp_path / "peers.json"
     p.write_text(json.dumps({"results": {"cascaded_tanks": {"deepsi_subnet": {"rmse": "low"}}}}))
     with pytest.raises(BenchmarkDataError, match=r"results\.cascaded_tanks\.deepsi_subnet: expected numbers rmse"):
+        _peers(p)
+    # a model that kept no weights has rmse null and says why; null without a reason is refused
+    p.write_text(json.dumps({"results": {"emps": {"rigtwin_nnss": {"rmse": None, "seconds": 120.0, "failed": "no weights"}}}}))
+    assert _peers(p)[0]["emps"]["rigtwin_nnss"]["failed"] == "no weights"
+    p.write_text(json.dumps({"results": {"emps": {"rigtwin_nnss": {"rmse": None, "seconds": 120.0}}}}))
+    with pytest.raises(BenchmarkDataError, match=r"results\.emps\.rigtwin_nnss: expected numbers rmse and seconds \(rmse null "
+                                                 r"only with the reason in 'failed'\)"):
         _peers(p)
     p.write_text("[]")
     with pytest.raises(BenchmarkDataError, match="results: expected a mapping of test sets"):
@@ -276,10 +338,12 @@ def test_weights_that_fail_the_long_record_check_are_never_kept():
     u, y = _linear_system(1200, 0)
     s = FitSettings(iterations=100, batch_size=32, horizon=20, lr=1e-2, val_every=50, seed=3)
     m = build("nnss", 0.2, {"nx": 2, "hidden": [8]}, 10)
-    # a stability record whose output barely moves: every trained candidate's free run is far off it
-    r = fit(m, [(u[:900], y[:900])], (u[890:], y[890:]), s, stability=(u, np.full_like(y, 1e-6) * np.sign(y)))
-    checked = [h for h in r.history if "stability_rmse" in h]
-    assert checked and r.best_iteration == 0 and r.best_val_rmse == r.history[0]["val_rmse"]
+    # a stability record whose output barely moves: every candidate's free run is far off it, the
+    # starting weights' too, so no weights can be kept
+    with pytest.raises(SysidFitError, match=r"nnss: no weights with a finite validation RMSE that also simulates the "
+                                            r"whole stability record within 3 x its std in 100 iterations"):
+        fit(m, [(u[:900], y[:900])], (u[890:], y[890:]), s, stability=(u, np.full_like(y, 1e-6) * np.sign(y)))
     m2 = build("nnss", 0.2, {"nx": 2, "hidden": [8]}, 10)
     r2 = fit(m2, [(u[:900], y[:900])], (u[890:], y[890:]), s, stability=(u, y))   # the real record: kept
     assert r2.best_iteration > 0 and all(h["stability_rmse"] < 3 * np.std(y) for h in r2.history if "stability_rmse" in h)
+    assert "stability_rmse" in r2.history[0]   # the start is checked like every later candidate

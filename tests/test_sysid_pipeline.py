@@ -87,6 +87,11 @@ def test_the_benchmarks_pipeline_repro_noop_and_partial_rerun(case_repo):
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     assert _ran(run("dvc", "repro", pipe, cwd=case_repo).stdout) == ["sysid_evaluate", "sysid_report", "sysid_train"]
     assert "changed" not in run("dvc", "status", pipe, cwd=case_repo).stdout
+    # the evaluation is its own module: a change there never retrains (and an unchanged document
+    # leaves the report alone)
+    with open(case_repo / "pipeline" / "sysid" / "evaluate.py", "a") as fh:
+        fh.write("\n# an edit\n")
+    assert _ran(run("dvc", "repro", pipe, cwd=case_repo).stdout) == ["sysid_evaluate"]
     page = case_repo / "reports" / "benchmarks.html"
     html = page.read_text()
     assert '<section id="cascaded_tanks"' in html and "state of the art" in html and "Worden" in html

@@ -161,6 +161,7 @@ stages:
       - pipeline/sysid/__init__.py
       - pipeline/sysid/case.py
       - pipeline/sysid/catalog.py
+      - pipeline/sysid/evaluate.py
       - pipeline/sysid/fit.py
       - pipeline/sysid/models.py
       - pipeline/sysid/params.py

@@ -3,6 +3,8 @@
 :mod:`~pipeline.sysid.catalog` (files, hashes, splits, units, published figures),
 :mod:`~pipeline.sysid.source` (verified files through the official loader),
 :mod:`~pipeline.sysid.records` (records to and from MCAP), :mod:`~pipeline.sysid.models` and
-:mod:`~pipeline.sysid.fit` (the models and their simulation-loss training),
-:mod:`~pipeline.sysid.scoring` (the benchmark's simulation RMSE). docs/benchmarks.md.
+:mod:`~pipeline.sysid.fit` (the models, their simulation-loss training and the benchmark's
+simulation RMSE), :mod:`~pipeline.sysid.case` (import, split, train),
+:mod:`~pipeline.sysid.evaluate` (the official test sets), :mod:`~pipeline.sysid.report` (the page).
+docs/benchmarks.md.
 """

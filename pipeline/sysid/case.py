@@ -1,4 +1,4 @@
-"""The benchmarks case's steps (cases/benchmarks/dvc.yaml): import, split, train, evaluate.
+"""The benchmarks case's steps (cases/benchmarks/dvc.yaml): import, split, train (evaluate: :mod:`pipeline.sysid.evaluate`).
 
 Contract
 --------
@@ -14,12 +14,9 @@ Contract
   among those that simulate the whole training record without diverging;
   ``OUT/<benchmark>/<family>/seed<k>/`` = ``config.json``, ``weights.safetensors``, ``fit.json``.
   Runs on ``workers`` processes (one thread each); a model's result does not depend on them.
-- :func:`evaluate_models`: each model on each official test set by the benchmark protocol
-  (:func:`~pipeline.sysid.fit.score`: only ``u`` and ``y[:n_init]`` given, RMSE over
-  ``y[n_init:]`` in the benchmark's unit), mean/std over seeds, beside the published figures and
-  the peers' equal-budget figures (benchmarks/sysid_peers.py's results file, a committed input);
-  the ``reports/benchmarks.json`` document of docs/benchmarks.md, and the predictions (npz).
-The test records are read by :func:`evaluate_models` only.
+- evaluation on the official test sets: :mod:`pipeline.sysid.evaluate` (its own module, so that a
+  change there reruns the evaluation only, never the training).
+The test records are read by :func:`pipeline.sysid.evaluate.evaluate_models` only.
 """
 
 from __future__ import annotations
@@ -34,21 +31,20 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from safetensors.torch import load_file
 from safetensors.torch import save as safetensors_bytes
 
 from pipeline.atomic import atomic_dir, read_json, write_json
 from pipeline.models.io import canonical_safetensors
-from pipeline.sysid.catalog import BENCHMARKS, NEURAL_BASELINES, PUBLISHED
-from pipeline.sysid.fit import FitSettings, fit, score, simulate_record
+from pipeline.sysid.catalog import BENCHMARKS
+from pipeline.sysid.fit import FitSettings, fit
 from pipeline.sysid.models import IOModel, build, from_config
 from pipeline.sysid.params import BenchmarksParams, BenchmarksSizes
 from pipeline.sysid.records import read_record, write_benchmark
 from pipeline.sysid.source import BenchmarkDataError, Record, load_benchmark
 
-__all__ = ["import_benchmarks", "make_split", "train_models", "evaluate_models", "FORMAT"]
+__all__ = ["import_benchmarks", "make_split", "train_models", "load_trained", "FORMAT"]
 
 _log = logging.getLogger(__name__)
 FORMAT = "rigtwin-benchmarks/1"
@@ -135,6 +131,8 @@ def _train_one(job: dict) -> dict:
 
 
 def _structure(family: str, setup: Any) -> dict:
+    if family == "pnarx":
+        return {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree}
     if family == "narx":
         return {"hidden": list(setup.hidden)}
     extra = {"increments": setup.increments} if family == "nnss" else {}
@@ -164,8 +162,9 @@ def train_models(params: BenchmarksParams, sizes: BenchmarksSizes, data_dir: str
                 ts = r.ts
             for family in sizes.families:
                 for seed in params.seeds:
+                    lr = setup.pnarx_lr if family == "pnarx" else setup.lr
                     settings = FitSettings(iterations=sizes.iterations, batch_size=setup.batch_size,
-                                           horizon=setup.horizon, lr=setup.lr, lr_final=setup.lr / 10,
+                                           horizon=setup.horizon, lr=lr, lr_final=lr / 10,
                                            val_every=params.val_every, seed=seed, threads=1)
                     jobs.append({"label": f"{bench}/{family}/seed{seed}", "family": family, "ts": ts,
                                  "structure": _structure(family, setup), "n_past": setup.n_past,
@@ -202,70 +201,3 @@ def load_trained(folder: str | os.PathLike) -> IOModel:
     model.load_state_dict(state)
     model.eval()
     return model
-
-
-def _peers(path: str | os.PathLike | None) -> tuple[dict, dict]:
-    """The results of benchmarks/sysid_peers.py (``--json-out``): per test, per peer; and its budget/CPU."""
-    if path is None:
-        return {}, {}
-    doc = read_json(path, error=BenchmarkDataError, what="peer results")
-    if not isinstance(doc, dict) or not isinstance(doc.get("results"), dict):
-        raise BenchmarkDataError(f"{path}: results: expected a mapping of test sets (benchmarks/sysid_peers.py "
-                                 f"--json-out), got {type(doc.get('results') if isinstance(doc, dict) else doc).__name__}")
-    for test, peers in doc["results"].items():
-        for peer, v in peers.items():
-            if not isinstance(v, dict) or not all(isinstance(v.get(k), (int, float)) for k in ("rmse", "seconds")):
-                raise BenchmarkDataError(f"{path}: results.{test}.{peer}: expected numbers rmse and seconds")
-    return doc["results"], {"budget_s": doc.get("budget_s"), "cpu": doc.get("cpu")}
-
-
-def evaluate_models(params: BenchmarksParams, sizes: BenchmarksSizes, data_dir: str | os.PathLike,
-                    models_dir: str | os.PathLike, out: str | os.PathLike,
-                    predictions: str | os.PathLike | None = None, peers: str | os.PathLike | None = None) -> dict:
-    """``reports/benchmarks.json`` (module docstring) from the trained models; returns the document.
-    ``peers``: benchmarks/sysid_peers.py's results file, shown beside ours (``peers``, ``peers_run``)."""
-    data_dir, models_dir = Path(data_dir), Path(models_dir)
-    peer_results, peer_run = _peers(peers)
-    manifest = _manifest(data_dir)
-    timing_file = models_dir / "timing.json"
-    timing = read_json(timing_file, error=BenchmarkDataError, what="training times")["models"] if timing_file.is_file() else {}
-    doc: dict[str, Any] = {}
-    arrays: dict[str, np.ndarray] = {}
-    for bench in sizes.benchmarks:
-        b = BENCHMARKS[bench]
-        for test in b.tests:
-            rec = _record(data_dir, manifest, bench, test)
-            ours: dict[str, Any] = {}
-            for family in sizes.families:
-                per_seed = []
-                for seed in params.seeds:
-                    folder = models_dir / bench / family / f"seed{seed}"
-                    model = load_trained(folder)
-                    fitted = read_json(folder / "fit.json", error=BenchmarkDataError, what="fit summary")
-                    rmse = score(model, rec.u, rec.y, rec.n_init, b.scale)
-                    per_seed.append({"seed": seed, "rmse": rmse, "val_rmse": fitted["best_val_rmse"],
-                                     "train_seconds": timing.get(f"{bench}/{family}/seed{seed}"),
-                                     "parameters": fitted["parameters"]})
-                    if predictions is not None:
-                        arrays[f"{test}/{family}/seed{seed}"] = simulate_record(model, rec.u, rec.y, rec.n_init)[:, 0]
-                values = np.array([s["rmse"] for s in per_seed])
-                ours[family] = {"mean": float(values.mean()), "std": float(values.std(ddof=1)) if len(values) > 1 else 0.0,
-                                "seeds": per_seed}
-            published = {k: v for k, v in PUBLISHED[test].items()}
-            best_neural = min(float(published[k]) for k in NEURAL_BASELINES)
-            best_ours = min(v["mean"] for v in ours.values())
-            doc[test] = {"unit": b.unit, "scale": b.scale, "ts": rec.ts, "n_init": rec.n_init, "samples": len(rec.y),
-                         "ours": ours,
-                         "published": published, "peers": peer_results.get(test, {}), "peers_run": peer_run,
-                         "best_ours": best_ours, "ratio_to_best_neural_baseline": best_ours / best_neural,
-                         "ratio_to_sota": best_ours / float(published["sota"])}
-            if predictions is not None:
-                arrays[f"{test}/measured"] = rec.y[rec.n_init:, 0]
-    write_json(out, doc)
-    if predictions is not None:
-        tmp = Path(predictions)
-        tmp.parent.mkdir(parents=True, exist_ok=True)
-        with open(str(tmp) + ".part", "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        os.replace(str(tmp) + ".part", tmp)
-    return doc

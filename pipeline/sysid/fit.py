@@ -6,7 +6,8 @@ Contract
 Beintema et al. 2023): windows of ``n_past + T`` samples drawn from the training records, the
 model's initial state from the first ``n_past`` (encoder or delay lines), then ``T`` free-run
 steps; loss = mean squared output error over those ``T`` steps, divided by the training output's
-variance. Adam with a fixed iteration count; every ``val_every`` iterations the model is
+variance. A family with a closed-form start (``pnarx``'s least squares, :meth:`IOModel.initialise`)
+gets it first, and its validation RMSE is the best to beat. Adam with a fixed iteration count; every ``val_every`` iterations the model is
 simulated over the **whole** validation record (carved from the training data by the caller, never
 from a test set) and the weights with the lowest validation RMSE are kept (the model is left with
 them). Fixed seeds (``torch.manual_seed`` and an own generator for the windows): the same call on
@@ -18,7 +19,7 @@ pipeline passes the whole training record), a candidate for the best weights mus
 that record freely with an RMSE below ``stability_factor`` times its output's spread: a model with
 a slowly unstable mode can look fine over a short validation record and blow up over a test
 record five times longer (seen on EMPS: 1.9e10 mm); such weights are never kept
-(``stability_rmse`` in the history). The check uses training data only, never a test set.
+(``stability_rmse`` in the history), the starting weights included. The check uses training data only, never a test set.
 
 :func:`simulate_record` is the benchmark protocol (nonlinear_benchmarks' submission examples):
 only ``u`` and the first ``n_init`` outputs are given; the prediction of ``y(n_init ..)`` is a free
@@ -144,6 +145,7 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
         fresh = type(model)(ts=model.ts, n_past=n, **model.structure())   # seeded initial weights
         model.load_state_dict(fresh.state_dict())
         model.set_normalisation(u_all, y_all)
+        model.initialise(recs)                                             # a closed-form start, where the family has one
         var_y = float(model.norm_y.std[0]) ** 2
         opt = torch.optim.Adam(model.parameters(), lr=s.lr)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=s.iterations, eta_min=s.lr_final)
@@ -151,6 +153,10 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
         if not math.isfinite(best):
             best = math.inf
         history: list[dict[str, float | None]] = [{"iteration": 0, "train_loss": None, "val_rmse": best}]
+        if math.isfinite(best) and stability is not None:   # the start (pnarx: least squares) must pass the check too
+            history[0]["stability_rmse"] = score(model, stability[0], stability[1], n)
+            if not history[0]["stability_rmse"] < s.stability_factor * float(np.std(stability[1])):
+                best = math.inf
         t0 = last_line = time.monotonic()
         diverged = False
         it = 0
@@ -194,8 +200,10 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
             if timed_out:
                 break
         if not math.isfinite(best):
-            raise SysidFitError(f"{label or model.family}: no finite validation RMSE in {it} iterations (the free run "
-                                f"diverges); try a smaller lr or horizon")
+            check = (f" that also simulates the whole stability record within {s.stability_factor:g} x its std"
+                     if stability is not None else "")
+            raise SysidFitError(f"{label or model.family}: no weights with a finite validation RMSE{check} in {it} "
+                                f"iterations (the free run diverges); try a smaller lr or horizon")
         model.load_state_dict(best_state)
         model.eval()
         return FitResult(best, best_it, it, time.monotonic() - t0, diverged, history)

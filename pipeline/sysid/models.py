@@ -23,19 +23,30 @@ Families (:data:`FAMILIES`):
   Narendra model), trained here on its simulation error; its state is the delay lines, filled from
   the measured past (no encoder).
 - ``gru``: a GRU cell as the state update, ``y = C x + c``, the same encoder as ``nnss``.
+- ``pnarx``: a polynomial NARX model, ``y(j) = theta^T phi(y(j-1) .. y(j-na), u(j-1) .. u(j-nb))``
+  with ``phi`` every monomial of the (normalised) regressors up to ``degree`` (the constant
+  included); :meth:`IOModel.initialise` sets ``theta`` by least squares on the one-step (equation)
+  error of the training records, and training then refines it on the simulation error like every
+  other family. Its state is the delay lines, filled from the measured past (no encoder).
+
+:meth:`IOModel.initialise` is the hook a family with a closed-form start uses (after the
+normalisation is set, before gradient training); the others keep their seeded random weights.
 """
 
 from __future__ import annotations
 
 from typing import Any, ClassVar, Sequence
 
+import itertools
+
+import numpy as np
 import torch
 from torch import Tensor, nn
 
 from pipeline.models.base import ModelError, Normaliser, check_hidden, check_int
 from pipeline.models.narx import NARXModel
 
-__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "FAMILIES", "build", "from_config"]
+__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "PolyNARX", "FAMILIES", "build", "from_config"]
 
 
 def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
@@ -86,6 +97,10 @@ class IOModel(nn.Module):
 
     def structure(self) -> dict:
         raise NotImplementedError
+
+    def initialise(self, records: Sequence[tuple[Tensor, Tensor]]) -> None:
+        """A closed-form start from the training records ``(u (N, 1), y (N, 1))`` in physical units,
+        called after :meth:`set_normalisation`; the default keeps the seeded random weights."""
 
     def config(self) -> dict:
         return {"family": self.family, "ts": self.ts, "n_past": self.n_past, "structure": self.structure(),
@@ -231,7 +246,77 @@ class NARXIO(IOModel):
         return torch.stack(out, dim=1)
 
 
-FAMILIES: dict[str, type[IOModel]] = {"nnss": NNSSEncoder, "narx": NARXIO, "gru": GRUEncoder}
+class PolyNARX(IOModel):
+    """``pnarx``: the polynomial NARX model of the module docstring, least-squares initialised."""
+
+    family = "pnarx"
+
+    def __init__(self, *, ts: float, n_past: int = 10, na: int = 2, nb: int = 2, degree: int = 2,
+                 normalisation: dict | None = None) -> None:
+        super().__init__(ts=ts, n_past=n_past, normalisation=normalisation)
+        who = type(self).__name__
+        self.na = check_int(who, "na", na, 1, self.n_past)
+        self.nb = check_int(who, "nb", nb, 1, self.n_past)
+        self.degree = check_int(who, "degree", degree, 1, 4)
+        n_reg = self.na + self.nb
+        terms = [c for d in range(self.degree + 1)
+                 for c in itertools.combinations_with_replacement(range(n_reg), d)]
+        # each monomial as `degree` indices into [regressors, 1] (the index n_reg is the constant)
+        idx = [list(t) + [n_reg] * (self.degree - len(t)) for t in terms]
+        self.register_buffer("terms", torch.tensor(idx, dtype=torch.long), persistent=False)
+        self.theta = nn.Parameter(torch.zeros(len(terms)))
+
+    def structure(self) -> dict:
+        return {"na": self.na, "nb": self.nb, "degree": self.degree}
+
+    def _phi(self, r: Tensor) -> Tensor:
+        """The monomials (B, n_terms) of the regressors ``r`` (B, na + nb)."""
+        ext = torch.cat([r, torch.ones_like(r[:, :1])], dim=1)
+        return ext[:, self.terms].prod(dim=2)
+
+    def initialise(self, records: Sequence[tuple[Tensor, Tensor]]) -> None:
+        """``theta`` by least squares on the one-step error over every training sample with a full
+        past (float64; ``lstsq``'s minimum-norm solution where the monomials are collinear)."""
+        rows, targets = [], []
+        p = max(self.na, self.nb)
+        for u, y in records:
+            un, yn = self.norm_u(u)[:, 0].double(), self.norm_y(y)[:, 0].double()
+            if len(yn) <= p:
+                continue
+            ylags = torch.stack([yn[p - i:len(yn) - i] for i in range(1, self.na + 1)], dim=1)
+            ulags = torch.stack([un[p - i:len(un) - i] for i in range(1, self.nb + 1)], dim=1)
+            rows.append(torch.cat([ylags, ulags], dim=1))
+            targets.append(yn[p:])
+        if not rows:
+            raise ModelError(f"PolyNARX: initialise: expected a training record longer than {p} samples")
+        r = torch.cat(rows)
+        ext = torch.cat([r, torch.ones_like(r[:, :1])], dim=1)
+        phi = ext[:, self.terms].prod(dim=2).numpy()
+        theta = np.linalg.lstsq(phi, torch.cat(targets).numpy(), rcond=None)[0]
+        with torch.no_grad():
+            self.theta.copy_(torch.as_tensor(theta, dtype=self.theta.dtype))
+
+    def initial_state(self, u_past: Tensor, y_past: Tensor) -> Tensor:
+        """``[y(k-1) .. y(k-na), u(k-1) .. u(k-nb)]`` (normalised) from the last past samples."""
+        self._check("u_past", u_past, self.n_past)
+        self._check("y_past", y_past, self.n_past)
+        yn, un = self.norm_y(y_past)[:, :, 0], self.norm_u(u_past)[:, :, 0]
+        return torch.cat([yn.flip(1)[:, : self.na], un.flip(1)[:, : self.nb]], dim=1)
+
+    def simulate(self, x: Tensor, u: Tensor) -> Tensor:
+        self._check("u", u, None)
+        un = self.norm_u(u)[:, :, 0]
+        ys, us = x[:, : self.na], x[:, self.na:]
+        out = []
+        for k in range(u.shape[1]):
+            y = self._phi(torch.cat([ys, us], dim=1)) @ self.theta          # y(k) from y(k-1..), u(k-1..)
+            out.append(y)
+            ys = torch.cat([y[:, None], ys[:, :-1]], dim=1)
+            us = torch.cat([un[:, k:k + 1], us[:, :-1]], dim=1)
+        return self.norm_y.inverse(torch.stack(out, dim=1)[:, :, None])
+
+
+FAMILIES: dict[str, type[IOModel]] = {"nnss": NNSSEncoder, "narx": NARXIO, "gru": GRUEncoder, "pnarx": PolyNARX}
 
 
 def build(family: str, ts: float, structure: dict, n_past: int, normalisation: dict | None = None) -> IOModel:

@@ -47,6 +47,9 @@ class BenchmarkSetup:
     lr: float = 1e-3
     val_fraction: float = 0.1         # the end of the training record held out for validation
     increments: bool = False          # nnss: the network predicts x(j+1) - x(j)
+    pnarx_lags: tuple[int, ...] = (2, 2)   # pnarx: past outputs na and past inputs nb (each <= n_past)
+    pnarx_degree: int = 3             # pnarx: the monomials' highest degree
+    pnarx_lr: float = 1e-3            # pnarx: Adam's lr after the least-squares start (its own scale)
 
     def check(self, where: str) -> None:
         for name, low in (("n_past", 1), ("nx", 1), ("horizon", 1), ("batch_size", 1)):
@@ -56,6 +59,12 @@ class BenchmarkSetup:
               f"{where}.hidden", "1 to 3 layer widths >= 1", list(self.hidden))
         _need(math.isfinite(self.lr) and self.lr > 0, f"{where}.lr", "a finite number > 0", self.lr)
         _need(0 < self.val_fraction < 1, f"{where}.val_fraction", "a number in (0, 1)", self.val_fraction)
+        _need(len(self.pnarx_lags) == 2 and all(not isinstance(n, bool) and isinstance(n, int) and 1 <= n <= self.n_past
+                                                 for n in self.pnarx_lags),
+              f"{where}.pnarx_lags", f"[na, nb], each an int in [1, n_past = {self.n_past}]", list(self.pnarx_lags))
+        _need(not isinstance(self.pnarx_degree, bool) and isinstance(self.pnarx_degree, int) and 1 <= self.pnarx_degree <= 4,
+              f"{where}.pnarx_degree", "an int in [1, 4]", self.pnarx_degree)
+        _need(math.isfinite(self.pnarx_lr) and self.pnarx_lr > 0, f"{where}.pnarx_lr", "a finite number > 0", self.pnarx_lr)
 
 
 @dataclass(frozen=True)
@@ -77,9 +86,11 @@ class BenchmarksSizes:
 def _setups() -> dict[str, BenchmarkSetup]:
     return {
         "cascaded_tanks": BenchmarkSetup(n_past=10, nx=2, hidden=(32,), horizon=150, batch_size=64, val_fraction=0.2,
-                                         increments=True),
-        "silverbox": BenchmarkSetup(n_past=20, nx=4, horizon=50, batch_size=256, val_fraction=0.1),
-        "emps": BenchmarkSetup(n_past=20, nx=4, horizon=300, batch_size=64, val_fraction=0.2, increments=True),
+                                         increments=True, pnarx_lags=(2, 2), pnarx_degree=2),
+        "silverbox": BenchmarkSetup(n_past=20, nx=4, horizon=50, batch_size=256, val_fraction=0.1, pnarx_lags=(2, 3),
+                                    pnarx_degree=3),
+        "emps": BenchmarkSetup(n_past=20, nx=4, horizon=300, batch_size=64, val_fraction=0.2, increments=True,
+                               pnarx_lags=(2, 4), pnarx_degree=2, pnarx_lr=1e-7),
     }
 
 
@@ -94,8 +105,8 @@ class BenchmarksParams:
     setup: dict[str, BenchmarkSetup] = field(default_factory=_setups)
     sizes: dict[str, BenchmarksSizes] = field(default_factory=lambda: {
         "quick": BenchmarksSizes(("cascaded_tanks",), ("nnss",), 300),
-        "standard": BenchmarksSizes(("cascaded_tanks", "silverbox", "emps"), ("nnss", "narx", "gru"), 1000),
-        "paper": BenchmarksSizes(("cascaded_tanks", "silverbox", "emps"), ("nnss", "narx", "gru"), 10000)})
+        "standard": BenchmarksSizes(("cascaded_tanks", "silverbox", "emps"), ("nnss", "narx", "gru", "pnarx"), 1000),
+        "paper": BenchmarksSizes(("cascaded_tanks", "silverbox", "emps"), ("nnss", "narx", "gru", "pnarx"), 10000)})
 
     def __post_init__(self) -> None:
         _need(len(self.seeds) >= 1 and all(0 <= s <= 2**32 - 1 for s in self.seeds) and len(set(self.seeds)) == len(

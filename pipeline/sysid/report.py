@@ -13,6 +13,8 @@ is written atomically.
 
 from __future__ import annotations
 
+import math
+
 import os
 from pathlib import Path
 from typing import Any
@@ -45,14 +47,27 @@ def _check(doc: Any, where: str) -> dict:
             if key not in entry:
                 raise BenchmarkDataError(f"{where}: {test}.{key}: missing")
         for fam, v in entry["ours"].items():
-            if not all(isinstance(v.get(k), (int, float)) for k in ("mean", "std")):
-                raise BenchmarkDataError(f"{where}: {test}.ours.{fam}: expected numbers mean and std")
+            finite = all(isinstance(v.get(k), (int, float)) for k in ("mean", "std"))
+            diverged = v.get("mean") is None and v.get("std") is None and isinstance(v.get("diverged"), int) and v["diverged"] > 0
+            if not (finite or diverged):
+                raise BenchmarkDataError(f"{where}: {test}.ours.{fam}: expected numbers mean and std, or both null with "
+                                         f"a count 'diverged' > 0")
     return doc
 
 
-def _median_seed(fam: dict) -> int:
-    seeds = sorted(fam["seeds"], key=lambda s: s["rmse"])
-    return seeds[(len(seeds) - 1) // 2]["seed"]
+def _median_seed(fam: dict) -> int | None:
+    """The seed whose test RMSE is the median of the family's (a diverged seed counts as the worst);
+    None when that seed diverged (there is no free run to draw)."""
+    seeds = sorted(fam["seeds"], key=lambda s: math.inf if s.get("rmse") is None else s["rmse"])
+    median = seeds[(len(seeds) - 1) // 2]
+    return None if median.get("rmse") is None else median["seed"]
+
+
+def _ours_cell(v: dict) -> str:
+    if v["mean"] is not None:
+        return f"{v['mean']:.4g} ± {v['std']:.2g}"
+    finite = [f"{s['rmse']:.4g}" for s in v["seeds"] if s.get("rmse") is not None]
+    return f"diverged on {v['diverged']} of {len(v['seeds'])} seeds" + (f" (the others: {', '.join(finite)})" if finite else "")
 
 
 def _figure(test: str, unit: str, scale: float, measured: np.ndarray, preds: dict[str, np.ndarray],
@@ -90,33 +105,37 @@ def build_benchmarks_report(results: str | os.PathLike, predictions: str | os.Pa
         pub = entry["published"]
         best_neural = min(NEURAL_BASELINES, key=lambda k: float(pub[k]))
         rows: list[tuple] = []
-        for fam, v in sorted(entry["ours"].items(), key=lambda kv: kv[1]["mean"]):
-            rows.append((f"rigtwin {fam}", f"{v['mean']:.4g} ± {v['std']:.2g}", f"{len(v['seeds'])} seeds",
-                         "this run"))
+        for fam, v in sorted(entry["ours"].items(), key=lambda kv: math.inf if kv[1]["mean"] is None else kv[1]["mean"]):
+            rows.append((f"rigtwin {fam}", _ours_cell(v), f"{len(v['seeds'])} seeds", "this run"))
         run = entry.get("peers_run") or {}
         budget = f"{run['budget_s']:.0f} s budget" if isinstance(run.get("budget_s"), (int, float)) else "equal budget"
         for peer, v in sorted(entry.get("peers", {}).items()):
             label = f"rigtwin {peer.split('_', 1)[1]} at the peers' budget" if peer.startswith("rigtwin") else f"peer: {peer}"
-            rows.append((label, f"{v['rmse']:.4g}", f"{v['seconds']:.0f} s of training",
-                         f"benchmarks/sysid_peers.py, {budget}"))
+            shown = f"{v['rmse']:.4g}" if v.get("rmse") is not None else f"none: {v.get('failed')}"
+            rows.append((label, shown, f"{v['seconds']:.0f} s of training", f"benchmarks/sysid_peers.py, {budget}"))
         for key in _BASELINES:
             mark = " (best neural baseline)" if key == best_neural else ""
             rows.append((_LABELS[key] + mark, f"{float(pub[key]):.4g}", "", "Champneys et al. 2024"))
         rows.append(("state of the art", f"{float(pub['sota']):.4g}", "", str(pub.get("sota_source", ""))))
         parts = [table(["model", f"simulation RMSE [{unit}]", "", "source"], rows,
                        caption=f"{test}: official test set, RMSE over y[n_init:] (n_init = {entry['n_init']})")]
-        best = min(v["mean"] for v in entry["ours"].values())
-        verdict = ("below" if best < float(pub[best_neural]) else "above")
-        parts.append(paragraph(
-            f"Our best family's mean is {best:.4g} {unit}: {verdict} the best published neural baseline "
-            f"({_LABELS[best_neural]}, {float(pub[best_neural]):.4g} {unit}) and {best / float(pub['sota']):.2f} times "
-            f"the state of the art ({float(pub['sota']):.4g} {unit})."))
+        means = [v["mean"] for v in entry["ours"].values() if v["mean"] is not None]
+        if means:
+            best = min(means)
+            verdict = ("below" if best < float(pub[best_neural]) else "above")
+            parts.append(paragraph(
+                f"Our best family's mean is {best:.4g} {unit}: {verdict} the best published neural baseline "
+                f"({_LABELS[best_neural]}, {float(pub[best_neural]):.4g} {unit}) and {best / float(pub['sota']):.2f} times "
+                f"the state of the art ({float(pub['sota']):.4g} {unit})."))
+        else:
+            parts.append(paragraph("Every family diverged on this test record for at least one seed: no mean to compare."))
         if arrays is not None and f"{test}/measured" in arrays:
             preds = {}
             for fam, v in entry["ours"].items():
-                key = f"{test}/{fam}/seed{_median_seed(v)}"
-                if key in arrays:
-                    preds[f"{fam} seed {_median_seed(v)}"] = arrays[key]
+                seed = _median_seed(v)
+                key = f"{test}/{fam}/seed{seed}"
+                if seed is not None and key in arrays:
+                    preds[f"{fam} seed {seed}"] = arrays[key]
             scale = float(entry.get("scale", 1.0))
             png = _figure(test, unit, scale, arrays[f"{test}/measured"], preds, entry.get("ts"))
             parts.append(figure(png, f"{test}: measured against simulated output",
