@@ -44,6 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pipeline.sysid.case import _structure  # noqa: E402
 from pipeline.sysid.catalog import BENCHMARKS  # noqa: E402
 from pipeline.sysid.fit import FitSettings, SysidFitError, fit, score  # noqa: E402
 from pipeline.sysid.models import build  # noqa: E402
@@ -81,11 +82,8 @@ def _split(name: str, params: BenchmarksParams, tmp: Path) -> tuple[Path, dict]:
 def _ours(name: str, params: BenchmarksParams, split: dict, budget: float, family: str = "nnss") -> dict:
     setup, rec = params.setup[name], split["data"].train[0]
     cut = split["cut"]
-    if family == "pnarx":
-        structure, lr = {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree}, setup.pnarx_lr
-    else:
-        structure, lr = {"nx": setup.nx, "hidden": list(setup.hidden), "increments": setup.increments}, setup.lr
-    model = build(family, rec.ts, structure, setup.n_past)
+    lr = setup.pnarx_lr if family == "pnarx" else setup.lr   # as the case's training (train_models)
+    model = build(family, rec.ts, _structure(family, setup), setup.n_past)
     s = FitSettings(iterations=10**7, batch_size=setup.batch_size, horizon=setup.horizon, lr=lr,
                     lr_final=lr, val_every=params.val_every, seed=0, max_seconds=budget)
     t0 = time.monotonic()

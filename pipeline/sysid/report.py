@@ -14,7 +14,6 @@ is written atomically.
 from __future__ import annotations
 
 import math
-
 import os
 from pathlib import Path
 from typing import Any
