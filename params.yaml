@@ -154,8 +154,9 @@ design:                    # seed paper 000, section 4: controllers from the tra
   u_high: [1.0, 1.0]
   delay_samples: 3         # the loop's input delay designed for [samples]: 1 host-in-the-loop (protocol 7.8) + identify.input_delay
   polynomial:              # eqs. 5-13: closed-loop poles per loop: a pair (omega_n [rad/s], zeta) and the rest at extra
-    psi: {omega_n: 5.0, zeta: 0.9, extra: 0.7}   # omega_n of both loops and the LQI's angle weights chosen on the
-    phi: {omega_n: 1.0, zeta: 0.9, extra: 0.7}   # virtual rig with a validation reference (seed 1, docs/control.md)
+    psi: {omega_n: 5.0, zeta: 0.9, extra: 0.7, rate_ff: 0.0}   # omega_n of both loops and the LQI's angle weights chosen
+    phi: {omega_n: 1.0, zeta: 0.9, extra: 0.7, rate_ff: 0.0}   # on the virtual rig with a validation reference (seed 1)
+    # rate_ff [input unit per rad/s]: + rate_ff * (r(k) - r(k-1)) / Ts on the loop's input; 0: the seed's law (docs/control.md)
     cancel_tol: 0.05       # pole-zero pairs of the loop's transfer function closer than this cancel
     feedforward_at: reference  # eq. 13's u_ff at the elevation reference | measured (the seed's; docs/control.md)
   lqi:                     # eqs. 15-16: Q on (omega_m, psi, dpsi, omega_t, dphi, phi, int e_psi, int e_phi), R on (u_m, u_t)
@@ -174,8 +175,13 @@ design:                    # seed paper 000, section 4: controllers from the tra
     terminal: riccati      # terminal cost: the LQ problem's infinite-horizon cost-to-go at the reference's point | none
     ki: [0.5, 0.0]         # offset-free [1/s]: it follows ref + ki * (the error's integral); 0: none (docs/control.md, MPC)
     backend: auto          # where the box-DDP runs: auto (C where the model has a C form: the nnss network and the CE 150 gray box) | c | numpy
-  black_box:               # the trained model's own LQI and MPC sections: with the ones above its designs lose the loop
-    lqi:                   # and the virtual rig; these were chosen on the virtual rig with validation references
+  black_box:               # the trained model's own polynomial, LQI and MPC sections: with the ones above its designs
+    polynomial:            # lose the loop (LQI, MPC) or track worse (polynomial); chosen on the virtual rig with validation
+      psi: {omega_n: 6.5, zeta: 0.7, extra: 0.7, rate_ff: -0.03}   # references (seeds 1-4, default and perturbed truth);
+      phi: {omega_n: 1.0, zeta: 0.9, extra: 0.7, rate_ff: 0.0}     # (docs/control.md)
+      cancel_tol: 0.05
+      feedforward_at: reference
+    lqi:                   # LQI and MPC: chosen on the virtual rig with validation references
       q: [0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0]    # (seeds 1 and 2, lift-off ramp), docs/control.md
       r: [5.0, 5.0]
     mpc: {horizon: 10, q: [20.0, 5.0], r: [1.0, 1.0], r_du: [1.0, 1.0], max_iter: 20, terminal: riccati, ki: [0.25, 0.0],

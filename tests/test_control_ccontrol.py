@@ -22,7 +22,7 @@ from pipeline.control.ccontrol import CLQIController, CMPCController, CPolynomia
 from pipeline.control.design import design_controllers
 from pipeline.control.model import ControlError, GrayBoxControlModel
 from pipeline.control.on_rig import evaluation_reference
-from pipeline.control.params import DesignParams
+from pipeline.control.params import DesignParams, LoopParams, PolynomialParams
 from pipeline.deploy.bundle import closed_loop_replay, closed_loop_vectors
 
 
@@ -31,13 +31,16 @@ def gray_lqi():
     model = GrayBoxControlModel(substeps=2)
     docs = design_controllers(model, DesignParams(), "gray_box")
     assert docs["lqi"]["status"] == "accepted", docs["lqi"].get("reason")
+    rated = PolynomialParams(psi=LoopParams(5.0, 0.9, 0.7, rate_ff=-0.03))  # the reference-rate feedforward
+    docs["polynomial_rate_ff"] = design_controllers(model, DesignParams(polynomial=rated), "gray_box")["polynomial"]
     return docs, model
 
 
-@pytest.mark.parametrize("name", ["lqi", "polynomial", "mpc"])
+@pytest.mark.parametrize("name", ["lqi", "polynomial", "polynomial_rate_ff", "mpc"])
 def test_the_c_controller_gives_the_python_inputs_over_2000_closed_loop_steps(gray_lqi, name):
     docs, model = gray_lqi
     doc = docs[name]
+    name = name.removesuffix("_rate_ff")
     assert doc["status"] == "accepted", doc.get("reason")
     cc = {"lqi": lambda: CLQIController(doc, model), "polynomial": lambda: CPolynomialController(doc),
           "mpc": lambda: CMPCController(doc, model)}[name]()

@@ -176,6 +176,56 @@ def test_the_polynomial_feedforward_is_taken_at_the_reference_or_the_measurement
         PolynomialController.from_design(docs["reference"] | {"feedforward_at": "ref"})
 
 
+def test_the_reference_rate_feedforward_adds_its_rate_to_the_input():
+    """A loop's ``rate_ff`` (docs/control.md) adds ``rate_ff * (r(k) - r(k-1)) / Ts`` to its input, as part
+    of the feedforward: fed the same measurements, the two designs' inputs differ by exactly that at
+    every step (none at the first), and the feedback's history is the same (the anti-windup stores the
+    applied input minus the whole feedforward). The other loop and a design without the key are unchanged."""
+    from pipeline.control.design import design_controllers
+    from pipeline.control.params import DesignParams, LoopParams, PolynomialParams
+
+    g = GrayBoxControlModel(substeps=2)
+    rated = PolynomialParams(psi=LoopParams(5.0, 0.9, 0.7, rate_ff=-0.03))
+    docs = {kv: design_controllers(g, DesignParams(polynomial=pp), "gray_box")["polynomial"]
+            for kv, pp in ((0.0, PolynomialParams()), (-0.03, rated))}
+    assert docs[-0.03]["loops"][0]["rate_ff"] == -0.03 and docs[-0.03]["loops"][1]["rate_ff"] == 0.0
+    ctrl = {kv: PolynomialController.from_design(doc) for kv, doc in docs.items()}
+    r_psi = 0.1 + 0.0005 * np.arange(40) ** 1.5              # a ramp of growing rate (to 0.09 rad/s)
+    r_phi = 0.2 + 0.01 * np.arange(40)
+    y = np.stack([r_psi + 0.0005 * np.sin(np.arange(40)), r_phi + 0.001 * np.cos(np.arange(40))], axis=1)
+    diff = []
+    for k in range(40):
+        ref = np.array([r_psi[k], r_phi[k]])
+        u = {kv: c.step(y[k], ref) for kv, c in ctrl.items()}
+        assert np.all(np.abs(u[0.0]) < 1)                    # inside the bounds: no saturation to mask it
+        diff.append(u[-0.03] - u[0.0])
+    diff = np.array(diff)
+    expected = -0.03 * np.diff(r_psi) / g.ts
+    assert diff[0, 0] == 0.0 and np.all(np.abs(expected) > 1e-4)
+    np.testing.assert_allclose(diff[1:, 0], expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(diff[:, 1], 0.0, rtol=0, atol=1e-12)
+    old = docs[0.0] | {"loops": [{k: v for k, v in lp.items() if k != "rate_ff"} for lp in docs[0.0]["loops"]]}
+    pair = PolynomialController.from_design(old), PolynomialController.from_design(docs[0.0])
+    for k in range(10):                                       # a design written before the key: no rate term
+        ref = np.array([r_psi[k], r_phi[k]])
+        np.testing.assert_array_equal(pair[0].step(y[k], ref), pair[1].step(y[k], ref))
+    with pytest.raises(ControlError, match="rate_ff needs the sample time ts > 0, got 0.0"):
+        PolynomialController.from_design(docs[-0.03] | {"ts": 0.0})
+
+
+def test_the_black_box_takes_its_own_polynomial_section():
+    """``design.black_box.polynomial`` (docs/control.md) replaces ``design.polynomial`` for the black box's
+    designs only; a bad ``rate_ff`` is a ConfigError naming its key."""
+    from pipeline.control.params import BlackBoxWeights, DesignParams, LoopParams, PolynomialParams
+    from pipeline.errors import ConfigError
+
+    p = DesignParams()
+    assert p.for_source("black_box").polynomial == p.black_box.polynomial != p.polynomial
+    assert p.for_source("gray_box").polynomial == p.polynomial and p.polynomial.psi.rate_ff == 0.0
+    with pytest.raises(ConfigError, match=r"design\.black_box\.polynomial\.psi\.rate_ff.*\[-10, 10\].*50"):
+        DesignParams(black_box=BlackBoxWeights(polynomial=PolynomialParams(psi=LoopParams(5.0, 0.9, 0.7, 50.0))))
+
+
 def test_lqi_equals_the_riccati_solution_of_the_extended_system():
     g = GrayBoxControlModel()
     op = operating_point(g, "psi", -0.2, guess_x=HOVER_X, guess_u=HOVER_U, **OP_KW)

@@ -231,7 +231,7 @@ def _parse(blob: bytes):
     return head, recs
 
 
-def _craft(recs, *, magic=b"RTCI", version=2, controller=2, model=2, ts_us=50_000, flags=0, plant=b"ce150"):
+def _craft(recs, *, magic=b"RTCI", version=3, controller=2, model=2, ts_us=50_000, flags=0, plant=b"ce150"):
     """An image from records, written from docs/deploy.md's layout (not by pipeline.control.image)."""
     body = b"".join(struct.pack("<B", len(n)) + n.encode() + struct.pack("<BI", t, len(v))
                     + np.asarray(v, TYPES[t]).tobytes() for n, t, v in recs)

@@ -46,10 +46,11 @@ ZERO_OK = {"generate.seed", "generate.noise_std_deg[*]", "record.seed", "ingest.
            "design.evaluate.phi_range[*]", "design.evaluate.noise_std[*]", "design.delay_samples",
            "design.evaluate.settle_s", "design.evaluate.liftoff_s", "deploy.seed", "identify.input_delay", "train.input_delay",
            "design.black_box.lqi.q[*]", "design.black_box.mpc.q[*]", "design.black_box.mpc.r[*]",
-           "design.black_box.mpc.r_du[*]"}
+           "design.black_box.mpc.r_du[*]", "design.polynomial.*.rate_ff", "design.black_box.polynomial.*.extra",
+           "design.black_box.polynomial.*.rate_ff", "design.black_box.polynomial.cancel_tol"}
 #: Numbers that may be negative (an elevation, an input bound): only a huge negative must be refused.
 NEGATIVE_OK = {"design.grid[*]", "design.u_low[*]", "design.u_high[*]", "design.evaluate.psi_range[*]",
-               "design.evaluate.phi_range[*]"}
+               "design.evaluate.phi_range[*]", "design.polynomial.*.rate_ff", "design.black_box.polynomial.*.rate_ff"}
 #: Numbers without an upper bound (a huge value is odd, but nothing breaks on it).
 HUGE_OK = {"logs.flush_interval_s", "logs.fsync_interval_s", "ingest.max_interp_samples", "ingest.encoder_tol_counts",
            "reconstruct.q_std[*]", "reconstruct.r_std[*]", "reconstruct.p0_std[*]", "reconstruct.r_std_rig[*]",

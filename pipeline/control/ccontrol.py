@@ -85,11 +85,13 @@ class CLQIController:
 class _Poly(ctypes.Structure):
     _fields_ = [("n_points", ctypes.c_int), ("n_loops", ctypes.c_int), ("n_coef", ctypes.c_int), ("nu", ctypes.c_int),
                 ("ny", ctypes.c_int), ("sched", ctypes.c_int), ("ff_n", ctypes.c_int), ("ff_ref", ctypes.c_int), ("grid", _D), ("p", _D),
-                ("q", _D), ("ff", _D), ("u_low", _D), ("u_high", _D), ("loop_out", _I), ("loop_in", _I)]
+                ("q", _D), ("ff", _D), ("u_low", _D), ("u_high", _D), ("loop_out", _I), ("loop_in", _I),
+                ("rate_ff", _D), ("ts", ctypes.c_double)]
 
 
 class _PolyState(ctypes.Structure):
-    _fields_ = [("e", ctypes.c_double * (MAX_LOOPS * MAX_COEF)), ("ufb", ctypes.c_double * (MAX_LOOPS * MAX_COEF))]
+    _fields_ = [("e", ctypes.c_double * (MAX_LOOPS * MAX_COEF)), ("ufb", ctypes.c_double * (MAX_LOOPS * MAX_COEF)),
+                ("r_prev", ctypes.c_double * MAX_LOOPS), ("started", ctypes.c_int)]
 
 
 class CPolynomialController:

@@ -137,7 +137,8 @@ def poly_table(doc: dict[str, Any]) -> dict[str, Any]:
             "grid": reals(py.grid), "p": reals(pad(py.p)).ravel(), "q": reals(pad(py.q)).ravel(),
             "ff": reals([[0.0] * (ff_n - len(c)) + list(c) for c in py.ff]).ravel(), "u_low": reals(py.u_low),
             "u_high": reals(py.u_high), "loop_out": ints([py.output_names.index(lp.output) for lp in py.loops]),
-            "loop_in": ints([py.input_names.index(lp.input) for lp in py.loops])}
+            "loop_in": ints([py.input_names.index(lp.input) for lp in py.loops]),
+            "rate_ff": reals([lp.rate_ff for lp in py.loops]), "ts": float(doc["ts"])}
 
 
 def mpc_settings(doc: dict[str, Any]) -> Any:

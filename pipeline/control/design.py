@@ -56,8 +56,8 @@ _GUESS_U = np.array([0.55, 0.03])
 
 def loop_specs(p: DesignParams) -> tuple[LoopSpec, LoopSpec]:
     e, a = p.polynomial.psi, p.polynomial.phi
-    return (LoopSpec("psi", "u_m", ("omega_m", "psi", "dpsi"), e.omega_n, e.zeta, e.extra),
-            LoopSpec("phi", "u_t", ("omega_t", "dphi", "phi"), a.omega_n, a.zeta, a.extra))
+    return (LoopSpec("psi", "u_m", ("omega_m", "psi", "dpsi"), e.omega_n, e.zeta, e.extra, e.rate_ff),
+            LoopSpec("phi", "u_t", ("omega_t", "dphi", "phi"), a.omega_n, a.zeta, a.extra, a.rate_ff))
 
 
 def _complex(z: np.ndarray) -> list[list[float]]:

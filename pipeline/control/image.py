@@ -40,7 +40,7 @@ __all__ = ["ImageError", "build_image", "image_info", "with_flags", "CImage", "C
            "IMAGE_VERSION", "PLANT"]
 
 MAGIC = b"RTCI"
-IMAGE_VERSION = 2
+IMAGE_VERSION = 3
 HEADER = 68
 FORCED = 1
 PLANT = "ce150"

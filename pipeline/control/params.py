@@ -35,17 +35,23 @@ def _vector(values: tuple[float, ...], n: int, key: str, *, low: float = 0.0, po
 
 @dataclasses.dataclass(frozen=True)
 class LoopParams:
-    """One polynomial loop's closed-loop poles: a dominant pair and the rest at ``extra``."""
+    """One polynomial loop's closed-loop poles: a dominant pair and the rest at ``extra``; and its
+    reference-rate feedforward."""
 
     omega_n: float       # rad/s, the dominant pair's natural frequency
     zeta: float          # its damping
     extra: float         # z-plane position of the other poles, in [0, 1)
+    #: added to the loop's input: rate_ff * (r(k) - r(k-1)) / Ts [input unit per output unit/s];
+    #: 0: none (the seed's law; docs/control.md)
+    rate_ff: float = 0.0
 
     def check(self, key: str) -> None:
         _need(math.isfinite(self.omega_n) and 0 < self.omega_n <= 60, f"{key}.omega_n", "a number in (0, 60] rad/s",
               self.omega_n)
         _need(math.isfinite(self.zeta) and 0 < self.zeta <= 10, f"{key}.zeta", "a number in (0, 10]", self.zeta)
         _need(math.isfinite(self.extra) and 0 <= self.extra < 1, f"{key}.extra", "a number in [0, 1)", self.extra)
+        _need(math.isfinite(self.rate_ff) and abs(self.rate_ff) <= 10, f"{key}.rate_ff", "a number in [-10, 10]",
+              self.rate_ff)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,14 +95,27 @@ class MPCParams:
 
 @dataclasses.dataclass(frozen=True)
 class BlackBoxWeights:
-    """``design.black_box``: the trained model's own LQI and MPC sections (its designs need gentler
-    weights than the gray box's: docs/control.md); a key not given takes the section's default
-    below, not ``design.lqi``'s or ``design.mpc``'s."""
+    """``design.black_box``: the trained model's own polynomial, LQI and MPC sections (its designs need
+    other poles and gentler weights than the gray box's: docs/control.md); a key not given takes the
+    section's default below, not ``design.polynomial``'s, ``design.lqi``'s or ``design.mpc``'s."""
+
+    #: the elevation's poles (6.5 rad/s, 0.7) and its reference-rate feedforward (-0.03 MU per rad/s), chosen
+    #: together on the virtual rig with validation references (seeds 1-4, default and perturbed truth)
+    polynomial: PolynomialParams = PolynomialParams(psi=LoopParams(6.5, 0.7, 0.7, rate_ff=-0.03))
 
     lqi: LQIParams = LQIParams(q=(0.1, 30.0, 1.0, 0.1, 5.0, 30.0, 500.0, 50.0), r=(5.0, 5.0))
     #: the Newton pass converges in 3-4 iterations; phi's weight 5 (was 20) keeps the perturbed truth on a
     #: fast azimuth ramp (validation seed 2), ki 0.25 its offset-free integral (docs/control.md)
     mpc: MPCParams = MPCParams(q=(20.0, 5.0), max_iter=20, ki=(0.25, 0.0))
+
+
+def _check_polynomial(pp: PolynomialParams, key: str) -> None:
+    pp.psi.check(f"{key}.psi")
+    pp.phi.check(f"{key}.phi")
+    _need(math.isfinite(pp.cancel_tol) and 0 <= pp.cancel_tol < 0.5, f"{key}.cancel_tol", "a number in [0, 0.5)",
+          pp.cancel_tol)
+    _need(pp.feedforward_at in ("reference", "measured"), f"{key}.feedforward_at", "reference or measured",
+          pp.feedforward_at)
 
 
 def _check_lqi(lqi: LQIParams, key: str) -> None:
@@ -153,26 +172,23 @@ class DesignParams:
         _need(isinstance(self.delay_samples, int) and not isinstance(self.delay_samples, bool)
               and 0 <= self.delay_samples <= 10, "delay_samples", "an integer number of samples in [0, 10]",
               self.delay_samples)
-        self.polynomial.psi.check("polynomial.psi")
-        self.polynomial.phi.check("polynomial.phi")
-        _need(math.isfinite(self.polynomial.cancel_tol) and 0 <= self.polynomial.cancel_tol < 0.5,
-              "polynomial.cancel_tol", "a number in [0, 0.5)", self.polynomial.cancel_tol)
-        _need(self.polynomial.feedforward_at in ("reference", "measured"), "polynomial.feedforward_at",
-              "reference or measured", self.polynomial.feedforward_at)
+        _check_polynomial(self.polynomial, "polynomial")
         _check_lqi(self.lqi, "lqi")
         _vector(self.ekf.q_std, NX, "ekf.q_std", positive=True)
         _vector(self.ekf.r_std, NY, "ekf.r_std", positive=True)
         _vector(self.ekf.p0_std, NX, "ekf.p0_std", positive=True)
         _check_mpc(self.mpc, "mpc")
+        _check_polynomial(self.black_box.polynomial, "black_box.polynomial")
         _check_lqi(self.black_box.lqi, "black_box.lqi")
         _check_mpc(self.black_box.mpc, "black_box.mpc")
 
     def for_source(self, source: str) -> "DesignParams":
         """The params a design from ``source`` uses: ``black_box`` takes ``design.black_box``'s
-        LQI and MPC sections; ``gray_box`` (and any other) these as they are."""
+        polynomial, LQI and MPC sections; ``gray_box`` (and any other) these as they are."""
         if source != "black_box":
             return self
-        return dataclasses.replace(self, lqi=self.black_box.lqi, mpc=self.black_box.mpc)
+        bb = self.black_box
+        return dataclasses.replace(self, polynomial=bb.polynomial, lqi=bb.lqi, mpc=bb.mpc)
 
 
 @dataclasses.dataclass(frozen=True)

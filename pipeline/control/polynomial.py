@@ -21,7 +21,9 @@ Contract:
 * :class:`PolynomialController` — the scheduled control law eq. 13: ``u = u_ff(psi) + u_fb``,
   ``u_fb(k) = sum q_i e(k-i) - sum p_i u_fb(k-i)`` with the coefficients interpolated linearly in
   ``psi`` between operating points (clamped at the grid's ends), the input saturated to its bounds
-  and the stored ``u_fb`` history the *applied* input minus the feedforward (anti-windup).
+  and the stored ``u_fb`` history the *applied* input minus the feedforward (anti-windup). A loop
+  with ``rate_ff`` adds ``rate_ff * (r(k) - r(k-1)) / Ts`` of its reference to its input's
+  feedforward (0 at the first sample; not part of eq. 13: docs/control.md).
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ __all__ = ["LoopSpec", "siso_plant", "desired_poles", "design_loop", "loop_poles
 
 @dataclass(frozen=True)
 class LoopSpec:
-    """One loop: its output, input, the states of its subsystem and the requested poles."""
+    """One loop: its output, input, the states of its subsystem, the requested poles and the
+    reference-rate feedforward (input units per output unit/s; 0: none, the seed's law)."""
 
     output: str
     input: str
@@ -49,6 +52,7 @@ class LoopSpec:
     omega_n: float
     zeta: float
     extra: float
+    rate_ff: float = 0.0
 
 
 def siso_plant(A: np.ndarray, B: np.ndarray, state_names: Sequence[str], input_names: Sequence[str],
@@ -198,10 +202,14 @@ class PolynomialController:
     u_low: np.ndarray
     u_high: np.ndarray
     feedforward_at: str = "measured"       # u_ff at the scheduling output's reference | its measurement
+    ts: float = 0.0                        # sample time [s]: needed where a loop has a rate_ff
     _e: np.ndarray = field(init=False, repr=False)
     _ufb: np.ndarray = field(init=False, repr=False)
+    _r_prev: np.ndarray | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        if any(lp.rate_ff for lp in self.loops) and not self.ts > 0:
+            raise ControlError(f"polynomial: a loop's rate_ff needs the sample time ts > 0, got {self.ts!r}")
         self.reset()
 
     @classmethod
@@ -214,12 +222,13 @@ class PolynomialController:
                    ff=doc["feedforward"], input_names=tuple(doc["input_names"]),
                    output_names=tuple(doc["output_names"]), schedule=doc["schedule"],
                    u_low=np.asarray(doc["u_low"], float), u_high=np.asarray(doc["u_high"], float),
-                   feedforward_at=_feedforward_at(doc))
+                   feedforward_at=_feedforward_at(doc), ts=float(doc.get("ts", 0.0)))
 
     def reset(self) -> None:
         n = self.q.shape[2]  # coefficients per polynomial: the highest controller order + 1
         self._e = np.zeros((len(self.loops), n))
         self._ufb = np.zeros((len(self.loops), n))
+        self._r_prev = None
 
     def coefficients(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """``(p, q)`` of every loop at scheduling value ``s`` (linear interpolation, clamped)."""
@@ -236,6 +245,11 @@ class PolynomialController:
         s = y[sched]
         p, q = self.coefficients(s)
         ff = self.u_ff(ref[sched] if self.feedforward_at == "reference" else s)
+        for loop in self.loops:  # the reference-rate feedforward, part of the feedforward (anti-windup below)
+            if loop.rate_ff and self._r_prev is not None:
+                o = self.output_names.index(loop.output)
+                ff[self.input_names.index(loop.input)] += loop.rate_ff * (ref[o] - self._r_prev[o]) / self.ts
+        self._r_prev = ref.copy()
         u = ff.copy()
         fb = np.zeros(len(self.loops))
         for li, loop in enumerate(self.loops):

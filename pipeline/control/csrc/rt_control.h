@@ -185,9 +185,13 @@ typedef struct {
     int ff_ref;              /* 1: the feedforward at ref[sched] (else at the measured y[sched]), clamped to the grid */
     const rt_wide *grid, *p, *q, *ff, *u_low, *u_high; /* p, q: (n_loops, n_points, n_coef); ff: (nu, ff_n) */
     const int *loop_out, *loop_in;
+    const rt_wide *rate_ff;  /* (n_loops): + rate_ff (ref(k) - ref(k-1)) / ts on the loop's input's feedforward */
+    rt_wide ts;              /* the sample time [s] */
 } rt_poly;
 typedef struct {
     rt_wide e[RT_MAX_LOOPS * RT_MAX_COEF], ufb[RT_MAX_LOOPS * RT_MAX_COEF]; /* errors, applied feedback: newest first */
+    rt_wide r_prev[RT_MAX_LOOPS];  /* each loop's reference at the last step */
+    int started;                   /* 0 before the first step: no reference rate yet */
 } rt_poly_state;
 void rt_poly_reset(rt_poly_state *s);
 void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt_real *ref, rt_real *u);

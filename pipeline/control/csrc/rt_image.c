@@ -211,6 +211,10 @@ static void load_poly(parser *p, rt_poly *c) {
     c->u_high = wides(p, "poly.u_high", (size_t)c->nu);
     c->loop_out = ints(p, "poly.loop_out", (size_t)c->n_loops, 0, c->ny);
     c->loop_in = ints(p, "poly.loop_in", (size_t)c->n_loops, 0, c->nu);
+    c->rate_ff = wides(p, "poly.rate_ff", (size_t)c->n_loops);
+    const rt_wide *ts = wides(p, "poly.ts", 1);
+    if (ts) c->ts = ts[0];
+    if (!p->err && !(c->ts > 0)) fail(p, RT_IMAGE_E_RANGE, "poly.ts");
 }
 
 static void load_lqi(parser *p, rt_image *img) {

@@ -32,7 +32,7 @@
 #define RT_IMAGE_WORK_REALS 6144 /* the kernels' workspace (the nnss MPC takes 4.3k) */
 #endif
 #define RT_IMAGE_MAX_RECORDS 96
-#define RT_IMAGE_VERSION 2
+#define RT_IMAGE_VERSION 3
 #define RT_IMAGE_HEADER 68
 
 enum { RT_CTRL_POLYNOMIAL = 1, RT_CTRL_LQI = 2, RT_CTRL_MPC = 3 };

@@ -177,7 +177,14 @@ void rt_poly_step(const rt_poly *c, rt_poly_state *s, const rt_real *y, const rt
         i = k, j = k + 1, w = (sc - c->grid[k]) / (c->grid[k + 1] - c->grid[k]);
     }
     const rt_wide fc = c->ff_ref ? on_grid(c, (rt_wide)ref[c->sched]) : sc; /* the feedforward's angle */
-    for (int r = 0; r < nu; r++) u[r] = ff[r] = polyval_wide(c->ff + r * c->ff_n, c->ff_n, fc); /* feedforward */
+    for (int r = 0; r < nu; r++) ff[r] = polyval_wide(c->ff + r * c->ff_n, c->ff_n, fc); /* feedforward */
+    for (int l = 0; l < L; l++) { /* the reference-rate feedforward: part of the feedforward (anti-windup) */
+        const rt_wide r_now = (rt_wide)ref[c->loop_out[l]];
+        if (s->started && c->rate_ff[l] != 0) ff[c->loop_in[l]] += c->rate_ff[l] * (r_now - s->r_prev[l]) / c->ts;
+        s->r_prev[l] = r_now;
+    }
+    s->started = 1;
+    for (int r = 0; r < nu; r++) u[r] = ff[r];
     for (int l = 0; l < L; l++) {
         const rt_wide *pi = c->p + ((size_t)l * G + i) * n, *pj = c->p + ((size_t)l * G + j) * n;
         const rt_wide *qi = c->q + ((size_t)l * G + i) * n, *qj = c->q + ((size_t)l * G + j) * n;
