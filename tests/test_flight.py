@@ -45,7 +45,8 @@ def _records(n: int = 60) -> tuple[list, list]:
     return steps, [_plant(doublet)]
 
 
-@pytest.mark.parametrize("family, structure", [("narx", NARX), ("mnn", MNN)])
+@pytest.mark.parametrize("family, structure", [("narx", NARX), ("mnn", MNN), ("narx", NARX | {"increment": True}),
+                                               ("mnn", MNN | {"increment": True})])
 def test_the_fast_free_run_is_the_familys_step(family, structure):
     train, _ = _records()
     model = F.build_network(family, structure, NAMES, TS, train).double()
@@ -57,7 +58,40 @@ def test_the_fast_free_run_is_the_familys_step(family, structure):
     slow = model.norm_outputs(F._run(model, u, y, 3, False))
     fast = F._fast_free_run(model, u, y, 3)
     assert slow.shape == fast.shape == (2, len(train[0][0]) - 4, 2)
-    assert torch.allclose(slow, fast, atol=1e-12, rtol=0)
+    assert torch.allclose(slow, fast, atol=1e-12, rtol=1e-12)  # rtol: the increment forms drift far
+
+
+@pytest.mark.parametrize("family, structure", [("narx", NARX), ("mnn", MNN)])
+def test_the_increment_form_adds_an_identity_path_and_no_weight(family, structure, tmp_path):
+    """``increment: true`` (docs/models.md): the network gives the step of the normalised outputs. With
+    its last layer's weights and biases at zero the increment form predicts y(k+1) = y(k) (a hold)
+    and the seed's form the normalisation's centre; the weight count is the same; the option
+    survives save and load, a config without it is the seed's form, and a non-boolean is refused."""
+    from pipeline.models.base import ModelError
+    from pipeline.models.io import load_model, save_model
+
+    train, _ = _records()
+    nets = {inc: F.build_network(family, structure | ({"increment": True} if inc else {}), NAMES, TS, train).double()
+            for inc in (False, True)}
+    assert F.weight_count(nets[True]) == F.weight_count(nets[False]) == (260 if family == "narx" else 117)
+    (u, y), = F._tensors(train)
+    for m in nets.values():
+        with torch.no_grad():
+            last = m.net[-1] if family == "narx" else m.out
+            last.weight.zero_(), last.bias.zero_()
+            if family == "mnn":
+                m.out_mem.weight.zero_()
+    k = 30                                                  # after the steps: y(k) away from the centre
+    x0 = nets[True].delay_state(y[:, : k + 1], u[:, :k]) if family == "narx" else nets[True].initial_state(y[:, k], u[:, k])
+    hold = nets[True].observe(nets[True].step(x0, u[:, k]))
+    centre = nets[False].observe(nets[False].step(x0, u[:, k]))
+    torch.testing.assert_close(hold, y[:, k], rtol=0, atol=1e-12)
+    torch.testing.assert_close(centre, nets[False].norm_outputs.inverse(torch.zeros_like(hold)), rtol=0, atol=1e-12)
+    assert not torch.allclose(hold, centre)
+    save_model(nets[True].float(), tmp_path / "inc")
+    assert load_model(tmp_path / "inc").increment is True and "increment" not in nets[False].structure()
+    with pytest.raises(ModelError, match="increment: expected true or false, got 'yes'"):
+        F.build_network(family, structure | {"increment": "yes"}, NAMES, TS, train)
 
 
 def test_weight_counts_and_the_normalised_range_are_the_seeds():

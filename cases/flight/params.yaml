@@ -6,9 +6,10 @@ flight:
   mode: simulation        # the loss: simulation (free run, BPTT) or series_parallel (one step, measured outputs fed back)
   threads: 1
   val_every: 10           # epochs between two validation checks (sources with validation records: px4)
-  families:               # seed 001 Table 1
-    narx: {lr: 0.01, structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid}}
-    mnn: {lr: 0.03, structure: {hidden: 10, n_out_memory: 2, activation: sigmoid}}
+  families:               # seed 001 Table 1; increment: the step of the outputs (not the seed's form: false), chosen on
+    narx: {lr: 0.01, structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid, increment: true}}
+    mnn: {lr: 0.03, structure: {hidden: 10, n_out_memory: 2, activation: sigmoid, increment: true}}
+    # validation doublets (3 %, noise seeds no pipeline record uses), seeds 0-1: every attitude fit better (docs/flight.md)
   networks:               # N1: longitudinal, N2: lateral (seed 001 section 3.2)
     hover:
       N1: {input: d_beta_pct, outputs: [q, theta]}

@@ -209,7 +209,7 @@ def _narx_free_run(model: NARXModel, un: Tensor, yn: Tensor, k0: int) -> Tensor:
     out = []
     for m in range(N - 1 - k0):
         z = pre[:, m] + torch.nn.functional.linear(torch.cat(window, dim=1), w_y)
-        y_next = rest(z)
+        y_next = window[0] + rest(z) if model.increment else rest(z)
         out.append(y_next)
         window = [y_next, *window[:-1]]
     return torch.stack(out, dim=1)
@@ -232,6 +232,8 @@ def _mnn_free_run(model: MNNModel, un: Tensor, yn: Tensor, k0: int) -> Tensor:
         s_in = torch.cat([un[:, k0 + m], y], dim=1)
         h = model.act(pre[:, m] + torch.nn.functional.linear(y, w_hy) + model.hid_mem(v_in))
         o = model.out(h) + model.out_mem(v_h) + (model.beta_out * v_out).sum(-1)
+        if model.increment:
+            o = y + o
         v_in = v_in + a_in * (s_in - v_in)
         v_h = v_h + a_h * (h - v_h)
         v_out = v_out + a_out * (torch.cat([o.unsqueeze(-1), v_out[:, :, :-1]], dim=-1) - v_out)

@@ -7,7 +7,8 @@ construction, an error naming the key's path, the expected and the actual value
 
 - ``families``: per family (``narx``, ``mnn``) the learning rate and the network structure — seed
   001 Table 1: Narendra 11-20-2 (2 past inputs, 4 past outputs, 20 sigmoid hidden, lr 0.01),
-  MNN 3-10-2 with 2 output memory neurons (lr 0.03).
+  MNN 3-10-2 with 2 output memory neurons (lr 0.03); both in the increment form (``increment``:
+  the network gives the step of its outputs, chosen on validation doublets; false: the seed's form).
 - ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
   source: ``hover`` (the simulated Lynx's flight data recorder) and ``px4`` (the PX4 log's grid,
   :mod:`pipeline.flight.px4`).
@@ -95,8 +96,10 @@ class FlightSizes:
 
 
 def _families() -> dict[str, FamilySetup]:
-    return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid"}),
-            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid"})}
+    # increment: the networks give the step of their outputs (not the seed's form; docs/flight.md)
+    return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid",
+                                       "increment": True}),
+            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid", "increment": True})}
 
 
 def _networks() -> dict[str, dict[str, NetworkSpec]]:

@@ -126,7 +126,8 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
             for fam, v in fams.items():
                 fits = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["fit_percent"].items())
                 one = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["one_step"]["fit_percent"].items())
-                rows.append((net, _FAMILY.get(fam, fam), v["weights"], f"{v['seconds']:.1f}",
+                form = " (increment form)" if (v.get("structure") or {}).get("increment") else ""
+                rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
                              _num(v["train_error"]), _num(v["test_error"]), fits, one))
                 s = SEED_TABLE2.get(net, {}).get(fam)
                 if s:
@@ -138,7 +139,8 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                                f"{len(next(iter(next(iter(nets.values())).values()))['seeds'])} training seeds. Errors: "
                                f"normalised RMSE of the free run (RMSE / std of the measured output, mean of the two "
                                f"outputs); fit = 100 (1 - ||y - ŷ|| / ||y - mean(y)||). The seed's error measure is "
-                               f"not defined in the paper.")]
+                               f"not defined in the paper. Increment form: the network gives the step of its "
+                               f"outputs, y(k+1) = y(k) + N(...), with the seed's weights (docs/models.md).")]
         if src == "px4" and about:
             parts.append(paragraph(_data_paragraph(about)))
         ts = float(about.get("ts") or 1.0)

@@ -62,6 +62,12 @@ def check_int(who: str, name: str, value: object, low: int, high: int | None = N
     return value
 
 
+def check_bool(who: str, name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ModelError(f"{who}: {name}: expected true or false, got {value!r}")
+    return value
+
+
 def check_hidden(who: str, hidden: object, max_layers: int = 3) -> tuple[int, ...]:
     if isinstance(hidden, int) and not isinstance(hidden, bool):
         hidden = [hidden]

@@ -15,6 +15,9 @@ each output neuron has a cascade of ``n_out_memory`` memory neurons. With the ne
 Series-parallel as in the seed: the network input is ``[u(k), y(k)]`` (3 for one input and two
 outputs) and ``o(k)`` is the prediction of ``y(k+1)``; in :meth:`simulate` ``y(k)`` is the
 model's own previous prediction. Memory values are in the normalised units of the network.
+``increment=True`` (not the seed's form; docs/models.md): ``o(k) = yn(k) + (the sum above)``, the
+network gives the step of the normalised outputs (no weight added); a config without the key is the
+seed's form.
 
 State ``x(k) = [y(k) (ny, physical), v_in (n_in), v_h (n_hidden), v_out (ny * n_out_memory)]``;
 :meth:`initial_state` builds it from ``y(0)`` and ``u(0)`` (memories at rest on the current
@@ -32,7 +35,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from pipeline.models.base import ACTIVATIONS, DynamicalModel, ModelError, check_int
+from pipeline.models.base import ACTIVATIONS, DynamicalModel, ModelError, check_bool, check_int
 
 __all__ = ["MNNModel"]
 
@@ -50,7 +53,7 @@ class MNNModel(DynamicalModel):
 
     def __init__(self, *, ts: float = 1 / 26, names: dict | None = None, normalisation: dict | None = None,
                  hidden: int = 10, n_out_memory: int = 2, activation: str = "sigmoid",
-                 alpha_init: float = 0.5) -> None:
+                 alpha_init: float = 0.5, increment: bool = False) -> None:
         super().__init__()
         who = "MNNModel"
         n = self._init_common(ts, names, _SEED, derived=("states",))
@@ -63,6 +66,7 @@ class MNNModel(DynamicalModel):
         if not (isinstance(alpha_init, (int, float)) and 0.0 < alpha_init < 1.0):
             raise ModelError(f"{who}: alpha_init: expected a number in (0, 1), got {alpha_init!r}")
         self.alpha_init = float(alpha_init)
+        self.increment = check_bool(who, "increment", increment)
         self.ny, nu = len(self.output_names), len(self.input_names)
         self.n_in = nu + self.ny
         M = self.n_out_memory
@@ -85,8 +89,9 @@ class MNNModel(DynamicalModel):
         self._normalisers(normalisation, {"inputs": nu, "outputs": self.ny})
 
     def structure(self) -> dict:
-        return {"hidden": self.hidden, "n_out_memory": self.n_out_memory, "activation": self.activation,
-                "alpha_init": self.alpha_init}
+        out = {"hidden": self.hidden, "n_out_memory": self.n_out_memory, "activation": self.activation,
+               "alpha_init": self.alpha_init}
+        return out | {"increment": True} if self.increment else out  # a config without the key: False
 
     def observe(self, x: Tensor) -> Tensor:
         return x[..., : self.ny]
@@ -101,6 +106,8 @@ class MNNModel(DynamicalModel):
         s_in = torch.cat([self.norm_inputs(u), self.norm_outputs(y)], dim=1)  # (B, n_in)
         h = self.act(self.hid(s_in) + self.hid_mem(v_in))                     # (B, H)
         o = self.out(h) + self.out_mem(v_h) + (self.beta_out * v_out).sum(-1)  # (B, ny), normalised
+        if self.increment:                                                    # the net gives yn(k+1) - yn(k)
+            o = s_in[:, self.nu:] + o
         a_in, a_h, a_out = torch.sigmoid(self.alpha_in), torch.sigmoid(self.alpha_h), torch.sigmoid(self.alpha_out)
         v_in_new = a_in * s_in + (1 - a_in) * v_in                            # (B, n_in)
         v_h_new = a_h * h + (1 - a_h) * v_h                                   # (B, H)

@@ -17,6 +17,11 @@ initial delay-line contents ``x0`` (build it from past data with :meth:`delay_st
 feeds its own predictions back (parallel model); ``step`` with a measured ``x`` is the
 series-parallel (one-step) predictor. State names are ``"<output>[k]"``, ``"<output>[k-1]"``,
 ..., ``"<input>[k-1]"``, ...; :meth:`observe` returns ``y(k)``.
+
+``increment=True`` (not the seed's form; docs/models.md): ``N`` gives the step of the normalised
+outputs, ``yn(k+1) = yn(k) + N(...)`` — the same weights, an identity path added around them (a
+model that does nothing predicts "no change" instead of a constant). A config without the key is
+the seed's form.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from pipeline.models.base import DynamicalModel, ModelError, check_hidden, check_int, mlp
+from pipeline.models.base import DynamicalModel, ModelError, check_bool, check_hidden, check_int, mlp
 
 __all__ = ["NARXModel"]
 
@@ -45,7 +50,7 @@ class NARXModel(DynamicalModel):
 
     def __init__(self, *, ts: float = 1 / 26, names: dict | None = None, normalisation: dict | None = None,
                  n_u_past: int = 2, n_y_past: int = 4, hidden: Sequence[int] = (20,),
-                 activation: str = "sigmoid") -> None:
+                 activation: str = "sigmoid", increment: bool = False) -> None:
         super().__init__()
         who = "NARXModel"
         n = self._init_common(ts, names, _SEED, derived=("states",))
@@ -54,6 +59,7 @@ class NARXModel(DynamicalModel):
         self.n_y_past = check_int(who, "n_y_past", n_y_past, 1)
         self.hidden = check_hidden(who, hidden)
         self.activation = activation
+        self.increment = check_bool(who, "increment", increment)
         ny, nu = len(self.output_names), len(self.input_names)
         self.state_names = tuple(_lag(o, j) for j in range(self.n_y_past) for o in self.output_names) + tuple(
             _lag(i, j) for j in range(1, self.n_u_past + 1) for i in self.input_names)
@@ -64,8 +70,9 @@ class NARXModel(DynamicalModel):
         self._normalisers(normalisation, {"inputs": nu, "outputs": ny})
 
     def structure(self) -> dict:
-        return {"n_u_past": self.n_u_past, "n_y_past": self.n_y_past, "hidden": list(self.hidden),
-                "activation": self.activation}
+        out = {"n_u_past": self.n_u_past, "n_y_past": self.n_y_past, "hidden": list(self.hidden),
+               "activation": self.activation}
+        return out | {"increment": True} if self.increment else out  # a config without the key: False
 
     def observe(self, x: Tensor) -> Tensor:
         return x[..., : self.ny]  # y(k)
@@ -78,7 +85,10 @@ class NARXModel(DynamicalModel):
         u_all = torch.cat([u.unsqueeze(1), u_lines], dim=1)                    # (B, 1+n_u_past, nu)
         z = torch.cat([self.norm_inputs(u_all).reshape(B, -1),
                        self.norm_outputs(y_lines).reshape(B, -1)], dim=1)       # (B, n_features)
-        y_next = self.norm_outputs.inverse(self.net(z))                         # (B, ny)
+        o = self.net(z)                                                         # (B, ny), normalised
+        if self.increment:                                                      # the net gives yn(k+1) - yn(k)
+            o = self.norm_outputs(y_lines[:, 0]) + o
+        y_next = self.norm_outputs.inverse(o)                                   # (B, ny)
         y_new = torch.cat([y_next.unsqueeze(1), y_lines[:, :-1]], dim=1)       # (B, n_y_past, ny)
         u_new = u_all[:, :-1]                                                  # (B, n_u_past, nu)
         return torch.cat([y_new.reshape(B, -1), u_new.reshape(B, -1)], dim=1)  # (B, nx)
