@@ -82,7 +82,7 @@ def _split(name: str, params: BenchmarksParams, tmp: Path) -> tuple[Path, dict]:
 def _ours(name: str, params: BenchmarksParams, split: dict, budget: float, family: str = "nnss") -> dict:
     setup, rec = params.setup[name], split["data"].train[0]
     cut = split["cut"]
-    lr = setup.pnarx_lr if family == "pnarx" else setup.lr   # as the case's training (train_models)
+    lr = setup.lr_for(family)   # as the case's training (train_models)
     model = build(family, rec.ts, _structure(family, setup), setup.n_past)
     s = FitSettings(iterations=10**7, batch_size=setup.batch_size, horizon=setup.horizon, lr=lr,
                     lr_final=lr, val_every=params.val_every, seed=0, max_seconds=budget)

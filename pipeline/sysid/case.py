@@ -162,7 +162,7 @@ def train_models(params: BenchmarksParams, sizes: BenchmarksSizes, data_dir: str
                 ts = r.ts
             for family in sizes.families:
                 for seed in params.seeds:
-                    lr = setup.pnarx_lr if family == "pnarx" else setup.lr
+                    lr = setup.lr_for(family)
                     settings = FitSettings(iterations=sizes.iterations, batch_size=setup.batch_size,
                                            horizon=setup.horizon, lr=lr, lr_final=lr / 10,
                                            val_every=params.val_every, seed=seed, threads=1)

@@ -51,6 +51,10 @@ class BenchmarkSetup:
     pnarx_degree: int = 3             # pnarx: the monomials' highest degree
     pnarx_lr: float = 1e-3            # pnarx: Adam's lr after the least-squares start (its own scale)
 
+    def lr_for(self, family: str) -> float:
+        """Adam's learning rate for ``family``'s training: ``pnarx_lr`` for pnarx, else ``lr``."""
+        return self.pnarx_lr if family == "pnarx" else self.lr
+
     def check(self, where: str) -> None:
         for name, low in (("n_past", 1), ("nx", 1), ("horizon", 1), ("batch_size", 1)):
             v = getattr(self, name)
