@@ -241,10 +241,14 @@ static rt_real cost_of(const problem *p, const rt_real *x, const rt_real *u, rt_
     return J;
 }
 
-static rt_real rollout(const problem *p, const rt_real *x0, const rt_real *u, rt_real *x, ddp_ws *w) {
-    memcpy(x, x0, sizeof(rt_real) * (size_t)p->nx);
+/* the first rollout, linearised on the way: A(i), B(i) come from the model steps that give x (a model's
+ * next state is the same to the last bit with and without its Jacobians), so no second pass over them */
+static rt_real rollout_linearise(const problem *p, const rt_real *x0, const rt_real *u, rt_real *x, ddp_ws *w) {
+    const int nx = p->nx, nu = p->nu;
+    memcpy(x, x0, sizeof(rt_real) * (size_t)nx);
     for (int i = 0; i < p->H; i++)
-        rt_model_step(p->m, x + i * p->nx, u + i * p->nu, x + (i + 1) * p->nx, NULL, NULL, w->model);
+        rt_model_step(p->m, x + i * nx, u + i * nu, x + (i + 1) * nx, w->A + (size_t)i * nx * nx,
+                      w->B + (size_t)i * nx * nu, w->model);
     return cost_of(p, x, u, w->tmp);
 }
 
@@ -518,10 +522,9 @@ rt_ddp_result rt_ddp_solve(const rt_model *m, const rt_ddp_settings *s, const rt
     const problem p = {m, s, y_ref, u_ref, u_prev, P_T, z_T, nx, nu, s->ny, H};
     for (int i = 0; i < H; i++)
         for (int j = 0; j < nu; j++) u[i * nu + j] = clip(u[i * nu + j], s->u_low[j], s->u_high[j]);
-    rt_real cost = rollout(&p, x0, u, x, &w);
+    rt_real cost = rollout_linearise(&p, x0, u, x, &w);
     res.cost = cost;
     if (!isfinite(cost)) { res.status = RT_E_NONFINITE_START; return res; }
-    linearise(&p, x, u, &w);
     memset(w.k, 0, sizeof(rt_real) * (size_t)H * nu);
     rt_real mu = s->mu0, dmu = 1, dV[2];
     int it;
