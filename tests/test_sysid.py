@@ -347,3 +347,31 @@ def test_weights_that_fail_the_long_record_check_are_never_kept():
     r2 = fit(m2, [(u[:900], y[:900])], (u[890:], y[890:]), s, stability=(u, y))   # the real record: kept
     assert r2.best_iteration > 0 and all(h["stability_rmse"] < 3 * np.std(y) for h in r2.history if "stability_rmse" in h)
     assert "stability_rmse" in r2.history[0]   # the start is checked like every later candidate
+
+
+def test_the_emps_physics_script_recovers_a_simulated_rigid_body_with_friction():
+    """benchmarks/emps_physics.py's fit on a record its own model made: the output error recovers theta."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "emps_physics.py"
+    spec = importlib.util.spec_from_file_location("emps_physics", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ts, rng = 1e-3, np.random.default_rng(7)
+    # a position loop around a random staircase, as EMPS was excited: u = kp (r - q) - kd v (+ noise)
+    truth = np.array([0.38, -2.0, -0.24, 0.035])
+    r = np.repeat(rng.uniform(0.0, 0.2, 12), 500)
+    u, q, v = np.empty(len(r)), np.empty(len(r)), 0.0
+    x = 0.1
+    for k in range(len(r)):
+        q[k] = x
+        u[k] = 60.0 * (r[k] - x) - 3.0 * v + 0.2 * rng.standard_normal()
+        v += ts * float(np.dot(truth, mod.features("coulomb", v, x, u[k])))
+        x += ts * v
+    assert np.allclose(mod.simulate("coulomb", truth, u, q[0], 0.0, ts), q)
+    theta = mod.fit_output_error("coulomb", u, q, ts)
+    assert np.allclose(theta, truth, rtol=1e-3, atol=1e-5), theta
+    assert mod.rmse("coulomb", theta, u, q, ts, 0, 1000.0) < 1e-3          # mm
+    start = mod.idim_ls("coulomb", u, q, ts)           # the filtered-derivative start is 1 % off here: the
+    err = lambda th: np.max(np.abs(th - truth) / np.abs(truth))                         # noqa: E731
+    assert err(theta) < err(start) / 5                 # output-error refinement did the work
