@@ -4,9 +4,9 @@
 
 The EMPS benchmark (Janot, Gautier & Brunot 2019) is a prismatic joint driven by a DC motor: its
 reference model is ``M q'' = g_tau u - F_v q' - F_c sign(q') - offset``. None of rigtwin's neural
-families beats the published LTI state-space baseline there (5.53 mm, docs/benchmarks.md); this
-script measures what that physical structure gives on the same official split, as a reference for
-the issue's EMPS target. Each variant integrates ``q' = v``, ``v' = theta . phi(v, q, u)`` with the
+families beats the published LTI state-space baseline there (5.53 mm; the term-selected polynomial
+NARX does, docs/benchmarks.md); this script measures what that physical structure gives on the same
+official split, as a reference for the issue's EMPS target. Each variant integrates ``q' = v``, ``v' = theta . phi(v, q, u)`` with the
 semi-implicit Euler step at the benchmark's Ts (1 ms), ``sign`` smoothed as ``tanh(v / 3 mm/s)``:
 
 - ``coulomb``: ``phi = [u, v, tanh(v/eps), 1]`` (the reference model, divided by M);

@@ -211,6 +211,50 @@ def test_pnarx_least_squares_recovers_a_polynomial_narx_system_and_fit_starts_fr
         build("pnarx", 1.0, {"na": 2, "nb": 5, "degree": 3}, 4)
 
 
+def test_frols_takes_the_columns_a_target_is_made_of_first():
+    from pipeline.sysid.models import frols
+
+    rng = np.random.default_rng(3)
+    phi = rng.standard_normal((500, 12))
+    phi[:, 7] = phi[:, 2] + phi[:, 5]                      # in the span of two others: never worth taking
+    t = 2.0 * phi[:, 4] - 0.5 * phi[:, 9] + 0.1 * phi[:, 0]
+    assert frols(phi, t, 3) == [4, 9, 0]                   # by error-reduction ratio, largest first
+    assert len(frols(phi[:, [2, 5, 7]], t, 3)) == 2        # rank 2: no third direction to add
+
+
+def test_pnarx_with_terms_keeps_the_systems_own_monomials_and_saves_them():
+    u, y = _poly_narx_system(2000, 0)
+    ut, yt = torch.as_tensor(u, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
+    m = build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, "terms": 10}, 4)
+    assert m.parameter_count() == 10
+    m.set_normalisation(ut, yt)
+    m.initialise([(ut[:1500], yt[:1500])])
+    # regressors [y(k-1), y(k-2), u(k-1), u(k-2)], 4 the constant: the system's five terms in physical
+    # units are these eight of the normalised ones (y(k-1)^3 and u(k-2)^2 expand about the means);
+    # greedy FROLS takes two more on the way (least squares gives them ~0)
+    got = {tuple(i for i in m._candidates[j] if i != 4) for j in m.selected}
+    assert got >= {(0,), (1,), (2,), (3,), (3, 3), (), (0, 0), (0, 0, 0)} and len(got) == 10
+    assert score(m, u[1500:], y[1500:], 4) < 1e-5 * float(np.std(y))
+    twin = from_config(json.loads(json.dumps(m.config())))
+    assert twin.structure() == m.structure() and twin.structure()["selected"] == m.selected
+    twin.load_state_dict(m.state_dict())
+    assert score(twin, u[1500:], y[1500:], 4) == score(m, u[1500:], y[1500:], 4)
+    few = build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, "terms": 4}, 4)      # too few: a worse model
+    few.set_normalisation(ut, yt)
+    few.initialise([(ut[:1500], yt[:1500])])
+    assert score(few, u[1500:], y[1500:], 4) > 100 * score(m, u[1500:], y[1500:], 4)
+    # fit() rebuilds the model from its structure and chooses again on the training records
+    s = FitSettings(iterations=10, batch_size=16, horizon=20, lr=1e-5, lr_final=1e-6, val_every=10, seed=0)
+    fitted = build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, "terms": 10}, 4)
+    fit(fitted, [(u[:1500], y[:1500])], (u[1500:], y[1500:]), s)
+    assert fitted.selected == m.selected and fitted.parameter_count() == 10
+    for structure, pattern in [({"terms": 36}, r"PolyNARX: terms: expected an integer in \[1, 35\], got 36"),
+                               ({"selected": [0, 1]}, r"PolyNARX: selected: expected terms distinct monomial"),
+                               ({"terms": 2, "selected": [3, 3]}, r"selected: expected 2 distinct monomial indices")]:
+        with pytest.raises(ModelError, match=pattern):
+            build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, **structure}, 4)
+
+
 def test_the_protocol_gives_the_model_only_the_initial_window():
     u, y = _linear_system(300, 1)
     m = build("gru", 0.2, {"nx": 4, "hidden": [8]}, 10)
@@ -269,6 +313,8 @@ def test_the_case_params_file_is_the_code_defaults_and_bad_values_name_their_key
         ("benchmarks:\n  setup:\n    ced: {}\n", r"benchmarks\.setup: expected keys from"),
         ("benchmarks:\n  setup:\n    emps: {pnarx_lags: [2, 30]}\n",
          r"benchmarks\.setup\.emps\.pnarx_lags: expected \[na, nb\], each an int in \[1, n_past = 20\], got \[2, 30\]"),
+        ("benchmarks:\n  setup:\n    emps: {pnarx_terms: 36}\n",
+         r"benchmarks\.setup\.emps\.pnarx_terms: expected null or an int in \[1, 35\] \(the monomials of pnarx_lags"),
         ("benchmarks:\n  sed: [1]\n", r"params\.yaml: benchmarks\.sed: unknown key"),
         ("train:\n  lr: 1\n", r"params\.yaml: train: unknown key; expected profile and benchmarks"),
         ("profile: huge\n", r"profile: expected one of"),

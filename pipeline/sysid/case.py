@@ -132,7 +132,8 @@ def _train_one(job: dict) -> dict:
 
 def _structure(family: str, setup: Any) -> dict:
     if family == "pnarx":
-        return {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree}
+        terms = {} if setup.pnarx_terms is None else {"terms": setup.pnarx_terms}
+        return {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree, **terms}
     if family == "narx":
         return {"hidden": list(setup.hidden)}
     extra = {"increments": setup.increments} if family == "nnss" else {}

@@ -27,7 +27,12 @@ Families (:data:`FAMILIES`):
   with ``phi`` every monomial of the (normalised) regressors up to ``degree`` (the constant
   included); :meth:`IOModel.initialise` sets ``theta`` by least squares on the one-step (equation)
   error of the training records, and training then refines it on the simulation error like every
-  other family. Its state is the delay lines, filled from the measured past (no encoder).
+  other family. Its state is the delay lines, filled from the measured past (no encoder). With
+  ``terms: K`` it keeps only ``K`` of the monomials, chosen by forward orthogonal least squares
+  (FROLS: Billings, Chen & Korenberg 1989; the error-reduction ratio of each candidate after
+  orthogonalising it against those already chosen, greedily) on the same one-step regression, then
+  fitted by least squares on them; the chosen monomials are part of its structure (``selected``,
+  their indices in the full list, in the order chosen), so a saved model rebuilds them.
 
 :meth:`IOModel.initialise` is the hook a family with a closed-form start uses (after the
 normalisation is set, before gradient training); the others keep their seeded random weights.
@@ -46,7 +51,7 @@ from torch import Tensor, nn
 from pipeline.models.base import ModelError, Normaliser, check_hidden, check_int
 from pipeline.models.narx import NARXModel
 
-__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "PolyNARX", "FAMILIES", "build", "from_config"]
+__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "PolyNARX", "FAMILIES", "build", "from_config", "frols"]
 
 
 def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
@@ -252,6 +257,7 @@ class PolyNARX(IOModel):
     family = "pnarx"
 
     def __init__(self, *, ts: float, n_past: int = 10, na: int = 2, nb: int = 2, degree: int = 2,
+                 terms: int | None = None, selected: Sequence[int] | None = None,
                  normalisation: dict | None = None) -> None:
         super().__init__(ts=ts, n_past=n_past, normalisation=normalisation)
         who = type(self).__name__
@@ -259,15 +265,30 @@ class PolyNARX(IOModel):
         self.nb = check_int(who, "nb", nb, 1, self.n_past)
         self.degree = check_int(who, "degree", degree, 1, 4)
         n_reg = self.na + self.nb
-        terms = [c for d in range(self.degree + 1)
-                 for c in itertools.combinations_with_replacement(range(n_reg), d)]
+        monomials = [c for d in range(self.degree + 1)
+                     for c in itertools.combinations_with_replacement(range(n_reg), d)]
         # each monomial as `degree` indices into [regressors, 1] (the index n_reg is the constant)
-        idx = [list(t) + [n_reg] * (self.degree - len(t)) for t in terms]
-        self.register_buffer("terms", torch.tensor(idx, dtype=torch.long), persistent=False)
-        self.theta = nn.Parameter(torch.zeros(len(terms)))
+        self._candidates = [list(t) + [n_reg] * (self.degree - len(t)) for t in monomials]
+        n = len(self._candidates)
+        self.n_terms = None if terms is None else check_int(who, "terms", terms, 1, n)
+        if selected is None:
+            selected = list(range(n if self.n_terms is None else self.n_terms))   # until initialise chooses
+        elif self.n_terms is None or not isinstance(selected, (list, tuple)) or len(selected) != self.n_terms or \
+                len(set(selected)) != len(selected) or \
+                not all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n for i in selected):
+            raise ModelError(f"{who}: selected: expected {self.n_terms if self.n_terms is not None else 'terms'} "
+                             f"distinct monomial indices in [0, {n}) (with terms set), got {selected!r}")
+        self._select(list(selected))
+        self.theta = nn.Parameter(torch.zeros(len(self.selected)))
+
+    def _select(self, selected: list[int]) -> None:
+        self.selected = selected
+        self.register_buffer("terms", torch.tensor([self._candidates[i] for i in selected], dtype=torch.long),
+                             persistent=False)
 
     def structure(self) -> dict:
-        return {"na": self.na, "nb": self.nb, "degree": self.degree}
+        extra = {} if self.n_terms is None else {"terms": self.n_terms, "selected": list(self.selected)}
+        return {"na": self.na, "nb": self.nb, "degree": self.degree, **extra}
 
     def _phi(self, r: Tensor) -> Tensor:
         """The monomials (B, n_terms) of the regressors ``r`` (B, na + nb)."""
@@ -276,7 +297,8 @@ class PolyNARX(IOModel):
 
     def initialise(self, records: Sequence[tuple[Tensor, Tensor]]) -> None:
         """``theta`` by least squares on the one-step error over every training sample with a full
-        past (float64; ``lstsq``'s minimum-norm solution where the monomials are collinear)."""
+        past (float64; ``lstsq``'s minimum-norm solution where the monomials are collinear); with
+        ``terms`` set, on the monomials FROLS chooses first (:func:`frols`)."""
         rows, targets = [], []
         p = max(self.na, self.nb)
         for u, y in records:
@@ -291,8 +313,16 @@ class PolyNARX(IOModel):
             raise ModelError(f"PolyNARX: initialise: expected a training record longer than {p} samples")
         r = torch.cat(rows)
         ext = torch.cat([r, torch.ones_like(r[:, :1])], dim=1)
+        target = torch.cat(targets).numpy()
+        if self.n_terms is not None:
+            every = torch.tensor(self._candidates, dtype=torch.long)
+            chosen = frols(ext[:, every].prod(dim=2).numpy(), target, self.n_terms)
+            if len(chosen) < self.n_terms:
+                raise ModelError(f"PolyNARX: terms: expected at most {len(chosen)} (the monomials linearly "
+                                 f"independent on the training records), got {self.n_terms}")
+            self._select(chosen)
         phi = ext[:, self.terms].prod(dim=2).numpy()
-        theta = np.linalg.lstsq(phi, torch.cat(targets).numpy(), rcond=None)[0]
+        theta = np.linalg.lstsq(phi, target, rcond=None)[0]
         with torch.no_grad():
             self.theta.copy_(torch.as_tensor(theta, dtype=self.theta.dtype))
 
@@ -314,6 +344,31 @@ class PolyNARX(IOModel):
             ys = torch.cat([y[:, None], ys[:, :-1]], dim=1)
             us = torch.cat([un[:, k:k + 1], us[:, :-1]], dim=1)
         return self.norm_y.inverse(torch.stack(out, dim=1)[:, :, None])
+
+
+def frols(phi: np.ndarray, target: np.ndarray, k: int) -> list[int]:
+    """The ``k`` columns of ``phi`` (N, M) that forward orthogonal least squares chooses for ``target``
+    (N,), in the order chosen: each step takes the column with the largest error-reduction ratio
+    ``(w . t)^2 / ((w . w) (t . t))``, ``w`` the column orthogonalised (Gram-Schmidt) against those
+    already chosen; a column already (numerically) in their span is never taken. Fewer than ``k``
+    when no column adds a direction."""
+    w = np.array(phi, dtype=np.float64, copy=True)
+    t = np.asarray(target, dtype=np.float64)
+    tt = float(t @ t) or 1.0
+    scale = np.einsum("ij,ij->j", w, w)
+    chosen: list[int] = []
+    for _ in range(min(k, w.shape[1])):
+        den = np.einsum("ij,ij->j", w, w)
+        ok = den > 1e-10 * np.maximum(scale, 1e-300)
+        ok[chosen] = False
+        if not ok.any():
+            break
+        err = np.where(ok, (w.T @ t) ** 2 / np.where(ok, den, 1.0) / tt, -1.0)
+        j = int(np.argmax(err))
+        chosen.append(j)
+        q = w[:, j] / np.sqrt(den[j])
+        w -= np.outer(q, q @ w)
+    return chosen
 
 
 FAMILIES: dict[str, type[IOModel]] = {"nnss": NNSSEncoder, "narx": NARXIO, "gru": GRUEncoder, "pnarx": PolyNARX}

@@ -50,6 +50,7 @@ class BenchmarkSetup:
     pnarx_lags: tuple[int, ...] = (2, 2)   # pnarx: past outputs na and past inputs nb (each <= n_past)
     pnarx_degree: int = 3             # pnarx: the monomials' highest degree
     pnarx_lr: float = 1e-3            # pnarx: Adam's lr after the least-squares start (its own scale)
+    pnarx_terms: int | None = None    # pnarx: keep this many monomials, chosen by FROLS; None: every one
 
     def lr_for(self, family: str) -> float:
         """Adam's learning rate for ``family``'s training: ``pnarx_lr`` for pnarx, else ``lr``."""
@@ -69,6 +70,11 @@ class BenchmarkSetup:
         _need(not isinstance(self.pnarx_degree, bool) and isinstance(self.pnarx_degree, int) and 1 <= self.pnarx_degree <= 4,
               f"{where}.pnarx_degree", "an int in [1, 4]", self.pnarx_degree)
         _need(math.isfinite(self.pnarx_lr) and self.pnarx_lr > 0, f"{where}.pnarx_lr", "a finite number > 0", self.pnarx_lr)
+        n_monomials = math.comb(sum(self.pnarx_lags) + self.pnarx_degree, self.pnarx_degree)
+        _need(self.pnarx_terms is None or (not isinstance(self.pnarx_terms, bool) and isinstance(self.pnarx_terms, int)
+                                           and 1 <= self.pnarx_terms <= n_monomials),
+              f"{where}.pnarx_terms", f"null or an int in [1, {n_monomials}] (the monomials of pnarx_lags and "
+              f"pnarx_degree)", self.pnarx_terms)
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,7 @@ def _setups() -> dict[str, BenchmarkSetup]:
         "silverbox": BenchmarkSetup(n_past=20, nx=4, horizon=50, batch_size=256, val_fraction=0.1, pnarx_lags=(2, 3),
                                     pnarx_degree=3),
         "emps": BenchmarkSetup(n_past=20, nx=4, horizon=300, batch_size=64, val_fraction=0.2, increments=True,
-                               pnarx_lags=(2, 4), pnarx_degree=2, pnarx_lr=1e-7),
+                               pnarx_lags=(2, 3), pnarx_degree=3, pnarx_lr=1e-7, pnarx_terms=8),
     }
 
 
