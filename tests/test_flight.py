@@ -350,6 +350,10 @@ def test_tuning_on_request_chooses_on_the_validation_records_and_training_uses_i
     params["flight"]["hover"]["val"] = []
     Path("p.yaml").write_text(yaml.safe_dump(params))
     assert flight_generate.main(["p.yaml", "hover2"]) == 0
+    # listing validation records left the training and test records' noise as it was: the same files
+    with_val, without = (json.loads(Path(d, "manifest.json").read_text())["records"] for d in ("hover", "hover2"))
+    assert set(with_val) - set(without) == {"lon_doublet_3", "lat_doublet_3"}
+    assert all((with_val[n]["seed"], with_val[n]["sha256"]) == (r["seed"], r["sha256"]) for n, r in without.items())
     assert flight_ingest.main(["p.yaml", "hover2", "px4", "records2"]) == 0
     capsys.readouterr()
     assert flight_tune.main(["p.yaml", "records2", "tuned2.json"]) == 1

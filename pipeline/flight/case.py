@@ -73,9 +73,11 @@ def generate_hover(params: FlightParams, sizes: FlightSizes, out_dir: str | os.P
         if "hover" in sizes.sources:
             plant = load_plant_params(HoverParams, dict(params.hover.plant), where="flight.hover.plant")
             h = params.hover
-            roles = {**{n: "train" for n in h.train}, **{n: "val" for n in h.val}, **{n: "test" for n in h.test}}
+            # one noise realisation per experiment, numbered train, test, then val: listing validation
+            # records (flight.tune) leaves the training and test records' noise as it was
+            roles = {**{n: "train" for n in h.train}, **{n: "test" for n in h.test}, **{n: "val" for n in h.val}}
             for i, (name, role) in enumerate(roles.items()):
-                seed = h.seed * 1000 + i          # one noise realisation per experiment
+                seed = h.seed * 1000 + i
                 rec = simulate(name, plant, seed)
                 path = write_fdr(rec, tmp / f"{name}.mcap")
                 manifest["records"][name] = {"file": path.name, "role": role, "samples": len(rec.t), "seed": seed,
