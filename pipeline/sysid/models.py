@@ -290,10 +290,10 @@ class PolyNARX(IOModel):
         extra = {} if self.n_terms is None else {"terms": self.n_terms, "selected": list(self.selected)}
         return {"na": self.na, "nb": self.nb, "degree": self.degree, **extra}
 
-    def _phi(self, r: Tensor) -> Tensor:
-        """The monomials (B, n_terms) of the regressors ``r`` (B, na + nb)."""
+    def _phi(self, r: Tensor, terms: Tensor | None = None) -> Tensor:
+        """The monomials (B, n_terms) of the regressors ``r`` (B, na + nb): the model's, or ``terms``'."""
         ext = torch.cat([r, torch.ones_like(r[:, :1])], dim=1)
-        return ext[:, self.terms].prod(dim=2)
+        return ext[:, self.terms if terms is None else terms].prod(dim=2)
 
     def initialise(self, records: Sequence[tuple[Tensor, Tensor]]) -> None:
         """``theta`` by least squares on the one-step error over every training sample with a full
@@ -312,17 +312,14 @@ class PolyNARX(IOModel):
         if not rows:
             raise ModelError(f"PolyNARX: initialise: expected a training record longer than {p} samples")
         r = torch.cat(rows)
-        ext = torch.cat([r, torch.ones_like(r[:, :1])], dim=1)
         target = torch.cat(targets).numpy()
         if self.n_terms is not None:
-            every = torch.tensor(self._candidates, dtype=torch.long)
-            chosen = frols(ext[:, every].prod(dim=2).numpy(), target, self.n_terms)
+            chosen = frols(self._phi(r, torch.tensor(self._candidates, dtype=torch.long)).numpy(), target, self.n_terms)
             if len(chosen) < self.n_terms:
                 raise ModelError(f"PolyNARX: terms: expected at most {len(chosen)} (the monomials linearly "
                                  f"independent on the training records), got {self.n_terms}")
             self._select(chosen)
-        phi = ext[:, self.terms].prod(dim=2).numpy()
-        theta = np.linalg.lstsq(phi, target, rcond=None)[0]
+        theta = np.linalg.lstsq(self._phi(r).numpy(), target, rcond=None)[0]
         with torch.no_grad():
             self.theta.copy_(torch.as_tensor(theta, dtype=self.theta.dtype))
 
