@@ -82,7 +82,7 @@ def _metrics(root: Path, name: str) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(600)  # a whole pipeline, its reruns and an experiment: ~4 min on a busy 2-core VM
+@pytest.mark.timeout(900)  # a whole pipeline, its reruns and an experiment: ~4 min on a busy 2-core VM (over 10 min once with two training jobs beside the suite)
 def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path):
     run("dvc", "repro", cwd=dvc_repo)
     gen = sorted(p.name for p in (dvc_repo / "datasets" / "generated" / "logs").iterdir())

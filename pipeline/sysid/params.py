@@ -95,7 +95,7 @@ class BenchmarksSizes:
 
 def _setups() -> dict[str, BenchmarkSetup]:
     return {
-        "cascaded_tanks": BenchmarkSetup(n_past=10, nx=2, hidden=(32,), horizon=150, batch_size=64, val_fraction=0.2,
+        "cascaded_tanks": BenchmarkSetup(n_past=10, nx=3, hidden=(32,), horizon=150, batch_size=64, val_fraction=0.2,
                                          increments=True, pnarx_lags=(2, 2), pnarx_degree=2),
         "silverbox": BenchmarkSetup(n_past=20, nx=4, horizon=50, batch_size=256, val_fraction=0.1, pnarx_lags=(2, 3),
                                     pnarx_degree=3),
