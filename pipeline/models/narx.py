@@ -83,11 +83,11 @@ class NARXModel(DynamicalModel):
         y_lines = x[:, : ny * self.n_y_past].reshape(B, self.n_y_past, ny)     # (B, n_y_past, ny)
         u_lines = x[:, ny * self.n_y_past :].reshape(B, self.n_u_past, nu)     # (B, n_u_past, nu)
         u_all = torch.cat([u.unsqueeze(1), u_lines], dim=1)                    # (B, 1+n_u_past, nu)
-        z = torch.cat([self.norm_inputs(u_all).reshape(B, -1),
-                       self.norm_outputs(y_lines).reshape(B, -1)], dim=1)       # (B, n_features)
+        yn_lines = self.norm_outputs(y_lines)                                   # (B, n_y_past, ny)
+        z = torch.cat([self.norm_inputs(u_all).reshape(B, -1), yn_lines.reshape(B, -1)], dim=1)  # (B, n_features)
         o = self.net(z)                                                         # (B, ny), normalised
         if self.increment:                                                      # the net gives yn(k+1) - yn(k)
-            o = self.norm_outputs(y_lines[:, 0]) + o
+            o = yn_lines[:, 0] + o
         y_next = self.norm_outputs.inverse(o)                                   # (B, ny)
         y_new = torch.cat([y_next.unsqueeze(1), y_lines[:, :-1]], dim=1)       # (B, n_y_past, ny)
         u_new = u_all[:, :-1]                                                  # (B, n_u_past, nu)
