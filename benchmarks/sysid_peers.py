@@ -10,8 +10,8 @@ one thread each, with the same budget of wall-clock seconds of training:
 
 - **rigtwin** ``nnss`` and ``pnarx`` with the case's setup (:func:`pipeline.sysid.fit.fit` with
   ``max_seconds``; constant learning rate, since the iteration count is open; the pipeline's
-  stability check on the whole training record; ``pnarx``'s least-squares start counts in its
-  budget), seed 0;
+  stability check on the whole training record; ``pnarx``'s least-squares start and its
+  output-error refinement count in its budget), seed 0;
 - **deepSI** SUBNET (``deepsi==0.4.4``; nx 4, na = nb = min(20, n_init), T 50, Adam), seed 0;
 - **SysIdentPy** polynomial NARX (``sysidentpy==0.9.0``; FROLS + least squares, degree and lags
   chosen on the validation record).
@@ -85,14 +85,15 @@ def _ours(name: str, params: BenchmarksParams, split: dict, budget: float, famil
     lr = setup.lr_for(family)   # as the case's training (train_models)
     model = build(family, rec.ts, _structure(family, setup), setup.n_past)
     s = FitSettings(iterations=10**7, batch_size=setup.batch_size, horizon=setup.horizon, lr=lr,
-                    lr_final=lr, val_every=params.val_every, seed=0, max_seconds=budget)
+                    lr_final=lr, val_every=params.val_every, seed=0, max_seconds=budget,
+                    refine=setup.pnarx_refine if family == "pnarx" else 0)
     t0 = time.monotonic()
     try:
         r = fit(model, [(rec.u[:cut], rec.y[:cut])], (rec.u[cut - setup.n_past:], rec.y[cut - setup.n_past:]), s,
                 label=name, stability=(rec.u, rec.y))
     except SysidFitError as exc:   # no weights passed the checks within the budget: say so, keep going
         return {"seconds": time.monotonic() - t0, "failed": str(exc), "tests": {k: None for k in split["data"].tests}}
-    # r.seconds: the training loop (the peers' figure also counts from the start of their fit call)
+    # r.seconds: from the start of fit, its closed-form start included (as the peers' figure counts from their fit call)
     return {"seconds": r.seconds, "tests": {k: score(model, t.u, t.y, t.n_init) for k, t in split["data"].tests.items()}}
 
 

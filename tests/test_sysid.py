@@ -255,6 +255,55 @@ def test_pnarx_with_terms_keeps_the_systems_own_monomials_and_saves_them():
             build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, **structure}, 4)
 
 
+def test_pnarx_output_error_refinement_removes_least_squares_noise_bias(caplog):
+    # output-error noise (white noise on the measured output, 30 % of its spread) biases the one-step
+    # least squares; Levenberg-Marquardt on the simulation error removes the bias (Ljung 1999, 10.2),
+    # measured against the noise-free output over the unseen end
+    u, y = _poly_narx_system(2000, 0)
+    y_meas = y + 0.3 * float(np.std(y)) * np.random.default_rng(1).standard_normal(y.shape)
+    ut, ym = torch.as_tensor(u[:1500], dtype=torch.float32), torch.as_tensor(y_meas[:1500], dtype=torch.float32)
+    caplog.set_level("INFO", logger="pipeline.sysid.models")
+    errors = {}
+    for refine in (0, 20):
+        m = build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, "nonlinear": [1, 2]}, 4)
+        # the monomials of degree >= 2 use y(k-1), u(k-1), u(k-2) only: 1 + 4 + 6 + 10 terms
+        assert m.parameter_count() == 21
+        m.set_normalisation(ut, ym)
+        m.initialise([(ut, ym)], refine=refine)
+        errors[refine] = score(m, u[1500:], y[1500:], 4) / float(np.std(y))
+    assert errors[20] < 0.6 * errors[0] and errors[0] > 0.05
+    twin = from_config(json.loads(json.dumps(m.config())))
+    assert twin.structure()["nonlinear"] == [1, 2] and twin.parameter_count() == 21
+    # a start whose free run diverges: refined from the least squares of its linear terms when the
+    # regression is given, else returned as it is, with a warning
+    un, yn = m.norm_u(ut)[:, 0].double().numpy(), m.norm_y(ym)[:, 0].double().numpy()
+    bad = np.full(21, 5.0)
+    assert np.array_equal(m.refine_output_error([(un, yn)], bad, 5), bad)
+    assert "refinement skipped" in caplog.text
+    r = torch.cat([torch.stack([torch.as_tensor(yn[2 - i:-i]) for i in (1, 2)], 1),
+                   torch.stack([torch.as_tensor(un[2 - i:-i]) for i in (1, 2)], 1)], 1)
+    good = m.refine_output_error([(un, yn)], bad, 5, phi=m._phi(r).numpy(), target=yn[2:])
+    assert m._free_run(good, un, yn) is not None and "refining from its linear terms" in caplog.text
+    for structure, pattern in [({"nonlinear": [3, 0]}, r"PolyNARX: nonlinear\[0\] \(qy\): expected an integer in \[0, 2\]"),
+                               ({"nonlinear": [1]}, r"PolyNARX: nonlinear: expected \[qy, qu\]")]:
+        with pytest.raises(ModelError, match=pattern):
+            build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3, **structure}, 4)
+    with pytest.raises(SysidFitError, match=r"FitSettings\.refine: expected an integer >= 0, got -1"):
+        FitSettings(refine=-1)
+
+
+def test_a_step_whose_free_run_diverges_is_recorded_as_null_and_never_kept():
+    # lr 10 throws the least-squares start's free run off after one step; the loss of that step
+    # was finite (computed before it), the validation free run after it is not
+    u, y = _poly_narx_system(2000, 0)
+    s = FitSettings(iterations=2, batch_size=8, horizon=5, lr=10.0, lr_final=10.0, val_every=1, seed=0)
+    r = fit(build("pnarx", 1.0, {"na": 2, "nb": 2, "degree": 3}, 4), [(u[:1500], y[:1500])], (u[1500:], y[1500:]), s,
+            stability=(u[:1500], y[:1500]))
+    assert [h["val_rmse"] is None for h in r.history] == [False, True] and r.diverged   # step 2: a NaN loss
+    assert r.best_iteration == 0 and r.best_val_rmse == r.history[0]["val_rmse"]
+    json.dumps(r.history, allow_nan=False)          # fit.json takes it as it is
+
+
 def test_the_protocol_gives_the_model_only_the_initial_window():
     u, y = _linear_system(300, 1)
     m = build("gru", 0.2, {"nx": 4, "hidden": [8]}, 10)
@@ -315,6 +364,10 @@ def test_the_case_params_file_is_the_code_defaults_and_bad_values_name_their_key
          r"benchmarks\.setup\.emps\.pnarx_lags: expected \[na, nb\], each an int in \[1, n_past = 20\], got \[2, 30\]"),
         ("benchmarks:\n  setup:\n    emps: {pnarx_terms: 36}\n",
          r"benchmarks\.setup\.emps\.pnarx_terms: expected null or an int in \[1, 35\] \(the monomials of pnarx_lags"),
+        ("benchmarks:\n  setup:\n    emps: {pnarx_nonlinear: [3, 0]}\n",
+         r"benchmarks\.setup\.emps\.pnarx_nonlinear: expected null or \[qy, qu\], ints in \[0, na = 2\] and \[0, nb = 2\], got \[3, 0\]"),
+        ("benchmarks:\n  setup:\n    emps: {pnarx_nonlinear: [1, 0], pnarx_terms: 10}\n",
+         r"pnarx_terms: expected null or an int in \[1, 7\]"),
         ("benchmarks:\n  sed: [1]\n", r"params\.yaml: benchmarks\.sed: unknown key"),
         ("train:\n  lr: 1\n", r"params\.yaml: train: unknown key; expected profile and benchmarks"),
         ("profile: huge\n", r"profile: expected one of"),

@@ -132,8 +132,10 @@ def _train_one(job: dict) -> dict:
 
 def _structure(family: str, setup: Any) -> dict:
     if family == "pnarx":
-        terms = {} if setup.pnarx_terms is None else {"terms": setup.pnarx_terms}
-        return {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree, **terms}
+        extra: dict[str, Any] = {} if setup.pnarx_terms is None else {"terms": setup.pnarx_terms}
+        if setup.pnarx_nonlinear is not None:
+            extra["nonlinear"] = list(setup.pnarx_nonlinear)
+        return {"na": setup.pnarx_lags[0], "nb": setup.pnarx_lags[1], "degree": setup.pnarx_degree, **extra}
     if family == "narx":
         return {"hidden": list(setup.hidden)}
     extra = {"increments": setup.increments} if family == "nnss" else {}
@@ -166,7 +168,8 @@ def train_models(params: BenchmarksParams, sizes: BenchmarksSizes, data_dir: str
                     lr = setup.lr_for(family)
                     settings = FitSettings(iterations=sizes.iterations, batch_size=setup.batch_size,
                                            horizon=setup.horizon, lr=lr, lr_final=lr / 10,
-                                           val_every=params.val_every, seed=seed, threads=1)
+                                           val_every=params.val_every, seed=seed, threads=1,
+                                           refine=setup.pnarx_refine if family == "pnarx" else 0)
                     jobs.append({"label": f"{bench}/{family}/seed{seed}", "family": family, "ts": ts,
                                  "structure": _structure(family, setup), "n_past": setup.n_past,
                                  "settings": asdict(settings), "train": train, "val": val,

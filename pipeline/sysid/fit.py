@@ -6,20 +6,23 @@ Contract
 Beintema et al. 2023): windows of ``n_past + T`` samples drawn from the training records, the
 model's initial state from the first ``n_past`` (encoder or delay lines), then ``T`` free-run
 steps; loss = mean squared output error over those ``T`` steps, divided by the training output's
-variance. A family with a closed-form start (``pnarx``'s least squares, :meth:`IOModel.initialise`)
+variance. A family with a closed-form start (``pnarx``'s least squares, :meth:`IOModel.initialise`,
+with ``refine`` Levenberg-Marquardt iterations on the simulation error over the training records)
 gets it first, and its validation RMSE is the best to beat. Adam with a fixed iteration count; every ``val_every`` iterations the model is
 simulated over the **whole** validation record (carved from the training data by the caller, never
 from a test set) and the weights with the lowest validation RMSE are kept (the model is left with
 them). Fixed seeds (``torch.manual_seed`` and an own generator for the windows): the same call on
 the same machine gives the same weights. A non-finite loss stops with the best weights so far and
 :attr:`FitResult.diverged` set, never a NaN model. ``max_seconds`` (only for the equal-budget peer
-comparison, benchmarks/sysid_peers.py) ends training at a wall-clock budget, which makes the
+comparison, benchmarks/sysid_peers.py) ends training at a wall-clock budget counted from the call
+(the closed-form start included, as :attr:`FitResult.seconds` is), which makes the
 result machine-dependent; the pipeline uses iteration counts. With a ``stability`` record (the
 pipeline passes the whole training record), a candidate for the best weights must also simulate
 that record freely with an RMSE below ``stability_factor`` times its output's spread: a model with
 a slowly unstable mode can look fine over a short validation record and blow up over a test
 record five times longer (seen on EMPS: 1.9e10 mm); such weights are never kept
-(``stability_rmse`` in the history), the starting weights included. The check uses training data only, never a test set.
+(``stability_rmse`` in the history), the starting weights included. In the history a free run
+that diverged has ``val_rmse`` (or ``stability_rmse``) ``None``. The check uses training data only, never a test set.
 
 :func:`simulate_record` is the benchmark protocol (nonlinear_benchmarks' submission examples):
 only ``u`` and the first ``n_init`` outputs are given; the prediction of ``y(n_init ..)`` is a free
@@ -67,12 +70,14 @@ class FitSettings:
     seed: int = 0
     threads: int = 1
     max_seconds: float | None = None   # wall-clock budget (peer comparison only)
+    refine: int = 0                    # pnarx: Levenberg-Marquardt iterations on the simulation error after least squares
 
     def __post_init__(self) -> None:
-        for name in ("iterations", "batch_size", "horizon", "val_every", "seed", "threads"):
+        for name in ("iterations", "batch_size", "horizon", "val_every", "seed", "threads", "refine"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "seed" else 1):
-                raise SysidFitError(f"FitSettings.{name}: expected an integer >= {0 if name == 'seed' else 1}, got {v!r}")
+            low = 0 if name in ("seed", "refine") else 1
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise SysidFitError(f"FitSettings.{name}: expected an integer >= {low}, got {v!r}")
         for name in ("lr", "lr_final", "grad_clip", "stability_factor"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not (math.isfinite(v) and v > 0):
@@ -89,6 +94,11 @@ class FitResult:
     seconds: float
     diverged: bool = False
     history: list[dict[str, float | None]] = field(default_factory=list)
+
+
+def _finite(v: float) -> float | None:
+    """``v``, or ``None`` (JSON null: the free run diverged) where it is not finite."""
+    return v if math.isfinite(v) else None
 
 
 def _tensor(a: np.ndarray) -> torch.Tensor:
@@ -141,23 +151,25 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
     torch.set_num_threads(s.threads)
     torch.manual_seed(s.seed)
     gen = torch.Generator().manual_seed(s.seed)
+    t0 = time.monotonic()      # the budget and the seconds count the closed-form start (pnarx's refinement) too
     try:
         fresh = type(model)(ts=model.ts, n_past=n, **model.structure())   # seeded initial weights
         model.load_state_dict(fresh.state_dict())
         model.set_normalisation(u_all, y_all)
-        model.initialise(recs)                                             # a closed-form start, where the family has one
+        model.initialise(recs, refine=s.refine)                            # a closed-form start, where the family has one
         var_y = float(model.norm_y.std[0]) ** 2
         opt = torch.optim.Adam(model.parameters(), lr=s.lr)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=s.iterations, eta_min=s.lr_final)
         best_state, best, best_it = copy.deepcopy(model.state_dict()), score(model, val[0], val[1], n), 0
         if not math.isfinite(best):
             best = math.inf
-        history: list[dict[str, float | None]] = [{"iteration": 0, "train_loss": None, "val_rmse": best}]
+        history: list[dict[str, float | None]] = [{"iteration": 0, "train_loss": None, "val_rmse": _finite(best)}]
         if math.isfinite(best) and stability is not None:   # the start (pnarx: least squares) must pass the check too
-            history[0]["stability_rmse"] = score(model, stability[0], stability[1], n)
-            if not history[0]["stability_rmse"] < s.stability_factor * float(np.std(stability[1])):
+            r = score(model, stability[0], stability[1], n)
+            history[0]["stability_rmse"] = _finite(r)
+            if not r < s.stability_factor * float(np.std(stability[1])):
                 best = math.inf
-        t0 = last_line = time.monotonic()
+        t_loop = last_line = time.monotonic()
         diverged = False
         it = 0
         running = 0.0
@@ -183,17 +195,18 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
             timed_out = s.max_seconds is not None and time.monotonic() - t0 > s.max_seconds
             if it % s.val_every == 0 or it == s.iterations or timed_out:
                 v = score(model, val[0], val[1], n)
-                entry: dict[str, float | None] = {"iteration": it, "train_loss": running, "val_rmse": v}
+                entry: dict[str, float | None] = {"iteration": it, "train_loss": running, "val_rmse": _finite(v)}
                 if math.isfinite(v) and v < best and stability is not None:
-                    entry["stability_rmse"] = score(model, stability[0], stability[1], n)
-                    if not entry["stability_rmse"] < s.stability_factor * float(np.std(stability[1])):
+                    r = score(model, stability[0], stability[1], n)
+                    entry["stability_rmse"] = _finite(r)
+                    if not r < s.stability_factor * float(np.std(stability[1])):
                         v = math.inf        # diverges over the long record: not eligible as the best weights
                 history.append(entry)
                 if math.isfinite(v) and v < best:
                     best, best_it, best_state = v, it, copy.deepcopy(model.state_dict())
                 now = time.monotonic()
                 if now - last_line >= PROGRESS_EVERY_S or it == s.iterations:
-                    eta = (now - t0) / it * (s.iterations - it)
+                    eta = (now - t_loop) / it * (s.iterations - it)
                     _log.info("%s: iteration %d/%d, loss %.3e, val RMSE %.4g (best %.4g at %d), ETA %.0f s",
                               label or model.family, it, s.iterations, running, v, best, best_it, eta)
                     last_line = now

@@ -32,7 +32,16 @@ Families (:data:`FAMILIES`):
   (FROLS: Billings, Chen & Korenberg 1989; the error-reduction ratio of each candidate after
   orthogonalising it against those already chosen, greedily) on the same one-step regression, then
   fitted by least squares on them; the chosen monomials are part of its structure (``selected``,
-  their indices in the full list, in the order chosen), so a saved model rebuilds them.
+  their indices in the full list, in the order chosen), so a saved model rebuilds them. With
+  ``nonlinear: [qy, qu]`` the monomials of degree 2 and up use only ``y(j-1) .. y(j-qy)`` and
+  ``u(j-1) .. u(j-qu)`` (the constant and every linear term stay): long linear lags beside a
+  nonlinearity of few regressors, as in an oscillator with a nonlinear spring (Silverbox: a cubic
+  in the last outputs). ``initialise(records, refine=N)`` then refines ``theta`` by up to ``N``
+  Levenberg-Marquardt iterations on the **simulation** error over the whole training records
+  (float64, the Jacobian from the sensitivity recursion ``dy(j)/dtheta = phi(j) + sum_i
+  df/dy(j-i) dy(j-i)/dtheta``; Ljung 1999, ch. 10.2 on output-error models): the prediction-error
+  optimum of a linear-in-parameters model is not its simulation-error optimum, and gradient steps
+  on short windows approach the latter slowly.
 
 :meth:`IOModel.initialise` is the hook a family with a closed-form start uses (after the
 normalisation is set, before gradient training); the others keep their seeded random weights.
@@ -43,6 +52,9 @@ from __future__ import annotations
 from typing import Any, ClassVar, Sequence
 
 import itertools
+import logging
+import math
+import time
 
 import numpy as np
 import torch
@@ -52,6 +64,11 @@ from pipeline.models.base import ModelError, Normaliser, check_hidden, check_int
 from pipeline.models.narx import NARXModel
 
 __all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "PolyNARX", "FAMILIES", "build", "from_config", "frols"]
+
+_log = logging.getLogger(__name__)
+
+#: Seconds between two progress lines of the output-error refinement.
+_PROGRESS_EVERY_S = 10.0
 
 
 def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
@@ -103,9 +120,10 @@ class IOModel(nn.Module):
     def structure(self) -> dict:
         raise NotImplementedError
 
-    def initialise(self, records: Sequence[tuple[Tensor, Tensor]]) -> None:
+    def initialise(self, records: Sequence[tuple[Tensor, Tensor]], *, refine: int = 0) -> None:
         """A closed-form start from the training records ``(u (N, 1), y (N, 1))`` in physical units,
-        called after :meth:`set_normalisation`; the default keeps the seeded random weights."""
+        called after :meth:`set_normalisation`; the default keeps the seeded random weights.
+        ``refine``: iterations of a deterministic refinement where the family has one (``pnarx``)."""
 
     def config(self) -> dict:
         return {"family": self.family, "ts": self.ts, "n_past": self.n_past, "structure": self.structure(),
@@ -258,15 +276,27 @@ class PolyNARX(IOModel):
 
     def __init__(self, *, ts: float, n_past: int = 10, na: int = 2, nb: int = 2, degree: int = 2,
                  terms: int | None = None, selected: Sequence[int] | None = None,
-                 normalisation: dict | None = None) -> None:
+                 nonlinear: Sequence[int] | None = None, normalisation: dict | None = None) -> None:
         super().__init__(ts=ts, n_past=n_past, normalisation=normalisation)
         who = type(self).__name__
         self.na = check_int(who, "na", na, 1, self.n_past)
         self.nb = check_int(who, "nb", nb, 1, self.n_past)
         self.degree = check_int(who, "degree", degree, 1, 4)
         n_reg = self.na + self.nb
-        monomials = [c for d in range(self.degree + 1)
-                     for c in itertools.combinations_with_replacement(range(n_reg), d)]
+        if nonlinear is None:
+            self.nonlinear = None
+            monomials = [c for d in range(self.degree + 1)
+                         for c in itertools.combinations_with_replacement(range(n_reg), d)]
+        else:
+            if not isinstance(nonlinear, (list, tuple)) or len(nonlinear) != 2:
+                raise ModelError(f"{who}: nonlinear: expected [qy, qu] (0 <= qy <= na, 0 <= qu <= nb), "
+                                 f"got {nonlinear!r}")
+            qy = check_int(who, "nonlinear[0] (qy)", nonlinear[0], 0, self.na)
+            qu = check_int(who, "nonlinear[1] (qu)", nonlinear[1], 0, self.nb)
+            self.nonlinear = [qy, qu]
+            inner = list(range(qy)) + [self.na + i for i in range(qu)]
+            monomials = [()] + [(i,) for i in range(n_reg)] + \
+                [c for d in range(2, self.degree + 1) for c in itertools.combinations_with_replacement(inner, d)]
         # each monomial as `degree` indices into [regressors, 1] (the index n_reg is the constant)
         self._candidates = [list(t) + [n_reg] * (self.degree - len(t)) for t in monomials]
         n = len(self._candidates)
@@ -288,6 +318,8 @@ class PolyNARX(IOModel):
 
     def structure(self) -> dict:
         extra = {} if self.n_terms is None else {"terms": self.n_terms, "selected": list(self.selected)}
+        if self.nonlinear is not None:
+            extra["nonlinear"] = list(self.nonlinear)
         return {"na": self.na, "nb": self.nb, "degree": self.degree, **extra}
 
     def _phi(self, r: Tensor, terms: Tensor | None = None) -> Tensor:
@@ -295,16 +327,18 @@ class PolyNARX(IOModel):
         ext = torch.cat([r, torch.ones_like(r[:, :1])], dim=1)
         return ext[:, self.terms if terms is None else terms].prod(dim=2)
 
-    def initialise(self, records: Sequence[tuple[Tensor, Tensor]]) -> None:
+    def initialise(self, records: Sequence[tuple[Tensor, Tensor]], *, refine: int = 0) -> None:
         """``theta`` by least squares on the one-step error over every training sample with a full
         past (float64; ``lstsq``'s minimum-norm solution where the monomials are collinear); with
-        ``terms`` set, on the monomials FROLS chooses first (:func:`frols`)."""
-        rows, targets = [], []
+        ``terms`` set, on the monomials FROLS chooses first (:func:`frols`); then ``refine``
+        Levenberg-Marquardt iterations on the simulation error (:meth:`refine_output_error`)."""
+        rows, targets, normed = [], [], []
         p = max(self.na, self.nb)
         for u, y in records:
             un, yn = self.norm_u(u)[:, 0].double(), self.norm_y(y)[:, 0].double()
             if len(yn) <= p:
                 continue
+            normed.append((un.numpy(), yn.numpy()))
             ylags = torch.stack([yn[p - i:len(yn) - i] for i in range(1, self.na + 1)], dim=1)
             ulags = torch.stack([un[p - i:len(un) - i] for i in range(1, self.nb + 1)], dim=1)
             rows.append(torch.cat([ylags, ulags], dim=1))
@@ -319,9 +353,121 @@ class PolyNARX(IOModel):
                 raise ModelError(f"PolyNARX: terms: expected at most {len(chosen)} (the monomials linearly "
                                  f"independent on the training records), got {self.n_terms}")
             self._select(chosen)
-        theta = np.linalg.lstsq(self._phi(r).numpy(), target, rcond=None)[0]
+        phi = self._phi(r).numpy()
+        theta = np.linalg.lstsq(phi, target, rcond=None)[0]
+        if refine > 0:
+            theta = self.refine_output_error(normed, theta, refine, phi=phi, target=target)
         with torch.no_grad():
             self.theta.copy_(torch.as_tensor(theta, dtype=self.theta.dtype))
+
+    def _free_run(self, theta: np.ndarray, un: np.ndarray, yn: np.ndarray) -> np.ndarray | None:
+        """The free run (float64, normalised) over a whole record from its first ``max(na, nb)``
+        measured outputs; ``None`` where it leaves ``|y| < 1e6``."""
+        na, nb, p = self.na, self.nb, max(self.na, self.nb)
+        terms = self.terms.numpy()
+        ext = np.ones(na + nb + 1)
+        y_hat = np.array(yn, dtype=np.float64, copy=True)
+        for k in range(p, len(yn)):
+            ext[:na] = y_hat[k - na:k][::-1]
+            ext[na:na + nb] = un[k - nb:k][::-1]
+            v = float(ext[terms].prod(axis=1) @ theta)
+            if not abs(v) < 1e6:
+                return None
+            y_hat[k] = v
+        return y_hat
+
+    def _sensitivity(self, theta: np.ndarray, un: np.ndarray, y_hat: np.ndarray) -> np.ndarray:
+        """``d y_hat(j) / d theta`` (N, n_terms) along a free run ``y_hat`` (zero over the given past)."""
+        na, nb, p, n = self.na, self.nb, max(self.na, self.nb), len(y_hat)
+        terms = self.terms.numpy()
+        m = n - p
+        ext = np.ones((m, na + nb + 1))
+        for i in range(na):
+            ext[:, i] = y_hat[p - 1 - i:n - 1 - i]
+        for i in range(nb):
+            ext[:, na + i] = un[p - 1 - i:n - 1 - i]
+        factors = ext[:, terms]                                   # (m, K, D)
+        phi = factors.prod(axis=2)
+        a = np.zeros((m, na))                                     # d y_hat(j) / d y_hat(j-1-i)
+        for i in range(na):
+            d = np.zeros_like(phi)
+            for j in range(terms.shape[1]):
+                hit = terms[:, j] == i
+                if hit.any():
+                    others = np.delete(factors[:, hit], j, axis=2).prod(axis=2)
+                    d[:, hit] += others
+            a[:, i] = d @ theta
+        s = np.zeros((n, len(theta)))
+        for k in range(p, n):
+            s[k] = phi[k - p] + a[k - p] @ s[k - na:k][::-1]
+        return s
+
+    def refine_output_error(self, records: Sequence[tuple[np.ndarray, np.ndarray]], theta: np.ndarray,
+                            iterations: int, *, phi: np.ndarray | None = None,
+                            target: np.ndarray | None = None) -> np.ndarray:
+        """``theta`` after up to ``iterations`` Levenberg-Marquardt steps on the mean squared
+        simulation error over ``records`` (``(u, y)`` normalised, float64), each from its first
+        ``max(na, nb)`` measured outputs; a step is taken only where it lowers that error, so the
+        result is never worse than the start. Where the start's free run diverges and ``phi``,
+        ``target`` (the one-step regression) are given, it starts from the least squares of the
+        constant and linear terms alone; where that diverges too, ``theta`` is returned unchanged
+        (a warning says so)."""
+        p = max(self.na, self.nb)
+        records = [(u, y) for u, y in records if len(y) > p]
+
+        def cost(th: np.ndarray) -> tuple[float, list[np.ndarray] | None]:
+            runs = []
+            for u, y in records:
+                y_hat = self._free_run(th, u, y)
+                if y_hat is None:
+                    return math.inf, None
+                runs.append(y_hat)
+            return float(np.mean(np.concatenate([(r - y)[p:] for r, (_, y) in zip(runs, records)]) ** 2)), runs
+
+        theta = np.asarray(theta, dtype=np.float64)
+        c, runs = cost(theta)
+        if runs is None and phi is not None and target is not None:
+            linear = [j for j, t in enumerate(self.terms.tolist()) if sum(i != self.na + self.nb for i in t) <= 1]
+            start = np.zeros_like(theta)
+            start[linear] = np.linalg.lstsq(phi[:, linear], target, rcond=None)[0]
+            c, runs = cost(start)
+            if runs is not None:
+                _log.info("pnarx: the least-squares start diverges in free run; refining from its linear terms")
+                theta = start
+        if runs is None:
+            _log.warning("pnarx: output-error refinement skipped: the start's free run diverges over the training "
+                         "records")
+            return theta
+        lam, t0, last = 1e-3, time.monotonic(), time.monotonic()
+        c0 = c
+        for it in range(1, iterations + 1):
+            jac = np.concatenate([self._sensitivity(theta, u, r)[p:] for r, (u, _) in zip(runs, records)])
+            err = np.concatenate([(r - y)[p:] for r, (_, y) in zip(runs, records)])
+            h, g = jac.T @ jac, jac.T @ err
+            step_taken = False
+            while lam < 1e10:
+                try:
+                    delta = np.linalg.solve(h + lam * np.diag(np.diag(h) + 1e-12), -g)
+                except np.linalg.LinAlgError:
+                    lam *= 10.0
+                    continue
+                c_new, runs_new = cost(theta + delta)
+                if c_new < c:
+                    step_taken = True
+                    break
+                lam *= 10.0
+            if not step_taken:
+                break
+            converged = (c - c_new) <= 1e-9 * c
+            theta, c, runs, lam = theta + delta, c_new, runs_new, max(lam / 10.0, 1e-9)
+            now = time.monotonic()
+            if now - last >= _PROGRESS_EVERY_S or it == iterations or converged:
+                _log.info("pnarx: output-error refinement %d/%d: training free-run RMSE %.4g (normalised; %.4g at "
+                          "the start), %.0f s", it, iterations, math.sqrt(c), math.sqrt(c0), now - t0)
+                last = now
+            if converged:
+                break
+        return theta
 
     def initial_state(self, u_past: Tensor, y_past: Tensor) -> Tensor:
         """``[y(k-1) .. y(k-na), u(k-1) .. u(k-nb)]`` (normalised) from the last past samples."""

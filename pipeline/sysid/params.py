@@ -51,6 +51,8 @@ class BenchmarkSetup:
     pnarx_degree: int = 3             # pnarx: the monomials' highest degree
     pnarx_lr: float = 1e-3            # pnarx: Adam's lr after the least-squares start (its own scale)
     pnarx_terms: int | None = None    # pnarx: keep this many monomials, chosen by FROLS; None: every one
+    pnarx_nonlinear: tuple[int, ...] | None = None   # pnarx: [qy, qu], the lags in monomials of degree >= 2; None: all
+    pnarx_refine: int = 0             # pnarx: Levenberg-Marquardt iterations on the simulation error after least squares
 
     def lr_for(self, family: str) -> float:
         """Adam's learning rate for ``family``'s training: ``pnarx_lr`` for pnarx, else ``lr``."""
@@ -70,11 +72,21 @@ class BenchmarkSetup:
         _need(not isinstance(self.pnarx_degree, bool) and isinstance(self.pnarx_degree, int) and 1 <= self.pnarx_degree <= 4,
               f"{where}.pnarx_degree", "an int in [1, 4]", self.pnarx_degree)
         _need(math.isfinite(self.pnarx_lr) and self.pnarx_lr > 0, f"{where}.pnarx_lr", "a finite number > 0", self.pnarx_lr)
-        n_monomials = math.comb(sum(self.pnarx_lags) + self.pnarx_degree, self.pnarx_degree)
+        nl = self.pnarx_nonlinear
+        _need(nl is None or (len(nl) == 2 and all(not isinstance(n, bool) and isinstance(n, int) for n in nl)
+                             and 0 <= nl[0] <= self.pnarx_lags[0] and 0 <= nl[1] <= self.pnarx_lags[1]),
+              f"{where}.pnarx_nonlinear", f"null or [qy, qu], ints in [0, na = {self.pnarx_lags[0]}] and "
+              f"[0, nb = {self.pnarx_lags[1]}]", None if nl is None else list(nl))
+        _need(not isinstance(self.pnarx_refine, bool) and isinstance(self.pnarx_refine, int) and self.pnarx_refine >= 0,
+              f"{where}.pnarx_refine", "an int >= 0", self.pnarx_refine)
+        if nl is None:
+            n_monomials = math.comb(sum(self.pnarx_lags) + self.pnarx_degree, self.pnarx_degree)
+        else:
+            n_monomials = 1 + sum(self.pnarx_lags) + sum(math.comb(sum(nl) + d - 1, d) for d in range(2, self.pnarx_degree + 1))
         _need(self.pnarx_terms is None or (not isinstance(self.pnarx_terms, bool) and isinstance(self.pnarx_terms, int)
                                            and 1 <= self.pnarx_terms <= n_monomials),
-              f"{where}.pnarx_terms", f"null or an int in [1, {n_monomials}] (the monomials of pnarx_lags and "
-              f"pnarx_degree)", self.pnarx_terms)
+              f"{where}.pnarx_terms", f"null or an int in [1, {n_monomials}] (the monomials of pnarx_lags, "
+              f"pnarx_degree and pnarx_nonlinear)", self.pnarx_terms)
 
 
 @dataclass(frozen=True)
@@ -97,8 +109,8 @@ def _setups() -> dict[str, BenchmarkSetup]:
     return {
         "cascaded_tanks": BenchmarkSetup(n_past=10, nx=3, hidden=(32,), horizon=150, batch_size=64, val_fraction=0.2,
                                          increments=True, pnarx_lags=(2, 2), pnarx_degree=2),
-        "silverbox": BenchmarkSetup(n_past=20, nx=4, horizon=50, batch_size=256, val_fraction=0.1, pnarx_lags=(2, 3),
-                                    pnarx_degree=3),
+        "silverbox": BenchmarkSetup(n_past=20, nx=4, horizon=50, batch_size=256, val_fraction=0.1, pnarx_lags=(20, 20),
+                                    pnarx_degree=3, pnarx_nonlinear=(4, 0), pnarx_refine=40),
         "emps": BenchmarkSetup(n_past=20, nx=4, horizon=300, batch_size=64, val_fraction=0.2, increments=True,
                                pnarx_lags=(2, 3), pnarx_degree=3, pnarx_lr=1e-7, pnarx_terms=8),
     }
