@@ -128,6 +128,21 @@ def test_training_fits_the_plant_and_is_deterministic(family, structure, lr):
     assert np.allclose(sc["fit_percent"], 100 * (1 - np.array(sc["nrmse"])))   # the two measures, one relation
 
 
+def test_the_learning_rate_decays_to_lr_final_and_stays_put_without_it():
+    train, _ = _records()
+    weights = {}
+    for lr_final in (None, 0.01, 0.001):
+        model = F.build_network("narx", NARX, NAMES, TS, train)
+        F.fit_network(model, train, F.FitSettings(epochs=30, lr=0.01, lr_final=lr_final, seed=1), k0=3)
+        weights[lr_final] = [p.detach().clone() for p in model.parameters()]
+    # a cosine from lr to lr is the constant rate, to the last bit; a decay to lr / 10 takes other steps
+    assert all(torch.equal(a, b) for a, b in zip(weights[None], weights[0.01]))
+    assert not all(torch.equal(a, b) for a, b in zip(weights[None], weights[0.001]))
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.lr_final: expected None or a number in \(0, lr = 0.01\], "
+                                               r"got 0.1"):
+        F.FitSettings(lr=0.01, lr_final=0.1)
+
+
 def test_validation_records_pick_the_weights_and_series_parallel_trains_one_step():
     train, test = _records()
     model = F.build_network("mnn", MNN, NAMES, TS, train)
@@ -181,6 +196,9 @@ def test_the_case_params_file_holds_the_defaults_and_refuses_unknown_keys(tmp_pa
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"px4": {"fractions": [0.5, 0.5, 0.0]}}}))
     with pytest.raises(ConfigError, match=r"flight.px4.fractions: expected train, val, test fractions"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"lr_decay": 2}}))
+    with pytest.raises(ConfigError, match=r"flight.lr_decay: expected null or a number in \(0, 1\], got 2"):
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {}, "benchmarks": {}}))
     with pytest.raises(ConfigError, match=r"p.yaml: benchmarks: unknown key; expected profile and flight"):

@@ -6,6 +6,8 @@ flight:
   mode: simulation        # the loss: simulation (free run, BPTT) or series_parallel (one step, measured outputs fed back)
   threads: 1
   val_every: 10           # epochs between two validation checks (sources with validation records: px4)
+  lr_decay: 0.1           # each family's lr (the seed's) decays by a cosine to lr x 0.1 over the epochs; null: constant.
+                          # Chosen on the 3 % validation doublets, seeds 0-1: mean attitude fit 46.6 -> 64.0 % (docs/flight.md)
   families:               # seed 001 Table 1; increment: the step of the outputs (not the seed's form: false), chosen on
     narx: {lr: 0.01, structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid, increment: true}}
     mnn: {lr: 0.03, structure: {hidden: 10, n_out_memory: 2, activation: sigmoid, increment: true}}

@@ -231,7 +231,8 @@ def _fit_job(job: dict):
     names = {"inputs": [job["spec"]["input"]], "outputs": list(job["spec"]["outputs"])}
     model = build_network(job["family"], dict(structure), names, job["ts"], recs["train"])
     settings = FitSettings(epochs=job["epochs"], lr=lr, mode=params.mode, val_every=params.val_every,
-                           seed=job["seed"], threads=1)
+                           seed=job["seed"], threads=1,
+                           lr_final=None if params.lr_decay is None else lr * params.lr_decay)
     res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=job["label"])
     return model, res
 
@@ -240,7 +241,8 @@ def _train_one(job: dict) -> dict:
     model, res = _fit_job(job)
     metrics = {"epochs": res.epochs, "seconds": res.seconds, "final_loss": res.final_loss,
                "best_epoch": res.best_epoch, "best_val_nrmse": res.best_val_nrmse, "diverged": res.diverged,
-               "mode": job["params"].mode, "lr": job["lr"], "structure": job["structure"], "tuned": job["tuned"],
+               "mode": job["params"].mode, "lr": job["lr"], "lr_decay": job["params"].lr_decay,
+               "structure": job["structure"], "tuned": job["tuned"],
                "k0": job["k0"], "weights": weight_count(model), "parameters": model.parameter_counts(),
                "history": res.history}
     save_model(model.float(), job["out"], metrics=metrics)

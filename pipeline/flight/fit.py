@@ -12,7 +12,8 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
   :class:`~pipeline.models.mnn.MNNModel` whose normalisers map the training data's range onto
   ``[-0.8, 0.8]`` (seed 001, section 3.1: "normalized between +-0.8").
 - :func:`fit_network`: full-batch training, one gradient step per epoch (an epoch is one pass over
-  every training record, seed 001 Table 1), Adam at the seed's learning rate, gradient norm
+  every training record, seed 001 Table 1), Adam starting at the seed's learning rate (with
+  ``lr_final``, decaying to it by a cosine over the epochs; else constant), gradient norm
   clipped. ``mode="simulation"`` (default) minimises the free-run (parallel-model) error, the
   gradient taken through the whole record (back-propagation through time);
   ``mode="series_parallel"`` the one-step error with the measured outputs fed back (the seed's
@@ -80,8 +81,13 @@ class FitSettings:
     val_every: int = 10
     seed: int = 0
     threads: int = 1
+    lr_final: float | None = None      # cosine decay from lr to lr_final over the epochs; None: constant (the seed's)
 
     def __post_init__(self) -> None:
+        if self.lr_final is not None and (isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float))
+                                          or not (math.isfinite(self.lr_final) and 0 < self.lr_final <= self.lr)):
+            raise FlightFitError(f"FitSettings.lr_final: expected None or a number in (0, lr = {self.lr}], "
+                                 f"got {self.lr_final!r}")
         for name, low in (("epochs", 1), ("val_every", 1), ("seed", 0), ("threads", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -286,6 +292,8 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
         batches = _tensors(train)
         teacher = s.mode == "series_parallel"
         opt = torch.optim.Adam(model.parameters(), lr=s.lr)
+        sched = (None if s.lr_final is None else
+                 torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=s.epochs, eta_min=s.lr_final))
         best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
         history: list[dict[str, float | int | None]] = []
         t0 = last = time.monotonic()
@@ -307,6 +315,8 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
             opt.step()
+            if sched is not None:
+                sched.step()
             loss_v = float(loss.detach())
             if not val:
                 best_epoch = epoch

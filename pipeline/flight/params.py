@@ -9,6 +9,8 @@ construction, an error naming the key's path, the expected and the actual value
   001 Table 1: Narendra 11-20-2 (2 past inputs, 4 past outputs, 20 sigmoid hidden, lr 0.01),
   MNN 3-10-2 with 2 output memory neurons (lr 0.03); both in the increment form (``increment``:
   the network gives the step of its outputs, chosen on validation doublets; false: the seed's form).
+- ``lr_decay``: each family's learning rate (the seed's) decays by a cosine to ``lr x lr_decay``
+  over the epochs (``null``: constant; 0.1, chosen on the 3 % validation doublets: docs/flight.md).
 - ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
   source: ``hover`` (the simulated Lynx's flight data recorder) and ``px4`` (the PX4 log's grid,
   :mod:`pipeline.flight.px4`).
@@ -115,6 +117,7 @@ class FlightParams:
     mode: Literal["simulation", "series_parallel"] = "simulation"
     threads: int = 1
     val_every: int = 10
+    lr_decay: float | None = 0.1      # each family's lr decays by a cosine to lr x lr_decay over the epochs; None: constant
     families: dict[str, FamilySetup] = field(default_factory=_families)
     networks: dict[str, dict[str, NetworkSpec]] = field(default_factory=_networks)
     hover: HoverSetup = field(default_factory=HoverSetup)
@@ -129,6 +132,8 @@ class FlightParams:
         w = SECTION
         _need(self.threads >= 1, f"{w}.threads", "an int >= 1", self.threads)
         _need(self.val_every >= 1, f"{w}.val_every", "an int >= 1", self.val_every)
+        _need(self.lr_decay is None or (math.isfinite(self.lr_decay) and 0 < self.lr_decay <= 1), f"{w}.lr_decay",
+              "null or a number in (0, 1]", self.lr_decay)
         bad = sorted(set(self.families) - {"narx", "mnn"})
         _need(not bad and self.families, f"{w}.families", "keys from ['mnn', 'narx']", bad or list(self.families))
         for name, f in self.families.items():
