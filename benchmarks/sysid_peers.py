@@ -86,7 +86,7 @@ def _ours(name: str, params: BenchmarksParams, split: dict, budget: float, famil
     model = build(family, rec.ts, _structure(family, setup), setup.n_past)
     s = FitSettings(iterations=10**7, batch_size=setup.batch_size, horizon=setup.horizon, lr=lr,
                     lr_final=lr, val_every=params.val_every, seed=0, max_seconds=budget,
-                    refine=setup.pnarx_refine if family == "pnarx" else 0)
+                    refine=setup.refine_for(family))
     t0 = time.monotonic()
     try:
         r = fit(model, [(rec.u[:cut], rec.y[:cut])], (rec.u[cut - setup.n_past:], rec.y[cut - setup.n_past:]), s,

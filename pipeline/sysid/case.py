@@ -169,7 +169,7 @@ def train_models(params: BenchmarksParams, sizes: BenchmarksSizes, data_dir: str
                     settings = FitSettings(iterations=sizes.iterations, batch_size=setup.batch_size,
                                            horizon=setup.horizon, lr=lr, lr_final=lr / 10,
                                            val_every=params.val_every, seed=seed, threads=1,
-                                           refine=setup.pnarx_refine if family == "pnarx" else 0)
+                                           refine=setup.refine_for(family))
                     jobs.append({"label": f"{bench}/{family}/seed{seed}", "family": family, "ts": ts,
                                  "structure": _structure(family, setup), "n_past": setup.n_past,
                                  "settings": asdict(settings), "train": train, "val": val,

@@ -164,11 +164,15 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
         if not math.isfinite(best):
             best = math.inf
         history: list[dict[str, float | None]] = [{"iteration": 0, "train_loss": None, "val_rmse": _finite(best)}]
-        if math.isfinite(best) and stability is not None:   # the start (pnarx: least squares) must pass the check too
+
+        def stable(entry: dict[str, float | None]) -> bool:
+            """The free run over the stability record stays within the bound (its RMSE into ``entry``)."""
             r = score(model, stability[0], stability[1], n)
-            history[0]["stability_rmse"] = _finite(r)
-            if not r < s.stability_factor * float(np.std(stability[1])):
-                best = math.inf
+            entry["stability_rmse"] = _finite(r)
+            return r < s.stability_factor * float(np.std(stability[1]))
+
+        if math.isfinite(best) and stability is not None and not stable(history[0]):
+            best = math.inf             # the start (pnarx: least squares) must pass the check too
         t_loop = last_line = time.monotonic()
         diverged = False
         it = 0
@@ -196,11 +200,8 @@ def fit(model: IOModel, train: list[tuple[np.ndarray, np.ndarray]], val: tuple[n
             if it % s.val_every == 0 or it == s.iterations or timed_out:
                 v = score(model, val[0], val[1], n)
                 entry: dict[str, float | None] = {"iteration": it, "train_loss": running, "val_rmse": _finite(v)}
-                if math.isfinite(v) and v < best and stability is not None:
-                    r = score(model, stability[0], stability[1], n)
-                    entry["stability_rmse"] = _finite(r)
-                    if not r < s.stability_factor * float(np.std(stability[1])):
-                        v = math.inf        # diverges over the long record: not eligible as the best weights
+                if math.isfinite(v) and v < best and stability is not None and not stable(entry):
+                    v = math.inf            # diverges over the long record: not eligible as the best weights
                 history.append(entry)
                 if math.isfinite(v) and v < best:
                     best, best_it, best_state = v, it, copy.deepcopy(model.state_dict())

@@ -63,7 +63,8 @@ from torch import Tensor, nn
 from pipeline.models.base import ModelError, Normaliser, check_hidden, check_int
 from pipeline.models.narx import NARXModel
 
-__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "PolyNARX", "FAMILIES", "build", "from_config", "frols"]
+__all__ = ["IOModel", "NNSSEncoder", "NARXIO", "GRUEncoder", "PolyNARX", "FAMILIES", "build", "from_config", "frols",
+           "pnarx_monomials"]
 
 _log = logging.getLogger(__name__)
 
@@ -283,20 +284,14 @@ class PolyNARX(IOModel):
         self.nb = check_int(who, "nb", nb, 1, self.n_past)
         self.degree = check_int(who, "degree", degree, 1, 4)
         n_reg = self.na + self.nb
-        if nonlinear is None:
-            self.nonlinear = None
-            monomials = [c for d in range(self.degree + 1)
-                         for c in itertools.combinations_with_replacement(range(n_reg), d)]
-        else:
+        self.nonlinear = None
+        if nonlinear is not None:
             if not isinstance(nonlinear, (list, tuple)) or len(nonlinear) != 2:
                 raise ModelError(f"{who}: nonlinear: expected [qy, qu] (0 <= qy <= na, 0 <= qu <= nb), "
                                  f"got {nonlinear!r}")
-            qy = check_int(who, "nonlinear[0] (qy)", nonlinear[0], 0, self.na)
-            qu = check_int(who, "nonlinear[1] (qu)", nonlinear[1], 0, self.nb)
-            self.nonlinear = [qy, qu]
-            inner = list(range(qy)) + [self.na + i for i in range(qu)]
-            monomials = [()] + [(i,) for i in range(n_reg)] + \
-                [c for d in range(2, self.degree + 1) for c in itertools.combinations_with_replacement(inner, d)]
+            self.nonlinear = [check_int(who, "nonlinear[0] (qy)", nonlinear[0], 0, self.na),
+                              check_int(who, "nonlinear[1] (qu)", nonlinear[1], 0, self.nb)]
+        monomials = pnarx_monomials(self.na, self.nb, self.degree, self.nonlinear)
         # each monomial as `degree` indices into [regressors, 1] (the index n_reg is the constant)
         self._candidates = [list(t) + [n_reg] * (self.degree - len(t)) for t in monomials]
         n = len(self._candidates)
@@ -415,22 +410,24 @@ class PolyNARX(IOModel):
         p = max(self.na, self.nb)
         records = [(u, y) for u, y in records if len(y) > p]
 
-        def cost(th: np.ndarray) -> tuple[float, list[np.ndarray] | None]:
+        def cost(th: np.ndarray) -> tuple[float, list[np.ndarray] | None, np.ndarray | None]:
+            """The mean squared free-run error, the free runs and their errors (inf, None, None: diverged)."""
             runs = []
             for u, y in records:
                 y_hat = self._free_run(th, u, y)
                 if y_hat is None:
-                    return math.inf, None
+                    return math.inf, None, None
                 runs.append(y_hat)
-            return float(np.mean(np.concatenate([(r - y)[p:] for r, (_, y) in zip(runs, records)]) ** 2)), runs
+            e = np.concatenate([(r - y)[p:] for r, (_, y) in zip(runs, records)])
+            return float(np.mean(e ** 2)), runs, e
 
         theta = np.asarray(theta, dtype=np.float64)
-        c, runs = cost(theta)
+        c, runs, err = cost(theta)
         if runs is None and phi is not None and target is not None:
             linear = [j for j, t in enumerate(self.terms.tolist()) if sum(i != self.na + self.nb for i in t) <= 1]
             start = np.zeros_like(theta)
             start[linear] = np.linalg.lstsq(phi[:, linear], target, rcond=None)[0]
-            c, runs = cost(start)
+            c, runs, err = cost(start)
             if runs is not None:
                 _log.info("pnarx: the least-squares start diverges in free run; refining from its linear terms")
                 theta = start
@@ -442,7 +439,6 @@ class PolyNARX(IOModel):
         c0 = c
         for it in range(1, iterations + 1):
             jac = np.concatenate([self._sensitivity(theta, u, r)[p:] for r, (u, _) in zip(runs, records)])
-            err = np.concatenate([(r - y)[p:] for r, (_, y) in zip(runs, records)])
             h, g = jac.T @ jac, jac.T @ err
             step_taken = False
             while lam < 1e10:
@@ -451,7 +447,7 @@ class PolyNARX(IOModel):
                 except np.linalg.LinAlgError:
                     lam *= 10.0
                     continue
-                c_new, runs_new = cost(theta + delta)
+                c_new, runs_new, err_new = cost(theta + delta)
                 if c_new < c:
                     step_taken = True
                     break
@@ -459,7 +455,7 @@ class PolyNARX(IOModel):
             if not step_taken:
                 break
             converged = (c - c_new) <= 1e-9 * c
-            theta, c, runs, lam = theta + delta, c_new, runs_new, max(lam / 10.0, 1e-9)
+            theta, c, runs, err, lam = theta + delta, c_new, runs_new, err_new, max(lam / 10.0, 1e-9)
             now = time.monotonic()
             if now - last >= _PROGRESS_EVERY_S or it == iterations or converged:
                 _log.info("pnarx: output-error refinement %d/%d: training free-run RMSE %.4g (normalised; %.4g at "
@@ -487,6 +483,19 @@ class PolyNARX(IOModel):
             ys = torch.cat([y[:, None], ys[:, :-1]], dim=1)
             us = torch.cat([un[:, k:k + 1], us[:, :-1]], dim=1)
         return self.norm_y.inverse(torch.stack(out, dim=1)[:, :, None])
+
+
+def pnarx_monomials(na: int, nb: int, degree: int, nonlinear: Sequence[int] | None = None) -> list[tuple[int, ...]]:
+    """The candidate monomials of :class:`PolyNARX`, each a tuple of regressor indices (``0 .. na-1``
+    the past outputs, ``na ..`` the past inputs; ``()`` the constant), in the order ``selected``
+    indexes: every one up to ``degree``, or with ``nonlinear = [qy, qu]`` the constant and linear
+    terms, then those of degree >= 2 in the first ``qy`` outputs and ``qu`` inputs."""
+    n_reg = na + nb
+    if nonlinear is None:
+        return [c for d in range(degree + 1) for c in itertools.combinations_with_replacement(range(n_reg), d)]
+    inner = list(range(nonlinear[0])) + [na + i for i in range(nonlinear[1])]
+    return [()] + [(i,) for i in range(n_reg)] + \
+        [c for d in range(2, degree + 1) for c in itertools.combinations_with_replacement(inner, d)]
 
 
 def frols(phi: np.ndarray, target: np.ndarray, k: int) -> list[int]:

@@ -22,7 +22,7 @@ import yaml
 from pipeline.config import PROFILES, from_mapping, sizes_for
 from pipeline.errors import ConfigError
 from pipeline.sysid.catalog import BENCHMARKS
-from pipeline.sysid.models import FAMILIES
+from pipeline.sysid.models import FAMILIES, pnarx_monomials
 
 __all__ = ["BenchmarkSetup", "BenchmarksSizes", "BenchmarksParams", "load_case_params", "SECTION"]
 
@@ -58,6 +58,10 @@ class BenchmarkSetup:
         """Adam's learning rate for ``family``'s training: ``pnarx_lr`` for pnarx, else ``lr``."""
         return self.pnarx_lr if family == "pnarx" else self.lr
 
+    def refine_for(self, family: str) -> int:
+        """The output-error refinement's iterations for ``family``: ``pnarx_refine`` for pnarx, else 0."""
+        return self.pnarx_refine if family == "pnarx" else 0
+
     def check(self, where: str) -> None:
         for name, low in (("n_past", 1), ("nx", 1), ("horizon", 1), ("batch_size", 1)):
             v = getattr(self, name)
@@ -79,10 +83,7 @@ class BenchmarkSetup:
               f"[0, nb = {self.pnarx_lags[1]}]", None if nl is None else list(nl))
         _need(not isinstance(self.pnarx_refine, bool) and isinstance(self.pnarx_refine, int) and self.pnarx_refine >= 0,
               f"{where}.pnarx_refine", "an int >= 0", self.pnarx_refine)
-        if nl is None:
-            n_monomials = math.comb(sum(self.pnarx_lags) + self.pnarx_degree, self.pnarx_degree)
-        else:
-            n_monomials = 1 + sum(self.pnarx_lags) + sum(math.comb(sum(nl) + d - 1, d) for d in range(2, self.pnarx_degree + 1))
+        n_monomials = len(pnarx_monomials(*self.pnarx_lags, self.pnarx_degree, nl))
         _need(self.pnarx_terms is None or (not isinstance(self.pnarx_terms, bool) and isinstance(self.pnarx_terms, int)
                                            and 1 <= self.pnarx_terms <= n_monomials),
               f"{where}.pnarx_terms", f"null or an int in [1, {n_monomials}] (the monomials of pnarx_lags, "
