@@ -157,6 +157,53 @@ def test_validation_records_pick_the_weights_and_series_parallel_trains_one_step
     assert np.mean(F.scores(sp, train, 3, "one_step")["nrmse"]) < 0.5 * np.mean(before)
 
 
+def test_weight_decay_shrinks_the_weights_and_zero_is_plain_adam():
+    train, _ = _records()
+    norms, fits = {}, {}
+    for wd in (0.0, 0.5):
+        model = F.build_network("mnn", MNN, NAMES, TS, train)
+        F.fit_network(model, train, F.FitSettings(epochs=60, lr=0.03, seed=2, weight_decay=wd), k0=3)
+        norms[wd] = float(torch.cat([p.detach().flatten() for p in model.parameters()]).norm())
+        fits[wd] = np.mean(F.scores(model, train, 3)["nrmse"])
+    assert norms[0.5] < 0.9 * norms[0.0]
+    assert np.isfinite(fits[0.5]) and fits[0.5] < 1.0           # still a fit, not the weights decayed to nothing
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.weight_decay: expected a finite number >= 0, got -0.1"):
+        F.FitSettings(weight_decay=-0.1)
+
+
+def test_restarts_keep_the_best_of_independent_trainings():
+    train, test = _records()
+    s = F.FitSettings(epochs=20, lr=0.01, seed=4)
+    single = {}
+    for j in range(3):                                          # each restart alone, from its own seed
+        m = F.build_network("narx", NARX, NAMES, TS, train)
+        F.fit_network(m, train, F.FitSettings(epochs=20, lr=0.01, seed=F.restart_seed(4, j)), k0=3)
+        single[j] = ([p.detach().clone() for p in m.parameters()], float(np.mean(F.scores(m, train, 3)["nrmse"])))
+    assert [F.restart_seed(4, j) for j in range(3)] == [4, 1004, 2004]
+    one = F.build_network("narx", NARX, NAMES, TS, train)
+    res1 = F.fit_network(one, train, s, k0=3)                   # restarts=1 is the plain training of seed 4
+    assert all(torch.equal(a, b) for a, b in zip(one.parameters(), single[0][0]))
+    assert res1.restarts == [] and res1.chosen_restart == 0
+    model = F.build_network("narx", NARX, NAMES, TS, train)
+    res = F.fit_network(model, train, F.FitSettings(epochs=20, lr=0.01, seed=4, restarts=3), k0=3)
+    # without validation records: the lowest free-run error on the training records, those very weights
+    best = min(range(3), key=lambda j: single[j][1])
+    assert len({round(v[1], 12) for v in single.values()}) == 3       # the restarts differ, so the choice can fail
+    assert res.chosen_restart == best
+    assert all(torch.equal(a, b) for a, b in zip(model.parameters(), single[best][0]))
+    assert [r["seed"] for r in res.restarts] == [4, 1004, 2004]
+    assert [r["criterion"] for r in res.restarts] == pytest.approx([single[j][1] for j in range(3)], rel=1e-9)
+    assert res.seconds == pytest.approx(sum(r["seconds"] for r in res.restarts))
+    # with validation records: the lowest validation error picks the restart
+    vm = F.build_network("mnn", MNN, NAMES, TS, train)
+    vres = F.fit_network(vm, train, F.FitSettings(epochs=20, lr=0.03, val_every=5, restarts=2), k0=3, val=test)
+    crit = [r["criterion"] for r in vres.restarts]
+    assert vres.chosen_restart == int(np.argmin(crit)) and vres.best_val_nrmse == pytest.approx(min(crit))
+    assert np.mean(F.scores(vm, test, 3)["nrmse"]) == pytest.approx(min(crit), rel=1e-6)
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.restarts: expected an integer >= 1, got 0"):
+        F.FitSettings(restarts=0)
+
+
 def test_a_diverging_fit_keeps_finite_weights_and_says_so():
     train, _ = _records()
     model = F.build_network("narx", NARX, NAMES, TS, train)
@@ -196,6 +243,9 @@ def test_the_case_params_file_holds_the_defaults_and_refuses_unknown_keys(tmp_pa
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"px4": {"fractions": [0.5, 0.5, 0.0]}}}))
     with pytest.raises(ConfigError, match=r"flight.px4.fractions: expected train, val, test fractions"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"families": {"narx": {"lr": 0.01, "structure": {}, "restarts": 0}}}}))
+    with pytest.raises(ConfigError, match=r"flight.families.narx.restarts: expected an int >= 1, got 0"):
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"lr_decay": 2}}))
     with pytest.raises(ConfigError, match=r"flight.lr_decay: expected null or a number in \(0, 1\], got 2"):
@@ -317,7 +367,17 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     roles = [w["role"] for w in data["sources"]["px4"]["windows"]]
     assert roles == sorted(roles, key=["train", "val", "test"].index)      # time order, never shuffled
     page = Path("flight.html").read_text()
-    assert "seed 001, Table 2" in page and page.count("<img") == 4
+    # per source and network the first test record (the seed's Figures 1-4) and the first training record
+    assert "seed 001, Table 2" in page and page.count("<img") == 8 and "predicted training response" in page
+    assert "best of 3 restarts" in page                    # the Narendra network's restarts (params.yaml)
+    with np.load("pred.npz") as z:
+        train0 = (z["hover/N1/train/0/u"], z["hover/N1/train/0/measured"], z["hover/N1/train/0/narx/seed0"])
+    recs = load_records("records", ("train",))[0]["hover"]["N1"]["train"]
+    assert train0[1].shape == train0[2].shape == (len(recs[0][1]) - 4, 2)
+    assert np.array_equal(train0[0], recs[0][0][4:]) and np.array_equal(train0[1], recs[0][1][4:])
+    narx = doc["hover"]["N1"]["narx"]
+    assert narx["restarts"] == 3 and narx["weight_decay"] == 0.0 and doc["hover"]["N1"]["mnn"]["weight_decay"] == 0.1
+    assert all(0 <= s["chosen_restart"] < 3 for s in narx["seeds"])
     # the recorder files are the project's MCAP: the metadata names the plant
     from pipeline.logs.reader import read_log
     meta = dict(read_log("hover/lon_doublet.mcap").metadata)

@@ -232,7 +232,8 @@ def _fit_job(job: dict):
     model = build_network(job["family"], dict(structure), names, job["ts"], recs["train"])
     settings = FitSettings(epochs=job["epochs"], lr=lr, mode=params.mode, val_every=params.val_every,
                            seed=job["seed"], threads=1,
-                           lr_final=None if params.lr_decay is None else lr * params.lr_decay)
+                           lr_final=None if params.lr_decay is None else lr * params.lr_decay,
+                           restarts=job["restarts"], weight_decay=job["weight_decay"])
     res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=job["label"])
     return model, res
 
@@ -244,6 +245,8 @@ def _train_one(job: dict) -> dict:
                "mode": job["params"].mode, "lr": job["lr"], "lr_decay": job["params"].lr_decay,
                "structure": job["structure"], "tuned": job["tuned"],
                "k0": job["k0"], "weights": weight_count(model), "parameters": model.parameter_counts(),
+               "weight_decay": job["weight_decay"], "restarts": job["restarts"],
+               "chosen_restart": res.chosen_restart, "restart_runs": res.restarts,
                "history": res.history}
     save_model(model.float(), job["out"], metrics=metrics)
     _log.info("%s: %d epochs in %.1f s, loss %.4g", job["label"], res.epochs, res.seconds, res.final_loss)
@@ -276,7 +279,8 @@ def _jobs(params: FlightParams, sizes: FlightSizes, records: dict, doc: dict, da
                                  "net": net, "ts": float(doc["sources"][src]["ts"]), "epochs": sizes.epochs,
                                  "k0": k0, "label": f"{src}/{net}/{family}/seed{seed}", "tuned": chosen is not None,
                                  "structure": dict(chosen["structure"] if chosen else setup.structure),
-                                 "lr": float(chosen["lr"] if chosen else setup.lr)})
+                                 "lr": float(chosen["lr"] if chosen else setup.lr), "restarts": setup.restarts,
+                                 "weight_decay": setup.weight_decay})
     return jobs
 
 
@@ -363,9 +367,10 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
         for net, spec in params.networks[src].items():
             recs = records[src][net]
             outputs = list(spec.outputs)
-            for i, (_, y) in enumerate(recs["test"]):
-                preds[f"{src}/{net}/test/{i}/measured"] = y[k0 + 1 :]
-                preds[f"{src}/{net}/test/{i}/u"] = recs["test"][i][0][k0 + 1 :]
+            for role in ("test", "train"):
+                for i, (u, y) in enumerate(recs[role]):
+                    preds[f"{src}/{net}/{role}/{i}/measured"] = y[k0 + 1 :]
+                    preds[f"{src}/{net}/{role}/{i}/u"] = u[k0 + 1 :]
             for family in params.families:
                 per_seed = []
                 weights, how = None, {}
@@ -375,17 +380,21 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                     fit_doc = json.loads((folder / "metrics.json").read_text())
                     if weights is None:              # the settings are the family's, the same for every seed
                         weights, how = weight_count(model), fit_doc
-                    tr = scores(model, recs["train"], k0)
+                    train_preds = predict(model, recs["train"], k0)
+                    tr = score_predictions(recs["train"], train_preds, k0)
                     test_preds = predict(model, recs["test"], k0)
                     te = score_predictions(recs["test"], test_preds, k0)
                     one = scores(model, recs["test"], k0, "one_step")
                     per_seed.append({"seed": seed, "train_nrmse": tr["nrmse"], "test_nrmse": te["nrmse"],
                                      "test_fit_percent": te["fit_percent"], "test_rmse": te["rmse"],
                                      "one_step_fit_percent": one["fit_percent"], "one_step_nrmse": one["nrmse"],
-                                     "seconds": fit_doc["seconds"], "diverged": fit_doc["diverged"]})
-                    for i, p in enumerate(test_preds):
-                        preds[f"{src}/{net}/test/{i}/{family}/seed{seed}"] = p
-                m = {k: _mean([s[k] for s in per_seed]) for k in per_seed[0] if k not in ("seed", "diverged")}
+                                     "seconds": fit_doc["seconds"], "diverged": fit_doc["diverged"],
+                                     "chosen_restart": int(fit_doc.get("chosen_restart", 0))})
+                    for role, role_preds in (("test", test_preds), ("train", train_preds)):
+                        for i, p in enumerate(role_preds):
+                            preds[f"{src}/{net}/{role}/{i}/{family}/seed{seed}"] = p
+                m = {k: _mean([s[k] for s in per_seed]) for k in per_seed[0]
+                     if k not in ("seed", "diverged", "chosen_restart")}
                 doc.setdefault(src, {}).setdefault(net, {})[family] = {
                     "weights": weights,
                     "train_error": float(np.mean(m["train_nrmse"])),
@@ -397,6 +406,7 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                                  "nrmse": dict(zip(outputs, m["one_step_nrmse"]))},
                     "seconds": m["seconds"],
                     "tuned": bool(how.get("tuned")), "structure": how.get("structure"), "lr": how.get("lr"),
+                    "restarts": int(how.get("restarts", 1)), "weight_decay": float(how.get("weight_decay", 0.0)),
                     "seeds": per_seed,
                 }
     doc = _finite(doc)

@@ -14,14 +14,20 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
 - :func:`fit_network`: full-batch training, one gradient step per epoch (an epoch is one pass over
   every training record, seed 001 Table 1), Adam starting at the seed's learning rate (with
   ``lr_final``, decaying to it by a cosine over the epochs; else constant), gradient norm
-  clipped. ``mode="simulation"`` (default) minimises the free-run (parallel-model) error, the
-  gradient taken through the whole record (back-propagation through time);
+  clipped; with ``weight_decay`` > 0, AdamW's decoupled decay of every parameter (each step
+  multiplies the parameters by ``1 - lr * weight_decay``), a regulariser against fitting the few
+  training records too closely. ``mode="simulation"`` (default) minimises the free-run
+  (parallel-model) error, the gradient taken through the whole record (back-propagation through time);
   ``mode="series_parallel"`` the one-step error with the measured outputs fed back (the seed's
   training configuration). The loss is the mean squared error in the normalised units. With
   ``val`` records the weights with the lowest free-run validation error (checked every
   ``val_every`` epochs) are kept; without, the weights after the last epoch: no test record is
   ever seen. Seeded: the same call gives the same weights. A non-finite loss stops training
-  with the best (or initial) weights and ``diverged`` set.
+  with the best (or initial) weights and ``diverged`` set. With ``restarts`` > 1 the network is
+  trained that many times, from the initial weights of seeds :func:`restart_seed` (``seed``,
+  ``seed + 1000``, ...), and the restart with the lowest validation error is kept — without
+  validation records the lowest free-run error on the training records (a multi-start against
+  the poor local minima of back-propagation through time); ``seconds`` counts every restart.
 - :func:`predict`: free-run (``"simulation"``) or one-step (``"one_step"``) predictions of
   ``y(k0+1 ..)`` per record; :func:`scores`: per output channel, pooled over the records, the
   RMSE, the normalised RMSE ``RMSE / std(y)`` and the fit percentage
@@ -52,7 +58,8 @@ from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
 
 __all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "start_index", "build_network",
-           "fit_network", "predict", "score_predictions", "scores", "weight_count", "Record", "NORM_RANGE"]
+           "fit_network", "restart_seed", "predict", "score_predictions", "scores", "weight_count", "Record",
+           "NORM_RANGE"]
 
 _log = logging.getLogger(__name__)
 
@@ -62,6 +69,8 @@ Record = tuple[np.ndarray, np.ndarray]
 FAMILIES = ("narx", "mnn")
 #: The normalised range of the training data (seed 001, section 3.1).
 NORM_RANGE = 0.8
+#: Restart ``j`` of seed ``s`` starts from the initial weights of seed ``s + RESTART_SEED_STRIDE * j``.
+RESTART_SEED_STRIDE = 1000
 #: Seconds between two progress lines.
 PROGRESS_EVERY_S = 10.0
 
@@ -82,16 +91,21 @@ class FitSettings:
     seed: int = 0
     threads: int = 1
     lr_final: float | None = None      # cosine decay from lr to lr_final over the epochs; None: constant (the seed's)
+    restarts: int = 1                  # trainings from independent initial weights; the best is kept
+    weight_decay: float = 0.0          # decoupled weight decay (AdamW) on every parameter; 0: Adam (the seed's)
 
     def __post_init__(self) -> None:
         if self.lr_final is not None and (isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float))
                                           or not (math.isfinite(self.lr_final) and 0 < self.lr_final <= self.lr)):
             raise FlightFitError(f"FitSettings.lr_final: expected None or a number in (0, lr = {self.lr}], "
                                  f"got {self.lr_final!r}")
-        for name, low in (("epochs", 1), ("val_every", 1), ("seed", 0), ("threads", 1)):
+        for name, low in (("epochs", 1), ("val_every", 1), ("seed", 0), ("threads", 1), ("restarts", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise FlightFitError(f"FitSettings.{name}: expected an integer >= {low}, got {v!r}")
+        if isinstance(self.weight_decay, bool) or not isinstance(self.weight_decay, (int, float)) or not (
+                math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise FlightFitError(f"FitSettings.weight_decay: expected a finite number >= 0, got {self.weight_decay!r}")
         for name in ("lr", "grad_clip"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
@@ -111,6 +125,8 @@ class FitResult:
     best_val_nrmse: float | None = None
     diverged: bool = False
     history: list[dict[str, float | int | None]] = field(default_factory=list)
+    restarts: list[dict[str, float | int | bool | None]] = field(default_factory=list)   # one entry per restart (> 1)
+    chosen_restart: int = 0
 
 
 def start_index(structures: Sequence[tuple[str, dict]]) -> int:
@@ -274,70 +290,109 @@ def _loss(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], k0: int, 
     return total / count
 
 
+def _fit_once(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: FitSettings, seed: int, k0: int,
+              val: Sequence[Record] | None, label: str) -> FitResult:
+    """One training of ``model`` from the initial weights of ``seed``; leaves the weights it keeps in ``model``."""
+    torch.manual_seed(seed)
+    fresh = type(model).from_config(model.config())           # seeded initial weights, same normalisation
+    model.load_state_dict(fresh.state_dict())
+    model.double()
+    teacher = s.mode == "series_parallel"
+    opt = (torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=s.weight_decay) if s.weight_decay > 0
+           else torch.optim.Adam(model.parameters(), lr=s.lr))
+    sched = (None if s.lr_final is None else
+             torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=s.epochs, eta_min=s.lr_final))
+    best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
+    history: list[dict[str, float | int | None]] = []
+    t0 = last = time.monotonic()
+    diverged, loss_v, epoch = False, math.nan, 0
+    prev_state = best_state
+    for epoch in range(1, s.epochs + 1):
+        model.train()
+        loss = _loss(model, batches, k0, teacher)
+        if not torch.isfinite(loss):
+            diverged = True
+            if not val:                    # the weights before the step that broke the loss
+                best_state, best_epoch = prev_state, epoch - 1
+            _log.warning("%s: non-finite loss at epoch %d; keeping the weights of epoch %d", label, epoch, best_epoch)
+            break
+        if not val:
+            prev_state = copy.deepcopy(model.state_dict())
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
+        opt.step()
+        if sched is not None:
+            sched.step()
+        loss_v = float(loss.detach())
+        if not val:
+            best_epoch = epoch
+        if epoch % s.val_every == 0 or epoch == s.epochs:
+            entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss_v}
+            if val:
+                v = float(np.mean(scores(model, val, k0)["nrmse"]))
+                entry["val_nrmse"] = v
+                if math.isfinite(v) and v < best_val:
+                    best_val, best_epoch, best_state = v, epoch, copy.deepcopy(model.state_dict())
+            history.append(entry)
+        now = time.monotonic()
+        if now - last >= PROGRESS_EVERY_S:
+            _log.info("%s: epoch %d/%d, loss %.4g, ETA %.0f s", label, epoch, s.epochs,
+                      loss_v, (now - t0) / epoch * (s.epochs - epoch))
+            last = now
+    if val or diverged:
+        model.load_state_dict(best_state)
+    model.eval()
+    return FitResult(epoch, time.monotonic() - t0, loss_v, best_epoch,
+                     best_val if val and math.isfinite(best_val) else None, diverged, history)
+
+
+def restart_seed(seed: int, restart: int) -> int:
+    """The initial weights' seed of restart ``restart`` of ``seed`` (restart 0 is ``seed`` itself)."""
+    return seed + RESTART_SEED_STRIDE * restart
+
+
 def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSettings, *, k0: int,
                 val: Sequence[Record] | None = None, label: str = "") -> FitResult:
     """Train ``model`` in place (module docstring); ``model`` comes from :func:`build_network`."""
     s = settings
+    label = label or model.family
     nu, ny = model.nu, len(model.output_names)
-    _check_records(train, nu, ny, k0, f"{label or model.family}: training records")
+    _check_records(train, nu, ny, k0, f"{label}: training records")
     if val:
-        _check_records(val, nu, ny, k0, f"{label or model.family}: validation records")
+        _check_records(val, nu, ny, k0, f"{label}: validation records")
     old_threads = torch.get_num_threads()
     torch.set_num_threads(s.threads)
-    torch.manual_seed(s.seed)
     try:
-        fresh = type(model).from_config(model.config())           # seeded initial weights, same normalisation
-        model.load_state_dict(fresh.state_dict())
-        model.double()
         batches = _tensors(train)
-        teacher = s.mode == "series_parallel"
-        opt = torch.optim.Adam(model.parameters(), lr=s.lr)
-        sched = (None if s.lr_final is None else
-                 torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=s.epochs, eta_min=s.lr_final))
-        best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
-        history: list[dict[str, float | int | None]] = []
-        t0 = last = time.monotonic()
-        diverged, loss_v, epoch = False, math.nan, 0
-        prev_state = best_state
-        for epoch in range(1, s.epochs + 1):
-            model.train()
-            loss = _loss(model, batches, k0, teacher)
-            if not torch.isfinite(loss):
-                diverged = True
-                if not val:                    # the weights before the step that broke the loss
-                    best_state, best_epoch = prev_state, epoch - 1
-                _log.warning("%s: non-finite loss at epoch %d; keeping the weights of epoch %d",
-                             label or model.family, epoch, best_epoch)
-                break
-            if not val:
-                prev_state = copy.deepcopy(model.state_dict())
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
-            opt.step()
-            if sched is not None:
-                sched.step()
-            loss_v = float(loss.detach())
-            if not val:
-                best_epoch = epoch
-            if epoch % s.val_every == 0 or epoch == s.epochs:
-                entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss_v}
-                if val:
-                    v = float(np.mean(scores(model, val, k0)["nrmse"]))
-                    entry["val_nrmse"] = v
-                    if math.isfinite(v) and v < best_val:
-                        best_val, best_epoch, best_state = v, epoch, copy.deepcopy(model.state_dict())
-                history.append(entry)
-            now = time.monotonic()
-            if now - last >= PROGRESS_EVERY_S:
-                _log.info("%s: epoch %d/%d, loss %.4g, ETA %.0f s", label or model.family, epoch, s.epochs,
-                          loss_v, (now - t0) / epoch * (s.epochs - epoch))
-                last = now
-        if val or diverged:
-            model.load_state_dict(best_state)
+        best: tuple[float, int, dict, FitResult] | None = None
+        tried: list[dict[str, float | int | bool | None]] = []
+        seconds = 0.0
+        for j in range(s.restarts):
+            seed = restart_seed(s.seed, j)
+            tag = label if s.restarts == 1 else f"{label} (restart {j + 1}/{s.restarts}, seed {seed})"
+            res = _fit_once(model, batches, s, seed, k0, val, tag)
+            seconds += res.seconds
+            # what picks the restart: the validation error where there are validation records, else the
+            # training records' free-run error (the data the seed's protocol has)
+            crit = (res.best_val_nrmse if val else float(np.mean(scores(model, train, k0)["nrmse"])))
+            crit = math.inf if crit is None or not math.isfinite(crit) else crit
+            tried.append({"seed": seed, "criterion": crit if math.isfinite(crit) else None,
+                          "final_loss": res.final_loss if math.isfinite(res.final_loss) else None,
+                          "diverged": res.diverged, "seconds": res.seconds})
+            if best is None or crit < best[0]:
+                best = (crit, j, copy.deepcopy(model.state_dict()), res)
+        assert best is not None
+        _, chosen, state, res = best
+        model.load_state_dict(state)
         model.eval()
-        return FitResult(epoch, time.monotonic() - t0, loss_v, best_epoch,
-                         best_val if val and math.isfinite(best_val) else None, diverged, history)
+        res.seconds = seconds
+        if s.restarts > 1:
+            res.restarts = tried
+            res.chosen_restart = chosen
+            _log.info("%s: restart %d of %d kept (%s %.4g)", label, chosen + 1, s.restarts,
+                      "validation NRMSE" if val else "training free-run NRMSE", best[0])
+        return res
     finally:
         torch.set_num_threads(old_threads)
 

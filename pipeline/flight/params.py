@@ -9,6 +9,9 @@ construction, an error naming the key's path, the expected and the actual value
   001 Table 1: Narendra 11-20-2 (2 past inputs, 4 past outputs, 20 sigmoid hidden, lr 0.01),
   MNN 3-10-2 with 2 output memory neurons (lr 0.03); both in the increment form (``increment``:
   the network gives the step of its outputs, chosen on validation doublets; false: the seed's form).
+  ``restarts``: trainings per network and seed from independent initial weights, the best kept
+  (Narendra: 3); ``weight_decay``: AdamW's decoupled decay (MNN: 0.1); both chosen on the
+  validation doublets (docs/flight.md).
 - ``lr_decay``: each family's learning rate (the seed's) decays by a cosine to ``lr x lr_decay``
   over the epochs (``null``: constant; 0.1, chosen on the 3 % validation doublets: docs/flight.md).
 - ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
@@ -53,6 +56,8 @@ def _need(ok: bool, key: str, expected: str, got: object) -> None:
 class FamilySetup:
     lr: float
     structure: dict[str, Any]
+    restarts: int = 1              # trainings from independent initial weights per network and seed; the best is kept
+    weight_decay: float = 0.0      # AdamW's decoupled weight decay; 0: Adam, as the seed
 
 
 @dataclass(frozen=True)
@@ -99,9 +104,11 @@ class FlightSizes:
 
 def _families() -> dict[str, FamilySetup]:
     # increment: the networks give the step of their outputs (not the seed's form; docs/flight.md)
+    # restarts (Narendra) and weight_decay (MNN): chosen on the validation doublets (docs/flight.md)
     return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid",
-                                       "increment": True}),
-            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid", "increment": True})}
+                                       "increment": True}, restarts=3),
+            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid", "increment": True},
+                               weight_decay=0.1)}
 
 
 def _networks() -> dict[str, dict[str, NetworkSpec]]:
@@ -138,6 +145,11 @@ class FlightParams:
         _need(not bad and self.families, f"{w}.families", "keys from ['mnn', 'narx']", bad or list(self.families))
         for name, f in self.families.items():
             _need(math.isfinite(f.lr) and f.lr > 0, f"{w}.families.{name}.lr", "a finite number > 0", f.lr)
+            _need(not isinstance(f.restarts, bool) and isinstance(f.restarts, int) and f.restarts >= 1,
+                  f"{w}.families.{name}.restarts", "an int >= 1", f.restarts)
+            _need(not isinstance(f.weight_decay, bool) and isinstance(f.weight_decay, (int, float))
+                  and math.isfinite(f.weight_decay) and f.weight_decay >= 0,
+                  f"{w}.families.{name}.weight_decay", "a finite number >= 0", f.weight_decay)
         _need(set(self.networks) <= set(SOURCES), f"{w}.networks", f"keys from {list(SOURCES)}", sorted(self.networks))
         for src, nets in self.networks.items():
             _need(set(nets) == {"N1", "N2"}, f"{w}.networks.{src}", "exactly the networks N1 and N2", sorted(nets))

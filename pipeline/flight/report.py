@@ -8,9 +8,10 @@ free-run and one-step fit of each output — with seed 001's own Table 2 beside 
 measure is undefined, so its figures are not comparable numbers, only orders of magnitude), then
 for each network the measured test responses against each family's free-run prediction (the
 seed whose mean test error is the median: a typical run), in the style of the seed's Figures
-1-4, and for the PX4 log what the data holds (duration, time in the air, how much each channel
-moves). A document missing a key is a :class:`~pipeline.flight.catalog.FlightDataError` naming
-it; the page is written atomically.
+1-4, the same for the first training record (hover: a step; where ``predictions`` has it), and
+for the PX4 log what the data holds (duration, time in the air, how much each channel moves). A
+document missing a key is a :class:`~pipeline.flight.catalog.FlightDataError` naming it; the page
+is written atomically.
 """
 
 from __future__ import annotations
@@ -126,7 +127,9 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
             for fam, v in fams.items():
                 fits = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["fit_percent"].items())
                 one = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["one_step"]["fit_percent"].items())
-                form = " (increment form)" if (v.get("structure") or {}).get("increment") else ""
+                how = (["increment form"] if (v.get("structure") or {}).get("increment") else []) + (
+                    [f"best of {v['restarts']} restarts"] if v.get("restarts", 1) > 1 else [])
+                form = f" ({', '.join(how)})" if how else ""
                 rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
                              _num(v["train_error"]), _num(v["test_error"]), fits, one))
                 s = SEED_TABLE2.get(net, {}).get(fam)
@@ -140,27 +143,32 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                                f"normalised RMSE of the free run (RMSE / std of the measured output, mean of the two "
                                f"outputs); fit = 100 (1 - ||y - ŷ|| / ||y - mean(y)||). The seed's error measure is "
                                f"not defined in the paper. Increment form: the network gives the step of its "
-                               f"outputs, y(k+1) = y(k) + N(...), with the seed's weights (docs/models.md).")]
+                               f"outputs, y(k+1) = y(k) + N(...), with the seed's weights (docs/models.md). Best of n "
+                               f"restarts: trained from n initial weights, the lowest training (or validation) "
+                               f"error kept; the training time counts all n.")]
         if src == "px4" and about:
             parts.append(paragraph(_data_paragraph(about)))
         ts = float(about.get("ts") or 1.0)
         for net, fams in sorted(nets.items()):
-            key = f"{src}/{net}/test/0/measured"
-            if key not in arrays:
-                continue
-            preds = {}
-            for fam, v in fams.items():
-                seed = _median_seed(v)
-                pk = f"{src}/{net}/test/0/{fam}/seed{seed}"
-                if pk in arrays:
-                    preds[f"{_FAMILY.get(fam, fam)} seed {seed} (free run)"] = arrays[pk]
-            spec = about.get("networks", {}).get(net, {})
-            names = spec.get("outputs") or [f"y{j}" for j in range(arrays[key].shape[1])]
-            png = _figure(f"{src} {net}: first test record", ts, arrays[f"{src}/{net}/test/0/u"], arrays[key], preds,
-                          names, spec.get("input", "u"))
-            parts.append(figure(png, f"{src} {net}: measured and predicted test response",
-                                "Free-run prediction from the record's first samples only (the Narendra model's "
-                                "delay lines; the MNN's memories at rest), as the seed's Figures 1-4."))
+            for role, what in (("test", "test"), ("train", "training")):
+                key = f"{src}/{net}/{role}/0/measured"
+                if key not in arrays:
+                    continue
+                preds = {}
+                for fam, v in fams.items():
+                    seed = _median_seed(v)
+                    pk = f"{src}/{net}/{role}/0/{fam}/seed{seed}"
+                    if pk in arrays:
+                        preds[f"{_FAMILY.get(fam, fam)} seed {seed} (free run)"] = arrays[pk]
+                spec = about.get("networks", {}).get(net, {})
+                names = spec.get("outputs") or [f"y{j}" for j in range(arrays[key].shape[1])]
+                png = _figure(f"{src} {net}: first {what} record", ts, arrays[f"{src}/{net}/{role}/0/u"], arrays[key],
+                              preds, names, spec.get("input", "u"))
+                caption = ("Free-run prediction from the record's first samples only (the Narendra model's delay "
+                           "lines; the MNN's memories at rest), as the seed's Figures 1-4." if role == "test" else
+                           "A record the networks were trained on (hover: a cyclic step), free run as above: the "
+                           "gap between this fit and the test record's is what the networks did not generalise.")
+                parts.append(figure(png, f"{src} {net}: measured and predicted {what} response", caption))
         sections.append(Section(id=src, title=_SOURCES[src], parts=parts,
                                 intro="Seed 001's networks N1 (longitudinal: cyclic -> pitch rate, pitch attitude) and "
                                       "N2 (lateral: cyclic -> roll rate, roll attitude)."))
