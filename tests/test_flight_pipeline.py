@@ -63,9 +63,9 @@ def test_the_flight_pipeline_repro_noop_and_partial_rerun(tmp_path):
     page = root / "reports" / "flight.html"
     html = page.read_text()
     assert '<section id="hover"' in html and '<section id="px4"' in html and "seed 001, Table 2" in html
-    if CHROMIUM.exists():   # the page in a real browser: no console message, all four figures decode
-        stderr, dom, shot = browser_check(page, root)
-        assert console_messages(stderr) == [] and 'data-images="4:0"' in dom and shot.shape[0] > 100
+    if CHROMIUM.exists():   # the page in a real browser: no console message, all eight figures decode
+        stderr, dom, shot = browser_check(page, root)   # (2 sources x 2 networks x a test and a training record)
+        assert console_messages(stderr) == [] and 'data-images="8:0"' in dom and shot.shape[0] > 100
     assert json.loads((root / "models" / "flight_tuned.json").read_text())["enabled"] is False   # not requested
     assert doc["hover"]["N1"]["mnn"]["tuned"] is False
     # nothing changed: nothing runs; the PX4 windows rerun the ingest and what follows, not the recorder
