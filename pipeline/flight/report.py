@@ -44,6 +44,13 @@ SEED_TABLE2 = {
 }
 _SOURCES = {"hover": "Simulated Westland Lynx in hover (flight data recorder)", "px4": "Real PX4 flight log"}
 _FAMILY = {"narx": "Narendra", "mnn": "MNN"}
+#: The response figures per network: (role of the record, its name in the title, the caption).
+_FIGURES = (
+    ("test", "test", "Free-run prediction from the record's first samples only (the Narendra model's delay lines; "
+                     "the MNN's memories at rest), as the seed's Figures 1-4."),
+    ("train", "training", "A record the networks were trained on (hover: a cyclic step), free run as above: the gap "
+                          "between this fit and the test record's is what the networks did not generalise."),
+)
 _KEYS = ("weights", "train_error", "test_error", "fit_percent", "nrmse", "one_step", "seconds", "seeds")
 
 
@@ -150,24 +157,17 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
             parts.append(paragraph(_data_paragraph(about)))
         ts = float(about.get("ts") or 1.0)
         for net, fams in sorted(nets.items()):
-            for role, what in (("test", "test"), ("train", "training")):
+            spec = about.get("networks", {}).get(net, {})
+            seeds = {fam: _median_seed(v) for fam, v in fams.items()}
+            for role, what, caption in _FIGURES:
                 key = f"{src}/{net}/{role}/0/measured"
                 if key not in arrays:
                     continue
-                preds = {}
-                for fam, v in fams.items():
-                    seed = _median_seed(v)
-                    pk = f"{src}/{net}/{role}/0/{fam}/seed{seed}"
-                    if pk in arrays:
-                        preds[f"{_FAMILY.get(fam, fam)} seed {seed} (free run)"] = arrays[pk]
-                spec = about.get("networks", {}).get(net, {})
+                preds = {f"{_FAMILY.get(fam, fam)} seed {seed} (free run)": arrays[pk]
+                         for fam, seed in seeds.items() if (pk := f"{src}/{net}/{role}/0/{fam}/seed{seed}") in arrays}
                 names = spec.get("outputs") or [f"y{j}" for j in range(arrays[key].shape[1])]
                 png = _figure(f"{src} {net}: first {what} record", ts, arrays[f"{src}/{net}/{role}/0/u"], arrays[key],
                               preds, names, spec.get("input", "u"))
-                caption = ("Free-run prediction from the record's first samples only (the Narendra model's delay "
-                           "lines; the MNN's memories at rest), as the seed's Figures 1-4." if role == "test" else
-                           "A record the networks were trained on (hover: a cyclic step), free run as above: the "
-                           "gap between this fit and the test record's is what the networks did not generalise.")
                 parts.append(figure(png, f"{src} {net}: measured and predicted {what} response", caption))
         sections.append(Section(id=src, title=_SOURCES[src], parts=parts,
                                 intro="Seed 001's networks N1 (longitudinal: cyclic -> pitch rate, pitch attitude) and "
