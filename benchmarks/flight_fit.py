@@ -1,12 +1,13 @@
-"""Benchmark: one training epoch of seed 001's flight networks, the fast free run against the family's ``step``.
+"""Benchmark: one training epoch of seed 001's flight networks, the hand-written BPTT against autograd through ``step``.
 
 For the Narendra (11-20-2) and the Memory Neuron (3-10-2) networks of the flight case, on the
 simulated Lynx's two ±5 % longitudinal-cyclic steps (156 samples each, docs/flight.md), times one
 epoch — the free-run loss over both records and its gradient — computed two ways in the same
-process: ``step`` (the family's :meth:`step` in a loop, what :func:`pipeline.flight.fit._run` does
-and what the pipeline did first) and ``fast`` (:func:`pipeline.flight.fit._fast_free_run`, the
-training path). One torch thread, float64, the median of ``--repeats`` epochs after one warm-up.
-Checks that both give the same predictions. ``--quick``: 5 repeats (< 1 minute). Prints a table
+process: ``step`` (autograd through the family's :meth:`step` in a loop, what
+:func:`pipeline.flight.fit._run` does and what the pipeline did first) and ``fast``
+(:func:`pipeline.flight.bptt.backward`, the training path since 2026-12-24: the recurrence and its
+adjoint in numpy). One torch thread, float64, the median of ``--repeats`` epochs after one warm-up.
+Checks that both give the same loss and gradient. ``--quick``: 5 repeats (< 1 minute). Prints a table
 and, as the last line, one JSON object ``{"bench": "flight_fit", "cpu", "narx": {"step_ms",
 "fast_ms", "ratio"}, "mnn": {...}}``.
 """
@@ -21,6 +22,7 @@ import time
 import numpy as np
 import torch
 
+from pipeline.flight import bptt
 from pipeline.flight import fit as F
 from pipeline.flight.params import FlightParams
 from pipeline.plants.hover import simulate
@@ -41,11 +43,14 @@ def _epoch_ms(model, fn, repeats: int) -> float:
     for i in range(repeats + 1):
         model.zero_grad(set_to_none=True)
         t0 = time.perf_counter()
-        loss = (fn() ** 2).mean()
-        loss.backward()
+        fn()
         if i:
             times.append(time.perf_counter() - t0)
     return 1e3 * float(np.median(times))
+
+
+def _grads(model) -> list:
+    return [p.grad.clone() for p in model.parameters()]
 
 
 def main() -> None:
@@ -66,11 +71,17 @@ def main() -> None:
     for family, setup in params.families.items():
         torch.manual_seed(0)
         model = F.build_network(family, dict(setup.structure), names, 1 / 26, train).double()
-        (u, y), = F._tensors(train)
-        slow = lambda: model.norm_outputs(F._run(model, u, y, k0, False))   # noqa: E731
-        fast = lambda: F._fast_free_run(model, u, y, k0)                     # noqa: E731
-        with torch.no_grad():
-            assert torch.allclose(slow(), fast(), atol=1e-12, rtol=0), "the two paths differ"
+        batches = F._tensors(train)
+        normed = bptt.normalised(model, batches)
+        slow = lambda: F._loss(model, batches, k0, False).backward()        # noqa: E731
+        fast = lambda: bptt.backward(model, normed, k0)                      # noqa: E731
+        model.zero_grad(set_to_none=True)
+        slow()
+        want = _grads(model)
+        model.zero_grad(set_to_none=True)
+        fast()
+        assert all(torch.allclose(a, b, rtol=1e-10, atol=1e-14) for a, b in zip(_grads(model), want)), \
+            "the two gradients differ"
         s_ms, f_ms = _epoch_ms(model, slow, repeats), _epoch_ms(model, fast, repeats)
         result[family] = {"step_ms": s_ms, "fast_ms": f_ms, "ratio": s_ms / f_ms}
         print(f"{family:8} {s_ms:16.1f} {f_ms:16.1f} {s_ms / f_ms:7.2f}")

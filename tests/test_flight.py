@@ -47,7 +47,7 @@ def _records(n: int = 60) -> tuple[list, list]:
 
 @pytest.mark.parametrize("family, structure", [("narx", NARX), ("mnn", MNN), ("narx", NARX | {"increment": True}),
                                                ("mnn", MNN | {"increment": True})])
-def test_the_fast_free_run_is_the_familys_step(family, structure):
+def test_the_training_paths_free_run_is_the_familys_step(family, structure):
     train, _ = _records()
     model = F.build_network(family, structure, NAMES, TS, train).double()
     torch.manual_seed(3)
@@ -56,9 +56,30 @@ def test_the_fast_free_run_is_the_familys_step(family, structure):
             p.add_(0.3 * torch.randn_like(p))
     (u, y), = F._tensors(train)
     slow = model.norm_outputs(F._run(model, u, y, 3, False))
-    fast = F._fast_free_run(model, u, y, 3)
+    fast = F._free_run(model, u, y, 3)
     assert slow.shape == fast.shape == (2, len(train[0][0]) - 4, 2)
     assert torch.allclose(slow, fast, atol=1e-12, rtol=1e-12)  # rtol: the increment forms drift far
+
+
+@pytest.mark.parametrize("family, structure, lr", [("narx", NARX | {"increment": True}, 0.01),
+                                                   ("mnn", MNN | {"increment": True}, 0.03)])
+def test_training_by_the_hand_written_gradient_is_training_by_autograd(family, structure, lr, monkeypatch):
+    """fit_network's simulation mode takes its gradient from pipeline.flight.bptt; the same training
+    with autograd through the family's step (bptt switched off) ends on the same weights, to rounding."""
+    train, _ = _records()
+    s = F.FitSettings(epochs=25, lr=lr, lr_final=lr / 10, seed=5, weight_decay=0.1 if family == "mnn" else 0.0)
+    weights = {}
+    for path in ("bptt", "autograd"):
+        if path == "autograd":
+            monkeypatch.setattr(F.bptt, "supports", lambda model: False)
+        model = F.build_network(family, structure, NAMES, TS, train)
+        res = F.fit_network(model, train, s, k0=3)
+        weights[path] = (torch.cat([p.detach().flatten() for p in model.parameters()]), res.final_loss)
+    start = torch.cat([p.detach().flatten().double() for p in F.build_network(family, structure, NAMES, TS,
+                                                                                  train).parameters()])
+    assert not torch.allclose(weights["bptt"][0], start, atol=1e-3)                # it did train
+    assert torch.allclose(weights["bptt"][0], weights["autograd"][0], rtol=1e-8, atol=1e-10)
+    assert weights["bptt"][1] == pytest.approx(weights["autograd"][1], rel=1e-8)
 
 
 @pytest.mark.parametrize("family, structure", [("narx", NARX), ("mnn", MNN)])

@@ -18,6 +18,7 @@ stages:
       - pipeline/datasets
       - pipeline/errors.py
       - pipeline/flight/__init__.py
+      - pipeline/flight/bptt.py
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
@@ -63,6 +64,7 @@ stages:
       - pipeline/datasets
       - pipeline/errors.py
       - pipeline/flight/__init__.py
+      - pipeline/flight/bptt.py
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
@@ -112,6 +114,7 @@ stages:
       - pipeline/datasets
       - pipeline/errors.py
       - pipeline/flight/__init__.py
+      - pipeline/flight/bptt.py
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
@@ -161,6 +164,7 @@ stages:
       - pipeline/datasets
       - pipeline/errors.py
       - pipeline/flight/__init__.py
+      - pipeline/flight/bptt.py
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
@@ -212,6 +216,7 @@ stages:
       - pipeline/datasets
       - pipeline/errors.py
       - pipeline/flight/__init__.py
+      - pipeline/flight/bptt.py
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
@@ -260,6 +265,7 @@ stages:
       - pipeline/datasets
       - pipeline/errors.py
       - pipeline/flight/__init__.py
+      - pipeline/flight/bptt.py
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py

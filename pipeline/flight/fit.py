@@ -17,7 +17,9 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
   clipped; with ``weight_decay`` > 0, AdamW's decoupled decay of every parameter (each step
   multiplies the parameters by ``1 - lr * weight_decay``), a regulariser against fitting the few
   training records too closely. ``mode="simulation"`` (default) minimises the free-run
-  (parallel-model) error, the gradient taken through the whole record (back-propagation through time);
+  (parallel-model) error, the gradient taken through the whole record (back-propagation through time,
+  written out by hand in :mod:`pipeline.flight.bptt`; autograd through ``step`` for a model it does
+  not support);
   ``mode="series_parallel"`` the one-step error with the measured outputs fed back (the seed's
   training configuration). The loss is the mean squared error in the normalised units. With
   ``val`` records the weights with the lowest free-run validation error (checked every
@@ -53,6 +55,7 @@ import torch
 from torch import Tensor
 
 from pipeline.errors import RigtwinError
+from pipeline.flight import bptt
 from pipeline.models.base import DynamicalModel
 from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
@@ -215,74 +218,20 @@ def _run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int, teacher: bool) ->
     return torch.stack(out, dim=1)
 
 
-def _narx_free_run(model: NARXModel, un: Tensor, yn: Tensor, k0: int) -> Tensor:
-    """The free run of :meth:`NARXModel.step` in normalised units (``un``, ``yn`` normalised; module
-    docstring of :func:`_fast_free_run`)."""
-    nu, n_u, n_y = model.nu, model.n_u_past, model.n_y_past
-    N = un.shape[1]
-    first = model.net[0]
-    split = nu * (1 + n_u)
-    w_u, w_y = first.weight[:, :split], first.weight[:, split:]
-    # the input part of the first layer for every step at once: [u(k), u(k-1), .., u(k-n_u)]
-    feats = torch.cat([un[:, k0 - j : N - 1 - j] for j in range(n_u + 1)], dim=2)        # (B, M, nu(1+n_u))
-    pre = torch.nn.functional.linear(feats, w_u, first.bias)                             # (B, M, H)
-    rest = model.net[1:]
-    window = [yn[:, k0 - j] for j in range(n_y)]                                         # y(k), y(k-1), ...
-    out = []
-    for m in range(N - 1 - k0):
-        z = pre[:, m] + torch.nn.functional.linear(torch.cat(window, dim=1), w_y)
-        y_next = window[0] + rest(z) if model.increment else rest(z)
-        out.append(y_next)
-        window = [y_next, *window[:-1]]
-    return torch.stack(out, dim=1)
-
-
-def _mnn_free_run(model: MNNModel, un: Tensor, yn: Tensor, k0: int) -> Tensor:
-    """The free run of :meth:`MNNModel.step` in normalised units (see :func:`_fast_free_run`)."""
-    nu = model.nu
-    N = un.shape[1]
-    w_hu, w_hy = model.hid.weight[:, :nu], model.hid.weight[:, nu:]
-    pre = torch.nn.functional.linear(un[:, k0 : N - 1], w_hu, model.hid.bias)            # (B, M, H)
-    a_in, a_h, a_out = torch.sigmoid(model.alpha_in), torch.sigmoid(model.alpha_h), torch.sigmoid(model.alpha_out)
-    y = yn[:, k0]
-    s_in = torch.cat([un[:, k0], y], dim=1)
-    v_in = s_in
-    v_h = model.act(model.hid(s_in) + model.hid_mem(s_in))
-    v_out = y.unsqueeze(-1).expand(-1, -1, model.n_out_memory)
-    out = []
-    for m in range(N - 1 - k0):
-        s_in = torch.cat([un[:, k0 + m], y], dim=1)
-        h = model.act(pre[:, m] + torch.nn.functional.linear(y, w_hy) + model.hid_mem(v_in))
-        o = model.out(h) + model.out_mem(v_h) + (model.beta_out * v_out).sum(-1)
-        if model.increment:
-            o = y + o
-        v_in = v_in + a_in * (s_in - v_in)
-        v_h = v_h + a_h * (h - v_h)
-        v_out = v_out + a_out * (torch.cat([o.unsqueeze(-1), v_out[:, :, :-1]], dim=-1) - v_out)
-        out.append(o)
-        y = o
-    return torch.stack(out, dim=1)
-
-
-def _fast_free_run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int) -> Tensor:
-    """The free run of ``y(k0+1 ..)`` in the network's normalised units, the same arithmetic as the
-    family's ``step`` with the per-step work the sequence allows done once (the input part of the first
-    layer, the memory coefficients, the normalisation): about half the operations per step, which is
-    what training time is made of for networks this small. tests/test_flight.py checks it against
-    ``step`` to 1e-12."""
-    un, yn = model.norm_inputs(u), model.norm_outputs(y)
-    if isinstance(model, NARXModel):
-        return _narx_free_run(model, un, yn, k0)
-    return _mnn_free_run(model, un, yn, k0)
+def _free_run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int) -> Tensor:
+    """The free run of ``y(k0+1 ..)`` (B, N-k0-1, ny) in the network's normalised units: the training
+    path, :func:`pipeline.flight.bptt.free_run` (the same arithmetic as the family's ``step``, in numpy;
+    tests/test_flight_bptt.py), else ``step`` in a loop."""
+    if bptt.supports(model):
+        (un, yn), = bptt.normalised(model, [(u, y)])
+        return torch.as_tensor(bptt.free_run(model, un, yn, k0), dtype=u.dtype)
+    return model.norm_outputs(_run(model, u, y, k0, False))
 
 
 def _loss(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], k0: int, teacher: bool) -> Tensor:
     total, count = None, 0
     for u, y in batches:
-        if teacher:
-            pred = model.norm_outputs(_run(model, u, y, k0, True))
-        else:
-            pred = _fast_free_run(model, u, y, k0)
+        pred = model.norm_outputs(_run(model, u, y, k0, teacher))
         err = pred - model.norm_outputs(y[:, k0 + 1 :])
         s = (err**2).sum()
         total = s if total is None else total + s
@@ -307,24 +256,32 @@ def _fit_once(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: Fi
     t0 = last = time.monotonic()
     diverged, loss_v, epoch = False, math.nan, 0
     prev_state = best_state
+    # the free run's gradient by the hand-written back-propagation through time (pipeline.flight.bptt),
+    # else by autograd
+    fast = not teacher and bptt.supports(model)
+    normed = bptt.normalised(model, batches) if fast else []
     for epoch in range(1, s.epochs + 1):
         model.train()
-        loss = _loss(model, batches, k0, teacher)
-        if not torch.isfinite(loss):
+        opt.zero_grad(set_to_none=True)
+        if fast:
+            loss_v = bptt.backward(model, normed, k0)
+        else:
+            loss = _loss(model, batches, k0, teacher)
+            loss_v = float(loss.detach())
+        if not math.isfinite(loss_v):
             diverged = True
             if not val:                    # the weights before the step that broke the loss
                 best_state, best_epoch = prev_state, epoch - 1
             _log.warning("%s: non-finite loss at epoch %d; keeping the weights of epoch %d", label, epoch, best_epoch)
             break
         if not val:
-            prev_state = copy.deepcopy(model.state_dict())
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
+            prev_state = _copy_state(model)
+        if not fast:
+            loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
         opt.step()
         if sched is not None:
             sched.step()
-        loss_v = float(loss.detach())
         if not val:
             best_epoch = epoch
         if epoch % s.val_every == 0 or epoch == s.epochs:
@@ -345,6 +302,10 @@ def _fit_once(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: Fi
     model.eval()
     return FitResult(epoch, time.monotonic() - t0, loss_v, best_epoch,
                      best_val if val and math.isfinite(best_val) else None, diverged, history)
+
+
+def _copy_state(model: DynamicalModel) -> dict[str, Tensor]:
+    return {k: v.detach().clone() for k, v in model.state_dict().items()}
 
 
 def restart_seed(seed: int, restart: int) -> int:
@@ -401,7 +362,7 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
 def predict(model: DynamicalModel, records: Sequence[Record], k0: int,
             kind: Literal["simulation", "one_step"] = "simulation") -> list[np.ndarray]:
     """``yhat(k0+1 .. N-1)`` (N-k0-1, ny) per record, in physical units (module docstring); the free run
-    is :func:`_fast_free_run`, the path training uses."""
+    is :func:`_free_run`, the path training uses."""
     model.eval()
     dtype = next(model.parameters()).dtype
     out = []
@@ -409,7 +370,7 @@ def predict(model: DynamicalModel, records: Sequence[Record], k0: int,
         ut = torch.as_tensor(u[None], dtype=dtype)
         yt = torch.as_tensor(y[None], dtype=dtype)
         pred = (_run(model, ut, yt, k0, True) if kind == "one_step"
-                else model.norm_outputs.inverse(_fast_free_run(model, ut, yt, k0)))
+                else model.norm_outputs.inverse(_free_run(model, ut, yt, k0)))
         out.append(pred[0].double().numpy())
     return out
 
