@@ -7,7 +7,8 @@ construction, an error naming the key's path, the expected and the actual value
 
 - ``families``: per family (``narx``, ``mnn``) the learning rate and the network structure — seed
   001 Table 1: Narendra 11-20-2 (2 past inputs, 4 past outputs, 20 sigmoid hidden, lr 0.01),
-  MNN 3-10-2 with 2 output memory neurons (lr 0.03); both in the increment form (``increment``:
+  MNN 3-10-2 with 2 output memory neurons (tanh hidden, chosen on the validation doublets: the seed
+  names no activation; lr 0.03); both in the increment form (``increment``:
   the network gives the step of its outputs, chosen on validation doublets; false: the seed's form).
   ``restarts``: trainings per network and seed from independent initial weights, the best kept
   (Narendra: 3); ``weight_decay``: AdamW's decoupled decay (MNN: 0.1); both chosen on the
@@ -104,10 +105,10 @@ class FlightSizes:
 
 def _families() -> dict[str, FamilySetup]:
     # increment: the networks give the step of their outputs (not the seed's form; docs/flight.md)
-    # restarts (Narendra) and weight_decay (MNN): chosen on the validation doublets (docs/flight.md)
+    # restarts (Narendra), weight_decay and tanh (MNN): chosen on the validation doublets (docs/flight.md)
     return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid",
                                        "increment": True}, restarts=3),
-            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "sigmoid", "increment": True},
+            "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "tanh", "increment": True},
                                weight_decay=0.1)}
 
 
