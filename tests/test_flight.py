@@ -232,6 +232,11 @@ def test_a_diverging_fit_keeps_finite_weights_and_says_so():
     assert res.diverged and res.epochs == 2 and res.best_epoch == 1
     assert all(torch.isfinite(p).all() for p in model.parameters())
     assert np.isfinite(F.scores(model, train, 3)["nrmse"]).all()
+    # restarts train together: each diverging one keeps its own last finite weights
+    model = F.build_network("narx", NARX, NAMES, TS, train)
+    res = F.fit_network(model, train, F.FitSettings(epochs=5, lr=1e300, restarts=2), k0=3)
+    assert res.diverged and [r["diverged"] for r in res.restarts] == [True, True]
+    assert all(torch.isfinite(p).all() for p in model.parameters())
 
 
 def test_bad_records_and_settings_are_one_line_errors():

@@ -88,3 +88,25 @@ def test_only_the_two_families_with_their_activations_are_supported():
     train = _records([20])
     assert bptt.supports(F.build_network("mnn", {"activation": "tanh"}, NAMES, 0.04, train))
     assert not bptt.supports(torch.nn.Linear(2, 2))
+
+
+@pytest.mark.parametrize("family, structure", [STRUCTURES[0], STRUCTURES[4]], ids=["narx", "mnn"])
+def test_several_networks_at_once_are_each_alone(family, structure):
+    """backward_members (a training's restarts in one recurrence) gives each member the loss and the
+    gradient it gets alone; networks of another structure are refused."""
+    train = _records([30, 30, 20])
+    members = [_network(family, structure, train, seed=s) for s in (1, 2, 3)]
+    batches = bptt.normalised(members[0], F._tensors(train))
+    alone = []
+    for m in members:
+        m.zero_grad(set_to_none=True)
+        alone.append((bptt.backward(m, batches, 3), [p.grad.clone() for p in m.parameters()]))
+        m.zero_grad(set_to_none=True)
+    losses = bptt.backward_members(members, batches, 3)
+    assert len({round(v, 12) for v in losses}) == 3                  # three different networks
+    for m, loss, (want_loss, want) in zip(members, losses, alone):
+        assert loss == pytest.approx(want_loss, rel=1e-12)
+        assert all(torch.allclose(p.grad, g, rtol=1e-12, atol=1e-15) for p, g in zip(m.parameters(), want))
+    other = _network(family, structure | {"increment": not structure.get("increment", False)}, train)
+    with pytest.raises(ValueError, match="one family, structure and normalisation"):
+        bptt.backward_members([members[0], other], batches, 3)

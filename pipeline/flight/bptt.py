@@ -31,7 +31,9 @@ operations that built them.
   ``y(k0-n_y_past+1 .. k0)`` and ``u(k0-n_u_past .. k0-1)``, the MNN's memories at rest on ``y(k0), u(k0)``).
 - :func:`backward`: the free run's mean squared error over every predicted sample of every batch (the
   training loss of :func:`pipeline.flight.fit.fit_network`, ``mode="simulation"``), its gradient
-  accumulated into every parameter's ``.grad``; returns the loss.
+  accumulated into every parameter's ``.grad``; returns the loss. :func:`backward_members` does it
+  for several networks of one structure at once (a training's restarts), one recurrence with a
+  members' axis: at these sizes three networks cost little more than one.
 
 Why: these networks are so small (a few hundred weights, two 156-sample records) that autograd's cost
 per operation, not arithmetic, was the training time. tests/test_flight_bptt.py checks the free runs,
@@ -54,7 +56,7 @@ from pipeline.models.base import DynamicalModel
 from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
 
-__all__ = ["supports", "normalised", "free_run", "backward"]
+__all__ = ["supports", "normalised", "free_run", "backward", "backward_members"]
 
 Batch = tuple[np.ndarray, np.ndarray]
 
@@ -166,95 +168,123 @@ def _np(t: Tensor) -> np.ndarray:
     return t.detach().double().numpy()
 
 
-def _forward(r: dict[str, np.ndarray | list], act: str) -> tuple[np.ndarray, list[np.ndarray]]:
-    """``X`` (B, M+1, nx) and every layer's activations (B, M, H_l)."""
+def _T(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(np.swapaxes(a, -1, -2))
+
+
+def _forward(r: dict, act: str) -> tuple[np.ndarray, list[np.ndarray]]:
+    """``X`` (K, B, M+1, nx) and every layer's activations (K, B, M, H_l) of ``K`` networks of one
+    structure at once (every array of ``r`` has the members' axis first)."""
     f = expit if act == "sigmoid" else np.tanh
     pre, x0, P, A, C, U = r["pre"], r["x0"], r["P"], r["A"], r["C"], r["U"]
-    B, M = pre.shape[0], pre.shape[1]
-    X = np.empty((B, M + 1, x0.shape[1]))
-    X[:, 0] = x0
-    layers = [(np.ascontiguousarray(w.T), b) for w, b in r["layers"]]
-    acts = [np.empty((B, M, pre.shape[2]))] + [np.empty((B, M, w.shape[1])) for w, _ in layers]
-    per_step = U.ndim == 3
+    K, B, M = pre.shape[0], pre.shape[1], pre.shape[2]
+    X = np.empty((K, B, M + 1, x0.shape[2]))
+    X[:, :, 0] = x0
+    layers = [(_T(w), b[:, None, :]) for w, b in r["layers"]]
+    acts = [np.empty((K, B, M, pre.shape[3]))] + [np.empty((K, B, M, w.shape[2])) for w, _ in layers]
+    per_step = U.ndim == 4
+    u_const = None if per_step else U[:, None, :]
     for m in range(M):
-        x = X[:, m]
-        a = f(pre[:, m] + x @ P)
-        acts[0][:, m] = a
+        x = X[:, :, m]
+        a = f(pre[:, :, m] + x @ P)
+        acts[0][:, :, m] = a
         for l, (wT, b) in enumerate(layers, start=1):
             a = f(a @ wT + b)
-            acts[l][:, m] = a
-        X[:, m + 1] = x @ A + a @ C + (U[:, m] if per_step else U)
+            acts[l][:, :, m] = a
+        X[:, :, m + 1] = x @ A + a @ C + (U[:, :, m] if per_step else u_const)
     return X, acts
 
 
-def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np.ndarray) -> dict[str, np.ndarray]:
-    """Gradients of ``sum(g_out * X[:, 1:, :ny])`` with respect to the recurrence's tensors."""
-    P, A, C = r["P"], r["A"], r["C"]
+def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np.ndarray) -> dict:
+    """Gradients of ``sum(g_out * X[:, :, 1:, :ny])`` with respect to the recurrence's tensors, per member."""
     layers = r["layers"]
-    B, M, ny = g_out.shape
+    K, B, M, ny = g_out.shape
     d = [a * (1.0 - a) if act == "sigmoid" else 1.0 - a * a for a in acts]        # g' from g's value
     deltas = [np.empty_like(a) for a in acts]
-    lam_all = np.empty((B, M, X.shape[2]))
-    lam = np.zeros((B, X.shape[2]))
-    AT, CT, PT = np.ascontiguousarray(A.T), np.ascontiguousarray(C.T), np.ascontiguousarray(P.T)
+    lam_all = np.empty((K, B, M, X.shape[3]))
+    lam = np.zeros((K, B, X.shape[3]))
+    AT, CT, PT = _T(r["A"]), _T(r["C"]), _T(r["P"])
     L = len(acts)
     for m in range(M - 1, -1, -1):
-        lam[:, :ny] += g_out[:, m]                    # lam: the adjoint of X(m+1), now complete
-        lam_all[:, m] = lam
+        lam[:, :, :ny] += g_out[:, :, m]              # lam: the adjoint of X(m+1), now complete
+        lam_all[:, :, m] = lam
         da = lam @ CT
         for l in range(L - 1, 0, -1):
-            dz = da * d[l][:, m]
-            deltas[l][:, m] = dz
+            dz = da * d[l][:, :, m]
+            deltas[l][:, :, m] = dz
             da = dz @ layers[l - 1][0]
-        dz = da * d[0][:, m]
-        deltas[0][:, m] = dz
+        dz = da * d[0][:, :, m]
+        deltas[0][:, :, m] = dz
         lam = lam @ AT + dz @ PT                      # the adjoint of X(m)
-    flat = lambda a: a.reshape(-1, a.shape[-1])      # noqa: E731
-    xs, lams = flat(X[:, :M]), flat(lam_all)
-    g = {"pre": deltas[0], "x0": lam, "P": xs.T @ flat(deltas[0]), "A": xs.T @ lams,
-         "C": flat(acts[-1]).T @ lams, "U": lam_all if r["U"].ndim == 3 else lams.sum(axis=0)}
-    g["layers"] = [(flat(deltas[l]).T @ flat(acts[l - 1]), flat(deltas[l]).sum(axis=0)) for l in range(1, L)]
+    flat = lambda a: a.reshape(K, -1, a.shape[-1])   # noqa: E731
+    xsT, lams = np.swapaxes(flat(X[:, :, :M]), 1, 2), flat(lam_all)
+    g = {"pre": deltas[0], "x0": lam, "P": xsT @ flat(deltas[0]), "A": xsT @ lams,
+         "C": np.swapaxes(flat(acts[-1]), 1, 2) @ lams, "U": lam_all if r["U"].ndim == 4 else lams.sum(axis=1)}
+    g["layers"] = [(np.swapaxes(flat(deltas[l]), 1, 2) @ flat(acts[l - 1]), flat(deltas[l]).sum(axis=1))
+                   for l in range(1, L)]
     return g
 
 
 _NAMES = ("pre", "x0", "P", "A", "C", "U")
 
 
-def _numpy(rec: _Rec) -> dict:
-    out: dict = {n: _np(getattr(rec, n)) for n in _NAMES}
-    out["layers"] = [(_np(w), _np(b)) for w, b in rec.layers]
+def _stacked(recs: Sequence[_Rec]) -> dict:
+    """The members' recurrences as numpy arrays with the members' axis first."""
+    out: dict = {n: np.stack([_np(getattr(rec, n)) for rec in recs]) for n in _NAMES}
+    out["layers"] = [(np.stack([_np(rec.layers[i][0]) for rec in recs]), np.stack([_np(rec.layers[i][1]) for rec in recs]))
+                     for i in range(len(recs[0].layers))]
     return out
 
 
 def free_run(model: DynamicalModel, un: np.ndarray, yn: np.ndarray, k0: int) -> np.ndarray:
     """The free run of one normalised batch (module docstring)."""
     with torch.no_grad():
-        r = _numpy(_recurrence(model, un, yn, k0))
+        r = _stacked([_recurrence(model, un, yn, k0)])
     with np.errstate(all="ignore"):                   # a diverged network's inf/NaN are the caller's to judge
-        return _forward(r, model.activation)[0][:, 1:, : model.ny]
+        return _forward(r, model.activation)[0][0, :, 1:, : model.ny]
 
 
 def backward(model: DynamicalModel, batches: Sequence[Batch], k0: int) -> float:
     """The free-run mean squared error over ``batches`` (:func:`normalised`); its gradient accumulated
-    into the parameters' ``.grad`` (module docstring). A non-finite loss returns before any gradient."""
-    count = sum(un.shape[0] * (un.shape[1] - 1 - k0) * model.ny for un, _ in batches)
-    total = 0.0
+    into the parameters' ``.grad`` (module docstring). A non-finite loss returns no gradient."""
+    return backward_members([model], batches, k0)[0]
+
+
+def backward_members(models: Sequence[DynamicalModel], batches: Sequence[Batch], k0: int) -> list[float]:
+    """:func:`backward` of several networks of one family and structure (the restarts of one training)
+    at once, one recurrence with the members' axis first: each member's loss, each gradient into its
+    own parameters (a member with a non-finite loss gets none). The products are small enough that
+    ``K`` members cost little more than one."""
+    first = models[0]
+    if any(type(m) is not type(first) or m.config() != first.config() for m in models[1:]):
+        raise ValueError("backward_members: expected networks of one family, structure and normalisation")
+    K = len(models)
+    count = sum(un.shape[0] * (un.shape[1] - 1 - k0) * first.ny for un, _ in batches)
+    totals = np.zeros(K)
     work = []
     for un, yn in batches:
-        rec = _recurrence(model, un, yn, k0)
-        r = _numpy(rec)
+        recs = [_recurrence(m, un, yn, k0) for m in models]
+        r = _stacked(recs)
         with np.errstate(all="ignore"):               # a non-finite loss is returned, not warned about
-            X, acts = _forward(r, model.activation)
-            err = X[:, 1:, : model.ny] - yn[:, k0 + 1:]
-            total += float(np.sum(err * err))
-        work.append((rec, r, X, acts, err))
-    loss = total / count
-    if not np.isfinite(loss):
-        return loss
-    for rec, r, X, acts, err in work:
-        g = _adjoint(r, model.activation, X, acts, (2.0 / count) * err)
-        grads = [g[n] for n in _NAMES] + [t for wb in g["layers"] for t in wb]
-        tensors = rec.tensors()
-        pairs = [(t, torch.as_tensor(gr, dtype=t.dtype)) for t, gr in zip(tensors, grads) if t.requires_grad]
-        torch.autograd.backward([t for t, _ in pairs], [gr for _, gr in pairs])
-    return loss
+            X, acts = _forward(r, first.activation)
+            err = X[:, :, 1:, : first.ny] - yn[None, :, k0 + 1:]
+            totals += np.sum(err * err, axis=(1, 2, 3))
+        work.append((recs, r, X, acts, err))
+    losses = totals / count
+    finite = np.isfinite(losses)
+    if not finite.any():
+        return losses.tolist()
+    for recs, r, X, acts, err in work:
+        with np.errstate(all="ignore"):
+            g = _adjoint(r, first.activation, X, acts, (2.0 / count) * err)
+        tensors, grads = [], []
+        for i, rec in enumerate(recs):
+            if not finite[i]:
+                continue
+            gi = [g[n][i] for n in _NAMES] + [t[i] for wb in g["layers"] for t in wb]
+            for t, gr in zip(rec.tensors(), gi):
+                if t.requires_grad:
+                    tensors.append(t)
+                    grads.append(torch.as_tensor(gr, dtype=t.dtype))
+        torch.autograd.backward(tensors, grads)
+    return losses.tolist()

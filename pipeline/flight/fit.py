@@ -29,7 +29,9 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
   trained that many times, from the initial weights of seeds :func:`restart_seed` (``seed``,
   ``seed + 1000``, ...), and the restart with the lowest validation error is kept — without
   validation records the lowest free-run error on the training records (a multi-start against
-  the poor local minima of back-propagation through time); ``seconds`` counts every restart.
+  the poor local minima of back-propagation through time). The restarts train together, one loop
+  over the epochs (the hand-written gradient computes them in one recurrence), each exactly as it
+  would alone; ``seconds`` is the wall time of them all, each restart's record an equal share.
 - :func:`predict`: free-run (``"simulation"``) or one-step (``"one_step"``) predictions of
   ``y(k0+1 ..)`` per record; :func:`scores`: per output channel, pooled over the records, the
   RMSE, the normalised RMSE ``RMSE / std(y)`` and the fit percentage
@@ -42,7 +44,6 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 import time
@@ -239,69 +240,99 @@ def _loss(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], k0: int, 
     return total / count
 
 
-def _fit_once(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: FitSettings, seed: int, k0: int,
-              val: Sequence[Record] | None, label: str) -> FitResult:
-    """One training of ``model`` from the initial weights of ``seed``; leaves the weights it keeps in ``model``."""
+@dataclass
+class _Member:
+    """One training of :func:`_fit_members`: its network, optimiser and what it keeps."""
+
+    model: DynamicalModel
+    opt: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.LRScheduler | None
+    best_state: dict[str, Tensor]
+    prev_state: dict[str, Tensor]
+    best_epoch: int = 0
+    best_val: float = math.inf
+    loss: float = math.nan
+    epochs: int = 0
+    diverged: bool = False
+    history: list[dict[str, float | int | None]] = field(default_factory=list)
+
+
+def _member(model: DynamicalModel, s: FitSettings, seed: int) -> _Member:
     torch.manual_seed(seed)
-    fresh = type(model).from_config(model.config())           # seeded initial weights, same normalisation
-    model.load_state_dict(fresh.state_dict())
-    model.double()
-    teacher = s.mode == "series_parallel"
-    opt = (torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=s.weight_decay) if s.weight_decay > 0
-           else torch.optim.Adam(model.parameters(), lr=s.lr))
+    net = type(model).from_config(model.config()).double()     # seeded initial weights, same normalisation
+    opt = (torch.optim.AdamW(net.parameters(), lr=s.lr, weight_decay=s.weight_decay) if s.weight_decay > 0
+           else torch.optim.Adam(net.parameters(), lr=s.lr))
     sched = (None if s.lr_final is None else
              torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=s.epochs, eta_min=s.lr_final))
-    best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
-    history: list[dict[str, float | int | None]] = []
-    t0 = last = time.monotonic()
-    diverged, loss_v, epoch = False, math.nan, 0
-    prev_state = best_state
+    state = _copy_state(net)
+    return _Member(net, opt, sched, state, state)
+
+
+def _fit_members(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: FitSettings, seeds: Sequence[int],
+                 k0: int, val: Sequence[Record] | None, label: str) -> tuple[list[_Member], float]:
+    """One training per seed, from that seed's initial weights, all in one loop over the epochs (the
+    hand-written gradient computes them together: :func:`pipeline.flight.bptt.backward_members`); each
+    member ends with the weights it keeps. Returns the members and the wall time of them all."""
+    teacher = s.mode == "series_parallel"
+    members = [_member(model, s, seed) for seed in seeds]
     # the free run's gradient by the hand-written back-propagation through time (pipeline.flight.bptt),
-    # else by autograd
+    # else by autograd, one member after the other
     fast = not teacher and bptt.supports(model)
-    normed = bptt.normalised(model, batches) if fast else []
+    normed = bptt.normalised(members[0].model, batches) if fast else []
+    active = list(members)
+    t0 = last = time.monotonic()
     for epoch in range(1, s.epochs + 1):
-        model.train()
-        opt.zero_grad(set_to_none=True)
-        if fast:
-            loss_v = bptt.backward(model, normed, k0)
-        else:
-            loss = _loss(model, batches, k0, teacher)
-            loss_v = float(loss.detach())
-        if not math.isfinite(loss_v):
-            diverged = True
-            if not val:                    # the weights before the step that broke the loss
-                best_state, best_epoch = prev_state, epoch - 1
-            _log.warning("%s: non-finite loss at epoch %d; keeping the weights of epoch %d", label, epoch, best_epoch)
+        if not active:
             break
-        if not val:
-            prev_state = _copy_state(model)
-        if not fast:
-            loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), s.grad_clip)
-        opt.step()
-        if sched is not None:
-            sched.step()
-        if not val:
-            best_epoch = epoch
-        if epoch % s.val_every == 0 or epoch == s.epochs:
-            entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss_v}
-            if val:
-                v = float(np.mean(scores(model, val, k0)["nrmse"]))
-                entry["val_nrmse"] = v
-                if math.isfinite(v) and v < best_val:
-                    best_val, best_epoch, best_state = v, epoch, copy.deepcopy(model.state_dict())
-            history.append(entry)
+        for m in active:
+            m.model.train()
+            m.opt.zero_grad(set_to_none=True)
+        if fast:
+            losses: list = bptt.backward_members([m.model for m in active], normed, k0)
+        else:
+            losses = [_loss(m.model, batches, k0, teacher) for m in active]
+        still = []
+        for m, loss in zip(active, losses):
+            loss_v = loss if fast else float(loss.detach())
+            m.epochs = epoch
+            if not math.isfinite(loss_v):
+                m.diverged = True
+                if not val:                # the weights before the step that broke the loss
+                    m.best_state, m.best_epoch = m.prev_state, epoch - 1
+                _log.warning("%s: non-finite loss at epoch %d; keeping the weights of epoch %d", label, epoch,
+                             m.best_epoch)
+                continue
+            if not val:
+                m.prev_state = _copy_state(m.model)
+            if not fast:
+                loss.backward()
+            torch.nn.utils.clip_grad_norm_(m.model.parameters(), s.grad_clip)
+            m.opt.step()
+            if m.sched is not None:
+                m.sched.step()
+            m.loss = loss_v
+            if not val:
+                m.best_epoch = epoch
+            if epoch % s.val_every == 0 or epoch == s.epochs:
+                entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss_v}
+                if val:
+                    v = float(np.mean(scores(m.model, val, k0)["nrmse"]))
+                    entry["val_nrmse"] = v
+                    if math.isfinite(v) and v < m.best_val:
+                        m.best_val, m.best_epoch, m.best_state = v, epoch, _copy_state(m.model)
+                m.history.append(entry)
+            still.append(m)
+        active = still
         now = time.monotonic()
-        if now - last >= PROGRESS_EVERY_S:
-            _log.info("%s: epoch %d/%d, loss %.4g, ETA %.0f s", label, epoch, s.epochs,
-                      loss_v, (now - t0) / epoch * (s.epochs - epoch))
+        if now - last >= PROGRESS_EVERY_S and active:
+            _log.info("%s: epoch %d/%d, loss %s, ETA %.0f s", label, epoch, s.epochs,
+                      " ".join(f"{m.loss:.4g}" for m in active), (now - t0) / epoch * (s.epochs - epoch))
             last = now
-    if val or diverged:
-        model.load_state_dict(best_state)
-    model.eval()
-    return FitResult(epoch, time.monotonic() - t0, loss_v, best_epoch,
-                     best_val if val and math.isfinite(best_val) else None, diverged, history)
+    for m in members:
+        if val or m.diverged:
+            m.model.load_state_dict(m.best_state)
+        m.model.eval()
+    return members, time.monotonic() - t0
 
 
 def _copy_state(model: DynamicalModel) -> dict[str, Tensor]:
@@ -326,33 +357,32 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
     torch.set_num_threads(s.threads)
     try:
         batches = _tensors(train)
-        best: tuple[float, int, dict, FitResult] | None = None
+        seeds = [restart_seed(s.seed, j) for j in range(s.restarts)]
+        members, seconds = _fit_members(model, batches, s, seeds, k0, val, label)
+        share = seconds / len(members)               # the restarts train together: each an equal share
         tried: list[dict[str, float | int | bool | None]] = []
-        seconds = 0.0
-        for j in range(s.restarts):
-            seed = restart_seed(s.seed, j)
-            tag = label if s.restarts == 1 else f"{label} (restart {j + 1}/{s.restarts}, seed {seed})"
-            res = _fit_once(model, batches, s, seed, k0, val, tag)
-            seconds += res.seconds
+        crits = []
+        for seed, m in zip(seeds, members):
             # what picks the restart: the validation error where there are validation records, else the
             # training records' free-run error (the data the seed's protocol has)
-            crit = (res.best_val_nrmse if val else float(np.mean(scores(model, train, k0)["nrmse"])))
-            crit = math.inf if crit is None or not math.isfinite(crit) else crit
+            crit = (m.best_val if val else float(np.mean(scores(m.model, train, k0)["nrmse"])))
+            crit = crit if math.isfinite(crit) else math.inf
+            crits.append(crit)
             tried.append({"seed": seed, "criterion": crit if math.isfinite(crit) else None,
-                          "final_loss": res.final_loss if math.isfinite(res.final_loss) else None,
-                          "diverged": res.diverged, "seconds": res.seconds})
-            if best is None or crit < best[0]:
-                best = (crit, j, copy.deepcopy(model.state_dict()), res)
-        assert best is not None
-        _, chosen, state, res = best
-        model.load_state_dict(state)
+                          "final_loss": m.loss if math.isfinite(m.loss) else None,
+                          "diverged": m.diverged, "seconds": share})
+        chosen = int(np.argmin(crits))               # the first of equal criteria
+        m = members[chosen]
+        model.double()
+        model.load_state_dict(m.model.state_dict())
         model.eval()
-        res.seconds = seconds
+        res = FitResult(m.epochs, seconds, m.loss, m.best_epoch,
+                        m.best_val if val and math.isfinite(m.best_val) else None, m.diverged, m.history)
         if s.restarts > 1:
             res.restarts = tried
             res.chosen_restart = chosen
             _log.info("%s: restart %d of %d kept (%s %.4g)", label, chosen + 1, s.restarts,
-                      "validation NRMSE" if val else "training free-run NRMSE", best[0])
+                      "validation NRMSE" if val else "training free-run NRMSE", crits[chosen])
         return res
     finally:
         torch.set_num_threads(old_threads)
