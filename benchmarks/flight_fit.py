@@ -7,9 +7,11 @@ process: ``step`` (autograd through the family's :meth:`step` in a loop, what
 :func:`pipeline.flight.fit._run` does and what the pipeline did first) and ``fast``
 (:func:`pipeline.flight.bptt.backward`, the training path since 2026-12-24: the recurrence and its
 adjoint in numpy). One torch thread, float64, the median of ``--repeats`` epochs after one warm-up.
-Checks that both give the same loss and gradient. ``--quick``: 5 repeats (< 1 minute). Prints a table
+Checks that both give the same loss and gradient. Then three networks of the family (a training's
+three restarts) by :func:`pipeline.flight.bptt.backward_members` in one call (``members3_ms``)
+against three calls of ``fast`` (``members_ratio = 3 fast_ms / members3_ms``). ``--quick``: 5 repeats (< 1 minute). Prints a table
 and, as the last line, one JSON object ``{"bench": "flight_fit", "cpu", "narx": {"step_ms",
-"fast_ms", "ratio"}, "mnn": {...}}``.
+"fast_ms", "ratio", "members3_ms", "members_ratio"}, "mnn": {...}}``.
 """
 
 from __future__ import annotations
@@ -67,7 +69,8 @@ def main() -> None:
     k0 = F.start_index([(f, s.structure) for f, s in params.families.items()])
     names = {"inputs": ["d_beta_pct"], "outputs": ["q", "theta"]}
     result: dict = {"bench": "flight_fit", "cpu": _cpu(), "threads": 1, "repeats": repeats}
-    print(f"{'family':8} {'step [ms/epoch]':>16} {'fast [ms/epoch]':>16} {'ratio':>7}   ({result['cpu']})")
+    print(f"{'family':8} {'step [ms/epoch]':>16} {'fast [ms/epoch]':>16} {'ratio':>7} "
+          f"{'3 together [ms]':>16} {'vs 3 fast':>10}   ({result['cpu']})")
     for family, setup in params.families.items():
         torch.manual_seed(0)
         model = F.build_network(family, dict(setup.structure), names, 1 / 26, train).double()
@@ -83,8 +86,20 @@ def main() -> None:
         assert all(torch.allclose(a, b, rtol=1e-10, atol=1e-14) for a, b in zip(_grads(model), want)), \
             "the two gradients differ"
         s_ms, f_ms = _epoch_ms(model, slow, repeats), _epoch_ms(model, fast, repeats)
-        result[family] = {"step_ms": s_ms, "fast_ms": f_ms, "ratio": s_ms / f_ms}
-        print(f"{family:8} {s_ms:16.1f} {f_ms:16.1f} {s_ms / f_ms:7.2f}")
+        members = [model]
+        for seed in (1, 2):                           # restarts: the same structure, other initial weights
+            torch.manual_seed(seed)
+            members.append(F.build_network(family, dict(setup.structure), names, 1 / 26, train).double())
+
+        def together() -> None:
+            for m in members[1:]:
+                m.zero_grad(set_to_none=True)
+            bptt.backward_members(members, normed, k0)
+
+        m_ms = _epoch_ms(model, together, repeats)
+        result[family] = {"step_ms": s_ms, "fast_ms": f_ms, "ratio": s_ms / f_ms, "members3_ms": m_ms,
+                          "members_ratio": 3 * f_ms / m_ms}
+        print(f"{family:8} {s_ms:16.1f} {f_ms:16.1f} {s_ms / f_ms:7.2f} {m_ms:16.1f} {3 * f_ms / m_ms:10.2f}")
     print(json.dumps(result))
 
 
