@@ -72,6 +72,11 @@ def normalised(model: DynamicalModel, batches: Sequence[tuple[Tensor, Tensor]]) 
         return [(model.norm_inputs(u).double().numpy(), model.norm_outputs(y).double().numpy()) for u, y in batches]
 
 
+#: The recurrence's tensors besides the further layers, in the order :meth:`_Rec.tensors` and the
+#: gradients of :func:`_adjoint` list them.
+_NAMES = ("pre", "x0", "P", "A", "C", "U")
+
+
 @dataclass
 class _Rec:
     """The recurrence's tensors (module docstring), functions of the parameters."""
@@ -85,7 +90,7 @@ class _Rec:
     U: Tensor                          # (nx,) or (B, M, nx)
 
     def tensors(self) -> list[Tensor]:
-        return [self.pre, self.x0, self.P, self.A, self.C, self.U] + [t for wb in self.layers for t in wb]
+        return [getattr(self, n) for n in _NAMES] + [t for wb in self.layers for t in wb]
 
 
 def _narx_recurrence(model: NARXModel, un: Tensor, yn: Tensor, k0: int) -> _Rec:
@@ -223,9 +228,6 @@ def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np
     g["layers"] = [(np.swapaxes(flat(deltas[l]), 1, 2) @ flat(acts[l - 1]), flat(deltas[l]).sum(axis=1))
                    for l in range(1, L)]
     return g
-
-
-_NAMES = ("pre", "x0", "P", "A", "C", "U")
 
 
 def _stacked(recs: Sequence[_Rec]) -> dict:
