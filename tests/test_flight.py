@@ -375,11 +375,11 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     for src in doc:
         assert set(doc[src]) == {"N1", "N2"}
         for net, fams in doc[src].items():
-            assert set(fams) == {"narx", "mnn"}
+            assert set(fams) == {"narx", "mnn", "arx"}          # arx: the linear baseline, no seeds
             for fam, v in fams.items():
                 assert {"weights", "train_error", "test_error", "fit_percent", "nrmse", "seconds"} <= set(v)
-                assert v["weights"] == {"narx": 260, "mnn": 117}[fam]
-                assert [s["seed"] for s in v["seeds"]] == [0, 1]
+                assert v["weights"] == {"narx": 260, "mnn": 117, "arx": 22}[fam]
+                assert [s["seed"] for s in v["seeds"]] == ([] if fam == "arx" else [0, 1])
                 outs = ["q", "theta"] if net == "N1" else ["p", "phi"]
                 assert list(v["fit_percent"]) == outs and list(v["one_step"]["fit_percent"]) == outs
     data = json.loads(Path("records/data.json").read_text())
@@ -396,11 +396,14 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     # per source and network the first test record (the seed's Figures 1-4) and the first training record
     assert "seed 001, Table 2" in page and page.count("<img") == 8 and "predicted training response" in page
     assert "best of 3 restarts" in page                    # the Narendra network's restarts (params.yaml)
+    assert page.count("linear ARX (baseline: the Narendra regressors, least squares)") == 4   # a row per network
     with np.load("pred.npz") as z:
         train0 = (z["hover/N1/train/0/u"], z["hover/N1/train/0/measured"], z["hover/N1/train/0/narx/seed0"])
+        arx0 = z["hover/N1/train/0/arx"]                   # the linear baseline's free run of the same record
     recs = load_records("records", ("train",))[0]["hover"]["N1"]["train"]
     assert train0[1].shape == train0[2].shape == (len(recs[0][1]) - 4, 2)
     assert np.array_equal(train0[0], recs[0][0][4:]) and np.array_equal(train0[1], recs[0][1][4:])
+    assert arx0.shape == train0[1].shape and np.isfinite(arx0).all()
     narx = doc["hover"]["N1"]["narx"]
     assert narx["restarts"] == 3 and narx["weight_decay"] == 0.0 and doc["hover"]["N1"]["mnn"]["weight_decay"] == 0.1
     assert all(0 <= s["chosen_restart"] < 3 for s in narx["seeds"])

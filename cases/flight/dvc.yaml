@@ -22,6 +22,7 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
       - pipeline/logs/__init__.py
@@ -68,6 +69,7 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
       - pipeline/logs/__init__.py
@@ -118,6 +120,7 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
       - pipeline/logs/__init__.py
@@ -168,6 +171,7 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
       - pipeline/logs/__init__.py
@@ -220,6 +224,7 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
       - pipeline/logs/__init__.py
@@ -269,6 +274,7 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
       - pipeline/logs/__init__.py

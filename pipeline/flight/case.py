@@ -23,7 +23,9 @@ Contract
   :func:`pipeline.models.io.save_model`, whose metrics.json holds the fit) and ``OUT/timing.json``.
 - :func:`validate_all`: each model on its training and test records, free run and one step;
   ``reports/metrics/flight.json`` (docs/flight.md: per family the mean over seeds and each
-  seed's figures) and the predictions (npz) for the report. Test records are read here only.
+  seed's figures; beside the families, ``arx``: the linear baseline of :mod:`pipeline.flight.linear`
+  on the Narendra family's regressors, least squares on the training records, no seeds) and the
+  predictions (npz) for the report. Test records are read here only.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from pipeline.datasets.dataset import file_sha256
 from pipeline.flight.catalog import FlightDataError, locate_log
 from pipeline.flight.fit import (FitSettings, build_network, fit_network, predict, score_predictions, scores,
                                  start_index, weight_count)
+from pipeline.flight.linear import fit_arx
 from pipeline.flight.params import FlightParams, FlightSizes
 from pipeline.flight.px4 import excitation, flight_windows, px4_channels
 from pipeline.logs.ulog import import_ulog
@@ -53,10 +56,13 @@ from pipeline.plants.base import load_params as load_plant_params
 from pipeline.plants.hover import HoverParams, simulate
 from pipeline.plants.hover.recorder import read_fdr, write_fdr
 
-__all__ = ["FORMAT", "generate_hover", "import_px4", "ingest", "tune_all", "train_all", "validate_all", "load_records"]
+__all__ = ["FORMAT", "BASELINE", "generate_hover", "import_px4", "ingest", "tune_all", "train_all", "validate_all",
+           "load_records"]
 
 _log = logging.getLogger(__name__)
 FORMAT = "rigtwin-flight/1"
+#: ``flight.json``'s key, beside the families, of the linear baseline (:mod:`pipeline.flight.linear`).
+BASELINE = "arx"
 
 
 
@@ -355,6 +361,31 @@ def _mean(values: list[Any]) -> Any:
     return float(np.mean(values))
 
 
+def _baseline(params: FlightParams, recs: dict, outputs: list[str], k0: int, preds: dict[str, np.ndarray],
+              key: str) -> dict:
+    """The linear ARX baseline on the Narendra family's regressors (:mod:`pipeline.flight.linear`): fitted on
+    the training records, scored like the networks; its predictions go to ``preds``."""
+    structure = params.families["narx"].structure
+    n_u, n_y = int(structure.get("n_u_past", 2)), int(structure.get("n_y_past", 4))
+    t0 = time.monotonic()
+    model = fit_arx(recs["train"], n_u, n_y, k0=k0)
+    seconds = time.monotonic() - t0
+    out = {}
+    for role in ("test", "train"):
+        role_preds = model.predict(recs[role], k0)
+        out[role] = score_predictions(recs[role], role_preds, k0)
+        for i, p in enumerate(role_preds):
+            preds[f"{key}/{role}/{i}/{BASELINE}"] = p
+    one = score_predictions(recs["test"], model.predict(recs["test"], k0, "one_step"), k0)
+    return {"weights": model.weights, "train_error": float(np.mean(out["train"]["nrmse"])),
+            "test_error": float(np.mean(out["test"]["nrmse"])),
+            "fit_percent": dict(zip(outputs, out["test"]["fit_percent"])),
+            "nrmse": dict(zip(outputs, out["test"]["nrmse"])), "rmse": dict(zip(outputs, out["test"]["rmse"])),
+            "one_step": {"fit_percent": dict(zip(outputs, one["fit_percent"])),
+                         "nrmse": dict(zip(outputs, one["nrmse"]))},
+            "seconds": seconds, "structure": {"n_u_past": n_u, "n_y_past": n_y}, "seeds": []}
+
+
 def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, models_dir: str | os.PathLike,
                  metrics_out: str | os.PathLike, predictions_out: str | os.PathLike) -> dict:
     """``flight.json`` and the predictions (module docstring); returns the metrics document."""
@@ -409,6 +440,8 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                     "restarts": int(how.get("restarts", 1)), "weight_decay": float(how.get("weight_decay", 0.0)),
                     "seeds": per_seed,
                 }
+            if "narx" in params.families:
+                doc[src][net][BASELINE] = _baseline(params, recs, outputs, k0, preds, f"{src}/{net}")
     doc = _finite(doc)
     Path(metrics_out).parent.mkdir(parents=True, exist_ok=True)
     Path(predictions_out).parent.mkdir(parents=True, exist_ok=True)

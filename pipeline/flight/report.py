@@ -8,7 +8,8 @@ free-run and one-step fit of each output — with seed 001's own Table 2 beside 
 measure is undefined, so its figures are not comparable numbers, only orders of magnitude), then
 for each network the measured test responses against each family's free-run prediction (the
 seed whose mean test error is the median: a typical run), in the style of the seed's Figures
-1-4, the same for the first training record (hover: a step; where ``predictions`` has it), and
+1-4 (with the linear ARX baseline's free run, ``arx``, where the document has it), the same for the
+first training record (hover: a step; where ``predictions`` has it), and
 for the PX4 log what the data holds (duration, time in the air, how much each channel moves). A
 document missing a key is a :class:`~pipeline.flight.catalog.FlightDataError` naming it; the page
 is written atomically.
@@ -43,7 +44,9 @@ SEED_TABLE2 = {
            "mnn": {"seconds": 6, "weights": 117, "train_error": 0.6999, "test_error": 0.8175}},
 }
 _SOURCES = {"hover": "Simulated Westland Lynx in hover (flight data recorder)", "px4": "Real PX4 flight log"}
-_FAMILY = {"narx": "Narendra", "mnn": "MNN"}
+_FAMILY = {"narx": "Narendra", "mnn": "MNN", "arx": "linear ARX"}
+#: The order of the table's rows and the figures' lines: the seed's families, then the baseline.
+_ORDER = ("narx", "mnn", "arx")
 #: The response figures per network: (role of the record, its name in the title, the caption).
 _FIGURES = (
     ("test", "test", "Free-run prediction from the record's first samples only (the Narendra model's delay lines; "
@@ -72,10 +75,21 @@ def _num(v: Any, fmt: str = ".3g") -> str:
     return "diverged" if v is None else format(float(v), fmt)
 
 
-def _median_seed(v: dict) -> int:
+def _median_seed(v: dict) -> int | None:
+    """The seed of the median test error (None for the baseline, which has no seeds)."""
+    if not v["seeds"]:
+        return None
     seeds = sorted(v["seeds"], key=lambda s: np.inf if any(x is None for x in s["test_nrmse"])
                    else float(np.mean(s["test_nrmse"])))
     return seeds[(len(seeds) - 1) // 2]["seed"]
+
+
+def _families(fams: dict) -> list[tuple[str, dict]]:
+    return sorted(fams.items(), key=lambda kv: (_ORDER.index(kv[0]) if kv[0] in _ORDER else len(_ORDER), kv[0]))
+
+
+def _n_seeds(nets: dict) -> int:
+    return max((len(v["seeds"]) for fams in nets.values() for v in fams.values()), default=0)
 
 
 def _label(name: str) -> str:
@@ -97,7 +111,8 @@ def _figure(title: str, ts: float, u: np.ndarray, measured: np.ndarray, preds: d
         ax = axes[j + 1]
         ax.plot(t, measured[:, j], color="k", lw=1.3, label="measured")
         for label, y in preds.items():
-            ax.plot(t, y[:, j], lw=1.0, label=label)
+            style = {"ls": "--", "color": "0.45"} if label.startswith(_FAMILY["arx"]) else {}
+            ax.plot(t, y[:, j], lw=1.0, label=label, **style)
         ax.set(ylabel=_label(names[j]))
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set(xlabel="t [s] from the first predicted sample")
@@ -131,11 +146,12 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
         about = about_all.get(src, {})
         rows: list[tuple] = []
         for net, fams in sorted(nets.items()):
-            for fam, v in fams.items():
+            for fam, v in _families(fams):
                 fits = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["fit_percent"].items())
                 one = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["one_step"]["fit_percent"].items())
                 how = (["increment form"] if (v.get("structure") or {}).get("increment") else []) + (
-                    [f"best of {v['restarts']} restarts"] if v.get("restarts", 1) > 1 else [])
+                    [f"best of {v['restarts']} restarts"] if v.get("restarts", 1) > 1 else []) + (
+                    ["baseline: the Narendra regressors, least squares"] if not v["seeds"] else [])
                 form = f" ({', '.join(how)})" if how else ""
                 rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
                              _num(v["train_error"]), _num(v["test_error"]), fits, one))
@@ -146,25 +162,31 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
         parts = [table(["network", "family", "weights", "training time [s]", "train error", "test error",
                         "test fit, free run", "test fit, one step"], rows,
                        caption=f"{_SOURCES[src]}: our figures are the mean over "
-                               f"{len(next(iter(next(iter(nets.values())).values()))['seeds'])} training seeds. Errors: "
+                               f"{_n_seeds(nets)} training seeds. Errors: "
                                f"normalised RMSE of the free run (RMSE / std of the measured output, mean of the two "
                                f"outputs); fit = 100 (1 - ||y - ŷ|| / ||y - mean(y)||). The seed's error measure is "
                                f"not defined in the paper. Increment form: the network gives the step of its "
                                f"outputs, y(k+1) = y(k) + N(...), with the seed's weights (docs/models.md). Best of n "
                                f"restarts: trained from n initial weights, the lowest training (or validation) "
-                               f"error kept; the training time counts all n.")]
+                               f"error kept; the training time counts all n. Linear ARX: the Narendra network's "
+                               f"regressors (past inputs and outputs) without its hidden layer, one linear map fitted "
+                               f"by least squares on the training records, no seeds (pipeline/flight/linear.py).")]
         if src == "px4" and about:
             parts.append(paragraph(_data_paragraph(about)))
         ts = float(about.get("ts") or 1.0)
         for net, fams in sorted(nets.items()):
             spec = about.get("networks", {}).get(net, {})
-            seeds = {fam: _median_seed(v) for fam, v in fams.items()}
+            seeds = {fam: _median_seed(v) for fam, v in _families(fams)}
             for role, what, caption in _FIGURES:
                 key = f"{src}/{net}/{role}/0/measured"
                 if key not in arrays:
                     continue
-                preds = {f"{_FAMILY.get(fam, fam)} seed {seed} (free run)": arrays[pk]
-                         for fam, seed in seeds.items() if (pk := f"{src}/{net}/{role}/0/{fam}/seed{seed}") in arrays}
+                preds = {}
+                for fam, seed in seeds.items():        # the baseline has no seed: its key ends at the family
+                    pk = f"{src}/{net}/{role}/0/{fam}" + ("" if seed is None else f"/seed{seed}")
+                    if pk in arrays:
+                        name = _FAMILY.get(fam, fam) + ("" if seed is None else f" seed {seed}")
+                        preds[f"{name} (free run)"] = arrays[pk]
                 names = spec.get("outputs") or [f"y{j}" for j in range(arrays[key].shape[1])]
                 png = _figure(f"{src} {net}: first {what} record", ts, arrays[f"{src}/{net}/{role}/0/u"], arrays[key],
                               preds, names, spec.get("input", "u"))
