@@ -56,6 +56,11 @@ def test_bad_input_is_one_line():
     with pytest.raises(FlightFitError, match=r"training samples: expected at least 12 for 11 coefficients and a "
                                              r"bias, got 6"):
         fit_arx([(rec[0][:10], rec[1][:10])], 2, 4)
+    with pytest.raises(FlightFitError, match=r"fit_arx: training records: record 1: expected u \(N, 1\) and y "
+                                             r"\(N, 2\), got \(156, 1\) and \(156, 1\)"):
+        fit_arx([rec, (rec[0], rec[1][:, :1])], 2, 4)
+    with pytest.raises(FlightFitError, match=r"record 0: expected finite samples, got NaN or inf"):
+        fit_arx([(rec[0], np.where(np.arange(156)[:, None] == 9, np.nan, rec[1]))], 2, 4)
     with pytest.raises(FlightFitError, match=r"k0: expected >= 3, got 1"):
         fit_arx([rec], 2, 4, k0=1)
     with pytest.raises(FlightFitError, match=r"ARX.predict: k0: expected >= 3 for 2 past inputs and 4 past "

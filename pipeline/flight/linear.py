@@ -28,7 +28,7 @@ from typing import Literal
 
 import numpy as np
 
-from pipeline.flight.fit import FlightFitError, Record
+from pipeline.flight.fit import FlightFitError, Record, _check_records
 
 __all__ = ["ARX", "fit_arx"]
 
@@ -82,6 +82,7 @@ def fit_arx(train: Sequence[Record], n_u_past: int, n_y_past: int, *, k0: int | 
     k0 = max(n_u_past, n_y_past - 1) if k0 is None else k0
     if k0 < max(n_u_past, n_y_past - 1):
         raise FlightFitError(f"fit_arx: k0: expected >= {max(n_u_past, n_y_past - 1)}, got {k0}")
+    _check_records(train, train[0][0].shape[-1], train[0][1].shape[-1], k0, "fit_arx: training records")
     rows, targets = [], []
     for u, y in train:
         for k in range(k0, len(u) - 1):
