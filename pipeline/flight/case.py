@@ -377,13 +377,19 @@ def _baseline(params: FlightParams, recs: dict, outputs: list[str], k0: int, pre
         for i, p in enumerate(role_preds):
             preds[f"{key}/{role}/{i}/{BASELINE}"] = p
     one = score_predictions(recs["test"], model.predict(recs["test"], k0, "one_step"), k0)
-    return {"weights": model.weights, "train_error": float(np.mean(out["train"]["nrmse"])),
-            "test_error": float(np.mean(out["test"]["nrmse"])),
-            "fit_percent": dict(zip(outputs, out["test"]["fit_percent"])),
-            "nrmse": dict(zip(outputs, out["test"]["nrmse"])), "rmse": dict(zip(outputs, out["test"]["rmse"])),
-            "one_step": {"fit_percent": dict(zip(outputs, one["fit_percent"])),
-                         "nrmse": dict(zip(outputs, one["nrmse"]))},
+    return {"weights": model.weights, **_figures(outputs, out["train"]["nrmse"], out["test"], one),
             "seconds": seconds, "structure": {"n_u_past": n_u, "n_y_past": n_y}, "seeds": []}
+
+
+def _figures(outputs: list[str], train_nrmse: list[float], test: dict[str, list[float]],
+             one: dict[str, list[float]]) -> dict:
+    """``flight.json``'s error and fit entries (docs/flight.md) from per-output scores: ``test`` and ``one``
+    with ``nrmse``, ``fit_percent`` (``test`` also ``rmse``) as :func:`score_predictions` gives them."""
+    return {"train_error": float(np.mean(train_nrmse)), "test_error": float(np.mean(test["nrmse"])),
+            "fit_percent": dict(zip(outputs, test["fit_percent"])), "nrmse": dict(zip(outputs, test["nrmse"])),
+            "rmse": dict(zip(outputs, test["rmse"])),
+            "one_step": {"fit_percent": dict(zip(outputs, one["fit_percent"])),
+                         "nrmse": dict(zip(outputs, one["nrmse"]))}}
 
 
 def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, models_dir: str | os.PathLike,
@@ -428,13 +434,9 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                      if k not in ("seed", "diverged", "chosen_restart")}
                 doc.setdefault(src, {}).setdefault(net, {})[family] = {
                     "weights": weights,
-                    "train_error": float(np.mean(m["train_nrmse"])),
-                    "test_error": float(np.mean(m["test_nrmse"])),
-                    "fit_percent": dict(zip(outputs, m["test_fit_percent"])),
-                    "nrmse": dict(zip(outputs, m["test_nrmse"])),
-                    "rmse": dict(zip(outputs, m["test_rmse"])),
-                    "one_step": {"fit_percent": dict(zip(outputs, m["one_step_fit_percent"])),
-                                 "nrmse": dict(zip(outputs, m["one_step_nrmse"]))},
+                    **_figures(outputs, m["train_nrmse"],
+                               {"nrmse": m["test_nrmse"], "fit_percent": m["test_fit_percent"], "rmse": m["test_rmse"]},
+                               {"nrmse": m["one_step_nrmse"], "fit_percent": m["one_step_fit_percent"]}),
                     "seconds": m["seconds"],
                     "tuned": bool(how.get("tuned")), "structure": how.get("structure"), "lr": how.get("lr"),
                     "restarts": int(how.get("restarts", 1)), "weight_decay": float(how.get("weight_decay", 0.0)),

@@ -28,9 +28,14 @@ from typing import Literal
 
 import numpy as np
 
-from pipeline.flight.fit import FlightFitError, Record, _check_records
+from pipeline.flight.fit import FlightFitError, Record, _check_records, start_index
 
 __all__ = ["ARX", "fit_arx"]
+
+
+def _k0_min(n_u_past: int, n_y_past: int) -> int:
+    """The first sample with a full past: the Narendra network's (:func:`pipeline.flight.fit.start_index`)."""
+    return start_index([("narx", {"n_u_past": n_u_past, "n_y_past": n_y_past})])
 
 
 def _regressors(u: np.ndarray, y: np.ndarray, k: int, n_u_past: int, n_y_past: int) -> np.ndarray:
@@ -53,7 +58,7 @@ class ARX:
     @property
     def k0_min(self) -> int:
         """The first sample a prediction can start from."""
-        return max(self.n_u_past, self.n_y_past - 1)
+        return _k0_min(self.n_u_past, self.n_y_past)
 
     def predict(self, records: Sequence[Record], k0: int,
                 kind: Literal["simulation", "one_step"] = "simulation") -> list[np.ndarray]:
@@ -79,9 +84,10 @@ def fit_arx(train: Sequence[Record], n_u_past: int, n_y_past: int, *, k0: int | 
     """Least squares on the one-step error over ``train`` from sample ``k0`` on (module docstring)."""
     if not train:
         raise FlightFitError("fit_arx: expected at least one training record, got none")
-    k0 = max(n_u_past, n_y_past - 1) if k0 is None else k0
-    if k0 < max(n_u_past, n_y_past - 1):
-        raise FlightFitError(f"fit_arx: k0: expected >= {max(n_u_past, n_y_past - 1)}, got {k0}")
+    low = _k0_min(n_u_past, n_y_past)
+    k0 = low if k0 is None else k0
+    if k0 < low:
+        raise FlightFitError(f"fit_arx: k0: expected >= {low}, got {k0}")
     _check_records(train, train[0][0].shape[-1], train[0][1].shape[-1], k0, "fit_arx: training records")
     rows, targets = [], []
     for u, y in train:

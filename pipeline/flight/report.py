@@ -100,7 +100,7 @@ def _label(name: str) -> str:
 
 
 def _figure(title: str, ts: float, u: np.ndarray, measured: np.ndarray, preds: dict[str, np.ndarray],
-            names: list[str], input_name: str) -> bytes:
+            names: list[str], input_name: str, dashed: frozenset[str] = frozenset()) -> bytes:
     n_out = measured.shape[1]
     fig = Figure(figsize=(10, 2.2 * (n_out + 1)), layout="constrained")
     axes = fig.subplots(n_out + 1, 1, sharex=True)
@@ -111,7 +111,7 @@ def _figure(title: str, ts: float, u: np.ndarray, measured: np.ndarray, preds: d
         ax = axes[j + 1]
         ax.plot(t, measured[:, j], color="k", lw=1.3, label="measured")
         for label, y in preds.items():
-            style = {"ls": "--", "color": "0.45"} if label.startswith(_FAMILY["arx"]) else {}
+            style = {"ls": "--", "color": "0.45"} if label in dashed else {}     # the baseline
             ax.plot(t, y[:, j], lw=1.0, label=label, **style)
         ax.set(ylabel=_label(names[j]))
         ax.legend(fontsize=7, loc="upper right")
@@ -181,15 +181,17 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                 key = f"{src}/{net}/{role}/0/measured"
                 if key not in arrays:
                     continue
-                preds = {}
+                preds, dashed = {}, set()
                 for fam, seed in seeds.items():        # the baseline has no seed: its key ends at the family
                     pk = f"{src}/{net}/{role}/0/{fam}" + ("" if seed is None else f"/seed{seed}")
                     if pk in arrays:
-                        name = _FAMILY.get(fam, fam) + ("" if seed is None else f" seed {seed}")
-                        preds[f"{name} (free run)"] = arrays[pk]
+                        label = _FAMILY.get(fam, fam) + ("" if seed is None else f" seed {seed}") + " (free run)"
+                        preds[label] = arrays[pk]
+                        if seed is None:
+                            dashed.add(label)
                 names = spec.get("outputs") or [f"y{j}" for j in range(arrays[key].shape[1])]
                 png = _figure(f"{src} {net}: first {what} record", ts, arrays[f"{src}/{net}/{role}/0/u"], arrays[key],
-                              preds, names, spec.get("input", "u"))
+                              preds, names, spec.get("input", "u"), frozenset(dashed))
                 parts.append(figure(png, f"{src} {net}: measured and predicted {what} response", caption))
         sections.append(Section(id=src, title=_SOURCES[src], parts=parts,
                                 intro="Seed 001's networks N1 (longitudinal: cyclic -> pitch rate, pitch attitude) and "
