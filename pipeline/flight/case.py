@@ -45,8 +45,8 @@ import torch
 from pipeline.atomic import atomic_dir, read_json, write_bytes, write_json
 from pipeline.datasets.dataset import file_sha256
 from pipeline.flight.catalog import FlightDataError, locate_log
-from pipeline.flight.fit import (FitSettings, build_network, fit_network, predict, score_predictions, scores,
-                                 start_index, weight_count)
+from pipeline.flight.fit import (FitSettings, build_network, fit_network, narx_lags, predict, score_predictions,
+                                 scores, start_index, weight_count)
 from pipeline.flight.linear import fit_arx
 from pipeline.flight.params import FlightParams, FlightSizes
 from pipeline.flight.px4 import excitation, flight_windows, px4_channels
@@ -365,8 +365,7 @@ def _baseline(params: FlightParams, recs: dict, outputs: list[str], k0: int, pre
               key: str) -> dict:
     """The linear ARX baseline on the Narendra family's regressors (:mod:`pipeline.flight.linear`): fitted on
     the training records, scored like the networks; its predictions go to ``preds``."""
-    structure = params.families["narx"].structure
-    n_u, n_y = int(structure.get("n_u_past", 2)), int(structure.get("n_y_past", 4))
+    n_u, n_y = narx_lags(params.families["narx"].structure)
     t0 = time.monotonic()
     model = fit_arx(recs["train"], n_u, n_y, k0=k0)
     seconds = time.monotonic() - t0

@@ -61,7 +61,7 @@ from pipeline.models.base import DynamicalModel
 from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
 
-__all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "start_index", "build_network",
+__all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "narx_lags", "start_index", "build_network",
            "fit_network", "restart_seed", "predict", "score_predictions", "scores", "weight_count", "Record",
            "NORM_RANGE"]
 
@@ -133,12 +133,19 @@ class FitResult:
     chosen_restart: int = 0
 
 
+def narx_lags(structure: dict) -> tuple[int, int]:
+    """``(n_u_past, n_y_past)`` of a Narendra ``structure``, :class:`~pipeline.models.narx.NARXModel`'s
+    defaults (2, 4: seed 001's) where it names none."""
+    return int(structure.get("n_u_past", 2)), int(structure.get("n_y_past", 4))
+
+
 def start_index(structures: Sequence[tuple[str, dict]]) -> int:
     """``k0``: the first predicted-from sample for every ``(family, structure)`` given (module docstring)."""
     k0 = 0
     for family, s in structures:
         if family == "narx":
-            k0 = max(k0, int(s.get("n_y_past", 4)) - 1, int(s.get("n_u_past", 2)))
+            n_u, n_y = narx_lags(s)
+            k0 = max(k0, n_y - 1, n_u)
     return k0
 
 

@@ -69,10 +69,10 @@ class ARX:
         out = []
         for u, y in records:
             yy = np.array(y, dtype=np.float64)
+            src = y if kind == "one_step" else yy          # the free run writes its predictions into yy
             pred = np.empty((len(u) - k0 - 1, yy.shape[1]))
             with np.errstate(over="ignore", invalid="ignore"):
                 for k in range(k0, len(u) - 1):
-                    src = y if kind == "one_step" else yy
                     pred[k - k0] = self.theta @ _regressors(u, src, k, self.n_u_past, self.n_y_past) + self.bias
                     if kind == "simulation":
                         yy[k + 1] = pred[k - k0]
