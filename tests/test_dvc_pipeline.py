@@ -82,7 +82,7 @@ def _metrics(root: Path, name: str) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # a whole pipeline, its reruns and an experiment: ~4 min on a busy 2-core VM (over 10 min once with two training jobs beside the suite)
+@pytest.mark.timeout(900)  # a whole pipeline, a no-op rerun and an experiment: ~5 min on a busy 2-core VM (over 10 min once with two training jobs beside the suite)
 def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path):
     run("dvc", "repro", cwd=dvc_repo)
     gen = sorted(p.name for p in (dvc_repo / "datasets" / "generated" / "logs").iterdir())
@@ -169,16 +169,6 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     # nothing changed: nothing runs
     again = run("dvc", "repro", cwd=dvc_repo)
     assert "Running stage" not in again.stdout, again.stdout
-    # a validation parameter changes: the validation and what reads its metrics rerun, nothing before
-    # (the whole chain below the reconstruction reran here before; a cheaper cut tests the same graph)
-    import yaml
-
-    params = yaml.safe_load((dvc_repo / "params.yaml").read_text())
-    params["validate"]["stride"] = 2
-    (dvc_repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    out = run("dvc", "repro", cwd=dvc_repo).stdout
-    ran = sorted(line.split("'")[1] for line in out.splitlines() if line.startswith("Running stage"))
-    assert ran == ["deploy", "report", "validate"], out
     # dvc metrics show lists the metrics files
     shown = run("dvc", "metrics", "show", "--json", cwd=dvc_repo).stdout
     for name in ("reconstruct", "ingest", "logs", "tuning", "train", "identify", "validation", "design", "control",
@@ -202,8 +192,12 @@ def test_pipeline_repro_noop_partial_rerun_metrics_and_remote(dvc_repo, tmp_path
     status = run("dvc", "status", cwd=clone).stdout
     assert "up to date" in status.lower() or "changed" not in status, status
 
-    # the README's comparison workflow: an experiment with a smaller network, then compare
-    run("dvc", "exp", "run", "-S", "train.hidden=[8]", "-n", "small", cwd=dvc_repo)
+    # the README's comparison workflow: an experiment with a smaller network, then compare. It is also
+    # the partial rerun: a training parameter changes, so the training and every stage below it rerun,
+    # nothing above it (the data, the reconstruction, the search, the gray box's identification)
+    out = run("dvc", "exp", "run", "-S", "train.hidden=[8]", "-n", "small", cwd=dvc_repo).stdout
+    ran = sorted(line.split("'")[1] for line in out.splitlines() if line.startswith("Running stage"))
+    assert ran == ["deploy", "design", "evaluate", "report", "train", "validate"], out
     diff = run("dvc", "metrics", "diff", "--json", cwd=dvc_repo).stdout  # the experiment vs HEAD
     assert "validation.json" in diff and "train.json" in diff
     assert '"small"' in run("dvc", "exp", "show", "--json", cwd=dvc_repo).stdout
