@@ -6,25 +6,29 @@ epoch — the free-run loss over both records and its gradient — computed two 
 process: ``step`` (autograd through the family's :meth:`step` in a loop, what
 :func:`pipeline.flight.fit._run` does and what the pipeline did first) and ``fast``
 (:func:`pipeline.flight.bptt.backward`, the training path since 2026-12-24: the recurrence and its
-adjoint in numpy). One torch thread, float64, the median of ``--repeats`` epochs after one warm-up.
-Checks that both give the same loss and gradient. Then three networks of the family (a training's
-three restarts) by :func:`pipeline.flight.bptt.backward_members` in one call (``members3_ms``)
-against three calls of ``fast`` (``members_ratio = 3 fast_ms / members3_ms``). ``--quick``: 5 repeats (< 1 minute). Prints a table
-and, as the last line, one JSON object ``{"bench": "flight_fit", "cpu", "narx": {"step_ms",
-"fast_ms", "ratio", "members3_ms", "members_ratio"}, "mnn": {...}}``.
+adjoint written out, their loops in numpy). One torch thread, float64, the median of ``--repeats``
+epochs after one warm-up. Checks that both give the same loss and gradient. Then the same ``fast``
+epoch with the loops compiled (:mod:`pipeline.flight.kernel`, ``recurrence.c`` built by gcc for
+``-march=native``; ``compiled_ms``, ``compiled_ratio = fast_ms / compiled_ms``; ``null`` where it
+cannot be built). Then three networks of the family (a training's three restarts) by
+:func:`pipeline.flight.bptt.backward_members` in one call (``members3_ms``, the loops compiled where
+they are) against three calls (``members_ratio``). ``--quick``: 5 repeats (< 1 minute). Prints a
+table and, as the last line, one JSON object ``{"bench": "flight_fit", "cpu", "narx": {"step_ms",
+"fast_ms", "ratio", "compiled_ms", "compiled_ratio", "members3_ms", "members_ratio"}, "mnn": {...}}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 
 import numpy as np
 import torch
 
-from pipeline.flight import bptt
+from pipeline.flight import bptt, kernel
 from pipeline.flight import fit as F
 from pipeline.flight.params import FlightParams
 from pipeline.plants.hover import simulate
@@ -69,8 +73,8 @@ def main() -> None:
     k0 = F.start_index([(f, s.structure) for f, s in params.families.items()])
     names = {"inputs": ["d_beta_pct"], "outputs": ["q", "theta"]}
     result: dict = {"bench": "flight_fit", "cpu": _cpu(), "threads": 1, "repeats": repeats}
-    print(f"{'family':8} {'step [ms/epoch]':>16} {'fast [ms/epoch]':>16} {'ratio':>7} "
-          f"{'3 together [ms]':>16} {'vs 3 fast':>10}   ({result['cpu']})")
+    print(f"{'family':8} {'step [ms/epoch]':>16} {'fast [ms/epoch]':>16} {'ratio':>7} {'compiled [ms]':>14} "
+          f"{'ratio':>7} {'3 together [ms]':>16} {'vs 3 alone':>10}   ({result['cpu']})")
     for family, setup in params.families.items():
         torch.manual_seed(0)
         model = F.build_network(family, dict(setup.structure), names, 1 / 26, train).double()
@@ -85,7 +89,19 @@ def main() -> None:
         fast()
         assert all(torch.allclose(a, b, rtol=1e-10, atol=1e-14) for a, b in zip(_grads(model), want)), \
             "the two gradients differ"
+        os.environ[kernel.ENV] = "numpy"              # the loops in numpy: what "fast" was when written
+        kernel.loops.cache_clear()
         s_ms, f_ms = _epoch_ms(model, slow, repeats), _epoch_ms(model, fast, repeats)
+        os.environ[kernel.ENV] = "auto"               # compiled where gcc builds recurrence.c
+        kernel.loops.cache_clear()
+        c_ms = None
+        if kernel.loops() is not None:
+            model.zero_grad(set_to_none=True)
+            fast()
+            assert all(torch.allclose(a, b, rtol=1e-10, atol=1e-14) for a, b in zip(_grads(model), want)), \
+                "the compiled loops' gradient differs"
+            c_ms = _epoch_ms(model, fast, repeats)
+        one_ms = c_ms if c_ms is not None else f_ms
         members = [model]
         for seed in (1, 2):                           # restarts: the same structure, other initial weights
             torch.manual_seed(seed)
@@ -97,9 +113,12 @@ def main() -> None:
             bptt.backward_members(members, normed, k0)
 
         m_ms = _epoch_ms(model, together, repeats)
-        result[family] = {"step_ms": s_ms, "fast_ms": f_ms, "ratio": s_ms / f_ms, "members3_ms": m_ms,
-                          "members_ratio": 3 * f_ms / m_ms}
-        print(f"{family:8} {s_ms:16.1f} {f_ms:16.1f} {s_ms / f_ms:7.2f} {m_ms:16.1f} {3 * f_ms / m_ms:10.2f}")
+        result[family] = {"step_ms": s_ms, "fast_ms": f_ms, "ratio": s_ms / f_ms, "compiled_ms": c_ms,
+                          "compiled_ratio": None if c_ms is None else f_ms / c_ms, "members3_ms": m_ms,
+                          "members_ratio": 3 * one_ms / m_ms}
+        compiled = "-" if c_ms is None else f"{c_ms:14.2f} {f_ms / c_ms:7.2f}"
+        print(f"{family:8} {s_ms:16.1f} {f_ms:16.1f} {s_ms / f_ms:7.2f} {compiled:>22} {m_ms:16.1f} "
+              f"{3 * one_ms / m_ms:10.2f}")
     print(json.dumps(result))
 
 

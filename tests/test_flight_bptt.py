@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.flight import bptt
+from pipeline.flight import bptt, kernel
 from pipeline.flight import fit as F
 
 NAMES = {"inputs": ["u"], "outputs": ["a", "b"]}
@@ -23,6 +23,21 @@ STRUCTURES = [
     ("mnn", {"hidden": 4, "n_out_memory": 0, "activation": "tanh"}),
     ("mnn", {"hidden": 4, "n_out_memory": 3, "activation": "tanh", "increment": True}),
 ]
+
+
+@pytest.fixture(autouse=True, params=["native", "numpy"])
+def loops(request, monkeypatch):
+    """Every test with the compiled loops (recurrence.c; skipped where gcc cannot build it) and with
+    numpy's."""
+    monkeypatch.setenv(kernel.ENV, request.param)
+    kernel.loops.cache_clear()
+    try:
+        got = kernel.loops()
+    except kernel.FlightKernelError as e:
+        pytest.skip(f"the compiled flight loops cannot be built here: {e}")
+    assert (got is None) == (request.param == "numpy")
+    yield got
+    kernel.loops.cache_clear()
 
 
 def _records(lens, seed=0):
@@ -110,3 +125,4 @@ def test_several_networks_at_once_are_each_alone(family, structure):
     other = _network(family, structure | {"increment": not structure.get("increment", False)}, train)
     with pytest.raises(ValueError, match="one family, structure and normalisation"):
         bptt.backward_members([members[0], other], batches, 3)
+

@@ -14,6 +14,7 @@ stages:
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
@@ -22,9 +23,11 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/kernel.py
       - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -61,6 +64,7 @@ stages:
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
@@ -69,9 +73,11 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/kernel.py
       - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -112,6 +118,7 @@ stages:
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
@@ -120,9 +127,11 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/kernel.py
       - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -163,6 +172,7 @@ stages:
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
@@ -171,9 +181,11 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/kernel.py
       - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -216,6 +228,7 @@ stages:
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
@@ -224,9 +237,11 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/kernel.py
       - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -266,6 +281,7 @@ stages:
       - pipeline/__init__.py
       - pipeline/atomic.py
       - pipeline/caseparams.py
+      - pipeline/cbuild.py
       - pipeline/config.py
       - pipeline/datasets
       - pipeline/errors.py
@@ -274,9 +290,11 @@ stages:
       - pipeline/flight/case.py
       - pipeline/flight/catalog.py
       - pipeline/flight/fit.py
+      - pipeline/flight/kernel.py
       - pipeline/flight/linear.py
       - pipeline/flight/params.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py
       - pipeline/logs/conventions.py
@@ -320,6 +338,7 @@ stages:
       - pipeline/flight/__init__.py
       - pipeline/flight/catalog.py
       - pipeline/flight/px4.py
+      - pipeline/flight/recurrence.c
       - pipeline/flight/report.py
       - pipeline/logs/__init__.py
       - pipeline/logs/container.py

@@ -16,10 +16,12 @@ Both families' free runs (in the network's normalised units) are one recurrence 
   and the other memories' updates all fold into ``A``, ``C`` and ``U``.
 
 :func:`_recurrence` builds ``pre, X(0), P, A, C, U`` (and the layers) from the parameters in torch, a few
-dozen operations per epoch; the 150-step loop and its adjoint run in numpy (:func:`_forward`,
-:func:`_adjoint`), each step a handful of small products, and every weight gradient is one product over
-the whole record; the matrices' gradients go back to the parameters by autograd through the few
-operations that built them.
+dozen operations per epoch; the 150-step loop and its adjoint (:func:`_forward`, :func:`_adjoint`), each
+step a handful of small products, run compiled (:mod:`pipeline.flight.kernel`: ``recurrence.c``, for one
+hidden layer, where the C compiler builds it; ``$RIGTWIN_FLIGHT_KERNEL``) or in numpy (deeper networks,
+no compiler, or ``RIGTWIN_FLIGHT_KERNEL=numpy``), the same arithmetic to rounding; every weight gradient
+is one product over the whole record, in numpy; the matrices' gradients go back to the parameters by
+autograd through the few operations that built them.
 
 - :func:`supports`: whether ``model`` is one this module computes (a
   :class:`~pipeline.models.narx.NARXModel` or :class:`~pipeline.models.mnn.MNNModel`, sigmoid or tanh:
@@ -39,7 +41,8 @@ Why: these networks are so small (a few hundred weights, two 156-sample records)
 per operation, not arithmetic, was the training time. tests/test_flight_bptt.py checks the free runs,
 losses and gradients against autograd through the families' ``step`` (1e-10 relative), both
 families, both activations, with and without ``increment``, several depths and memory cascades,
-batches of different lengths; ``benchmarks/flight_training.py`` measures the speed-up.
+batches of different lengths, with the compiled loops and with numpy's; ``benchmarks/flight_fit.py``
+measures the speed-ups.
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ import torch
 from scipy.special import expit
 from torch import Tensor, nn
 
+from pipeline.flight.kernel import loops
 from pipeline.models.base import DynamicalModel
 from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
@@ -179,9 +183,14 @@ def _T(a: np.ndarray) -> np.ndarray:
 
 def _forward(r: dict, act: str) -> tuple[np.ndarray, list[np.ndarray]]:
     """``X`` (K, B, M+1, nx) and every layer's activations (K, B, M, H_l) of ``K`` networks of one
-    structure at once (every array of ``r`` has the members' axis first)."""
-    f = expit if act == "sigmoid" else np.tanh
+    structure at once (every array of ``r`` has the members' axis first); the compiled loops
+    (:mod:`pipeline.flight.kernel`) where they are loaded and take the shape, else numpy's."""
     pre, x0, P, A, C, U = r["pre"], r["x0"], r["P"], r["A"], r["C"], r["U"]
+    lib = loops() if not r["layers"] else None
+    compiled = lib.forward(pre, x0, P, A, C, U, act) if lib is not None else None
+    if compiled is not None:
+        return compiled[0], [compiled[1]]
+    f = expit if act == "sigmoid" else np.tanh
     K, B, M = pre.shape[0], pre.shape[1], pre.shape[2]
     X = np.empty((K, B, M + 1, x0.shape[2]))
     X[:, :, 0] = x0
@@ -200,14 +209,17 @@ def _forward(r: dict, act: str) -> tuple[np.ndarray, list[np.ndarray]]:
     return X, acts
 
 
-def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np.ndarray) -> dict:
-    """Gradients of ``sum(g_out * X[:, :, 1:, :ny])`` with respect to the recurrence's tensors, per member."""
+def _adjoint_loop(r: dict, act: str, acts: list[np.ndarray], g_out: np.ndarray
+                  ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """The adjoint's loop in numpy: every layer's ``delta`` (K, B, M, H_l), ``lam_all`` (K, B, M, nx)
+    (the adjoint of ``X(m+1)``) and the final ``lam`` (K, B, nx) (the adjoint of ``X(0)``)."""
     layers = r["layers"]
     K, B, M, ny = g_out.shape
+    nx = r["A"].shape[2]
     d = [a * (1.0 - a) if act == "sigmoid" else 1.0 - a * a for a in acts]        # g' from g's value
     deltas = [np.empty_like(a) for a in acts]
-    lam_all = np.empty((K, B, M, X.shape[3]))
-    lam = np.zeros((K, B, X.shape[3]))
+    lam_all = np.empty((K, B, M, nx))
+    lam = np.zeros((K, B, nx))
     AT, CT, PT = _T(r["A"]), _T(r["C"]), _T(r["P"])
     L = len(acts)
     for m in range(M - 1, -1, -1):
@@ -221,6 +233,20 @@ def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np
         dz = da * d[0][:, :, m]
         deltas[0][:, :, m] = dz
         lam = lam @ AT + dz @ PT                      # the adjoint of X(m)
+    return deltas, lam_all, lam
+
+
+def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np.ndarray) -> dict:
+    """Gradients of ``sum(g_out * X[:, :, 1:, :ny])`` with respect to the recurrence's tensors, per
+    member; the loop compiled (:mod:`pipeline.flight.kernel`) where it is loaded and takes the shape."""
+    K, M = g_out.shape[0], g_out.shape[2]
+    L = len(acts)
+    lib = loops() if not r["layers"] else None
+    compiled = lib.adjoint(acts[0], g_out, r["P"], r["A"], r["C"], act) if lib is not None else None
+    if compiled is not None:
+        deltas, lam_all, lam = [compiled[0]], compiled[1], compiled[2]
+    else:
+        deltas, lam_all, lam = _adjoint_loop(r, act, acts, g_out)
     flat = lambda a: a.reshape(K, -1, a.shape[-1])   # noqa: E731
     xsT, lams = np.swapaxes(flat(X[:, :, :M]), 1, 2), flat(lam_all)
     g = {"pre": deltas[0], "x0": lam, "P": xsT @ flat(deltas[0]), "A": xsT @ lams,

@@ -1,0 +1,86 @@
+"""pipeline.flight.kernel: the flight recurrence's loops compiled from recurrence.c (gcc), against the
+numpy loops of pipeline.flight.bptt on the same arrays, and how $RIGTWIN_FLIGHT_KERNEL chooses.
+(tests/test_flight_bptt.py runs every gradient check with both.)"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from test_flight_bptt import STRUCTURES, _network, _records
+
+from pipeline.errors import ConfigError
+from pipeline.flight import bptt, kernel
+from pipeline.flight import fit as F
+
+
+@pytest.fixture
+def compiled(monkeypatch):
+    monkeypatch.setenv(kernel.ENV, "native")
+    kernel.loops.cache_clear()
+    try:
+        got = kernel.loops()
+    except kernel.FlightKernelError as e:
+        pytest.skip(f"the compiled flight loops cannot be built here: {e}")
+    assert got is not None
+    return got
+
+
+@pytest.fixture(autouse=True)
+def _forget_the_choice():
+    kernel.loops.cache_clear()
+    yield
+    kernel.loops.cache_clear()
+
+
+def _recurrence_arrays(family, structure, lens, members=2):
+    train = _records(lens)
+    models = [_network(family, structure, train, seed=s) for s in range(1, members + 1)]
+    un, yn = bptt.normalised(models[0], F._tensors(train))[0]
+    with torch.no_grad():
+        return bptt._stacked([bptt._recurrence(m, un, yn, 3) for m in models]), models[0].activation, models[0].ny
+
+
+ONE_LAYER = [s for s in STRUCTURES if s[0] == "mnn" or len(s[1]["hidden"]) == 1]   # what recurrence.c takes
+
+
+@pytest.mark.parametrize("family, structure", ONE_LAYER, ids=[f"{f}-{i}" for i, (f, _) in enumerate(ONE_LAYER)])
+def test_the_compiled_loops_are_numpys_to_rounding(family, structure, compiled, monkeypatch):
+    """recurrence.c against the numpy loops it replaces, on the same arrays: two members, two records
+    (the MNN's input enters at every step, the Narendra network's output bias once)."""
+    r, act, ny = _recurrence_arrays(family, structure, [30, 30])
+    got_X, got_acts = bptt._forward(r, act)
+    g_out = np.random.default_rng(5).normal(size=(*got_X.shape[:2], got_X.shape[2] - 1, ny))
+    got_g = bptt._adjoint(r, act, got_X, got_acts, g_out)
+    monkeypatch.setenv(kernel.ENV, "numpy")                    # the same arrays through numpy's loops
+    kernel.loops.cache_clear()
+    assert kernel.loops() is None
+    want_X, want_acts = bptt._forward(r, act)
+    want_g = bptt._adjoint(r, act, want_X, want_acts, g_out)
+    # to rounding: within 1e-12 of each array's largest value (the products sum in another order)
+    close = lambda got, want: np.abs(got - want).max() <= 1e-12 * np.abs(want).max()   # noqa: E731
+    assert np.abs(want_X).max() > 0.1 and close(got_X, want_X) and close(got_acts[0], want_acts[0])
+    for name in ("pre", "x0", "P", "A", "C", "U"):
+        assert np.abs(want_g[name]).max() > 0, name
+        assert close(got_g[name], want_g[name]), name
+
+
+def test_the_kernel_choice_is_checked_and_falls_back_with_a_warning(monkeypatch, caplog):
+    monkeypatch.setenv(kernel.ENV, "fortran")
+    kernel.loops.cache_clear()
+    with pytest.raises(ConfigError, match=r"RIGTWIN_FLIGHT_KERNEL: expected auto, native or numpy, got 'fortran'"):
+        kernel.loops()
+    monkeypatch.setenv("CC", "/nonexistent/cc")                # a compiler that is not there
+    monkeypatch.setenv("RIGTWIN_CACHE_DIR", str(Path(__file__).parent / "no-such-cache"))
+    monkeypatch.setenv(kernel.ENV, "native")
+    kernel.loops.cache_clear()
+    with pytest.raises(kernel.FlightKernelError, match=r"the C compiler '/nonexistent/cc' is not usable"):
+        kernel.loops()
+    monkeypatch.setenv(kernel.ENV, "auto")
+    kernel.loops.cache_clear()
+    with caplog.at_level("WARNING", logger="pipeline.flight.kernel"):
+        assert kernel.loops() is None                            # numpy's loops, said once
+    assert "training with numpy's" in caplog.text and "/nonexistent/cc" in caplog.text
+    assert not (Path(__file__).parent / "no-such-cache").exists()
