@@ -1,9 +1,12 @@
 """pipeline.flight.kernel: the flight recurrence's loops compiled from recurrence.c (gcc), against the
-numpy loops of pipeline.flight.bptt on the same arrays, and how $RIGTWIN_FLIGHT_KERNEL chooses.
-(tests/test_flight_bptt.py runs every gradient check with both.)"""
+numpy loops of pipeline.flight.bptt on the same arrays, how $RIGTWIN_FLIGHT_KERNEL chooses, a build with
+-Werror, and an aarch64 build run under qemu against this machine's (tests/flight_kernel_harness.c).
+(tests/test_flight_bptt.py runs every gradient check with both loops.)"""
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +14,7 @@ import pytest
 import torch
 from test_flight_bptt import STRUCTURES, _network, _records
 
+from pipeline.cbuild import shared_library
 from pipeline.errors import ConfigError
 from pipeline.flight import bptt, kernel
 from pipeline.flight import fit as F
@@ -84,3 +88,38 @@ def test_the_kernel_choice_is_checked_and_falls_back_with_a_warning(monkeypatch,
         assert kernel.loops() is None                            # numpy's loops, said once
     assert "training with numpy's" in caplog.text and "/nonexistent/cc" in caplog.text
     assert not (Path(__file__).parent / "no-such-cache").exists()
+
+
+def test_the_source_builds_without_a_warning(compiled, tmp_path, monkeypatch):
+    monkeypatch.setenv("RIGTWIN_CACHE_DIR", str(tmp_path))
+    path = shared_library("flight_recurrence", [kernel.SOURCE], kernel.FLAGS, error=kernel.FlightKernelError,
+                          werror=True)
+    assert path.parent == tmp_path and path.is_file()
+
+
+CROSS = shutil.which("aarch64-linux-gnu-gcc")
+QEMU = shutil.which("qemu-aarch64")
+HARNESS = Path(__file__).with_name("flight_kernel_harness.c")
+
+
+def _harness(cc: str, out: Path, *flags: str) -> Path:
+    subprocess.run([cc, "-O3", "-std=gnu11", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(out),
+                    str(HARNESS), str(kernel.SOURCE), "-lm"], check=True, capture_output=True, text=True, timeout=120)
+    return out
+
+
+@pytest.mark.skipif(CROSS is None or QEMU is None or shutil.which("gcc") is None,
+                    reason="no gcc, aarch64 cross-compiler or qemu-aarch64 (Debian: gcc-aarch64-linux-gnu, qemu-user)")
+@pytest.mark.parametrize("code", [1, 2], ids=["sigmoid", "tanh"])
+def test_the_aarch64_build_runs_and_agrees(tmp_path, code):
+    """recurrence.c compiled for aarch64 with -Werror and run under qemu gives this machine's build's
+    free run, deltas and adjoint (1808 numbers of the harness's fixed arrays) to rounding."""
+    arm = _harness(CROSS, tmp_path / "arm", "-march=armv8-a", "-static")
+    here = _harness("gcc", tmp_path / "here", "-march=native")
+    got = np.array(subprocess.run([QEMU, str(arm), str(code)], capture_output=True, text=True, check=True,
+                                  timeout=120).stdout.split(), dtype=float)
+    want = np.array(subprocess.run([str(here), str(code)], capture_output=True, text=True, check=True,
+                                   timeout=60).stdout.split(), dtype=float)
+    assert len(got) == len(want) == 2 * 2 * 41 * 6 + 2 * 2 * 40 * 5 + 2 * 2 * 6
+    assert len(np.unique(want)) > 1500                          # the numbers move: a stuck loop would repeat them
+    assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
