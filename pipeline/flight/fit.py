@@ -228,8 +228,8 @@ def _run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int, teacher: bool) ->
 
 def _free_run(model: DynamicalModel, u: Tensor, y: Tensor, k0: int) -> Tensor:
     """The free run of ``y(k0+1 ..)`` (B, N-k0-1, ny) in the network's normalised units: the training
-    path, :func:`pipeline.flight.bptt.free_run` (the same arithmetic as the family's ``step``, in numpy;
-    tests/test_flight_bptt.py), else ``step`` in a loop."""
+    path, :func:`pipeline.flight.bptt.free_run` (the same arithmetic as the family's ``step``, its loop
+    compiled or in numpy; tests/test_flight_bptt.py), else ``step`` in a loop."""
     if bptt.supports(model):
         (un, yn), = bptt.normalised(model, [(u, y)])
         return torch.as_tensor(bptt.free_run(model, un, yn, k0), dtype=u.dtype)
