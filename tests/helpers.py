@@ -1,7 +1,10 @@
-"""Small helpers for tests: write example logs with the real writer."""
+"""Small helpers for tests: write example logs with the real writer; build a C test program (the
+compiled kernels' harnesses, here and cross-compiled for aarch64 to run under qemu)."""
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +17,20 @@ SAMPLE = fixed_stream(
     [("t", "float64", "s"), ("psi", "float64", "rad"), ("phi", "float64", "rad"),
      ("u_m", "float64", "1"), ("flags", "uint8"), ("count", "int32")],
 )
+#: The aarch64 cross-compiler and the qemu user-mode emulator, where they are installed (.ci/run
+#: installs them): the compiled kernels' aarch64 builds are run under emulation.
+CROSS_AARCH64 = shutil.which("aarch64-linux-gnu-gcc")
+QEMU_AARCH64 = shutil.which("qemu-aarch64")
+
+
+def build_c_program(cc: str, out: Path, sources: list[Path], *flags: str) -> Path:
+    """Compile ``sources`` into the program ``out`` with ``cc`` (-O3, gnu11, every warning an error) and
+    ``flags`` (``-march=...``, ``-static``); raises CalledProcessError with the compiler's output."""
+    subprocess.run([cc, "-O3", "-fno-math-errno", "-std=gnu11", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(out),
+                    *(str(s) for s in sources), "-lm"], check=True, capture_output=True, text=True, timeout=120)
+    return out
+
+
 EVENT = json_stream("rigtwin_msgs/Event", {"kind": {"type": "string"}, "k": {"type": "integer"}})
 
 

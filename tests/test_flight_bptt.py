@@ -25,18 +25,24 @@ STRUCTURES = [
 ]
 
 
-@pytest.fixture(autouse=True, params=["native", "numpy"])
-def loops(request, monkeypatch):
-    """Every test with the compiled loops (recurrence.c; skipped where gcc cannot build it) and with
-    numpy's."""
-    monkeypatch.setenv(kernel.ENV, request.param)
+def use_loops(monkeypatch, choice: str):
+    """The loops ``$RIGTWIN_FLIGHT_KERNEL=choice`` gives (``None``: numpy's), chosen afresh; the test is
+    skipped where the compiled ones cannot be built."""
+    monkeypatch.setenv(kernel.ENV, choice)
     kernel.loops.cache_clear()
     try:
         got = kernel.loops()
     except kernel.FlightKernelError as e:
         pytest.skip(f"the compiled flight loops cannot be built here: {e}")
-    assert (got is None) == (request.param == "numpy")
-    yield got
+    assert (got is None) == (choice == "numpy")
+    return got
+
+
+@pytest.fixture(autouse=True, params=["native", "numpy"])
+def loops(request, monkeypatch):
+    """Every test with the compiled loops (recurrence.c; skipped where gcc cannot build it) and with
+    numpy's."""
+    yield use_loops(monkeypatch, request.param)
     kernel.loops.cache_clear()
 
 

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_flight_bptt import STRUCTURES, _network, _records
+from helpers import CROSS_AARCH64, QEMU_AARCH64, build_c_program
+from test_flight_bptt import STRUCTURES, _network, _records, use_loops
 
 from pipeline.cbuild import shared_library
 from pipeline.errors import ConfigError
@@ -22,14 +23,7 @@ from pipeline.flight import fit as F
 
 @pytest.fixture
 def compiled(monkeypatch):
-    monkeypatch.setenv(kernel.ENV, "native")
-    kernel.loops.cache_clear()
-    try:
-        got = kernel.loops()
-    except kernel.FlightKernelError as e:
-        pytest.skip(f"the compiled flight loops cannot be built here: {e}")
-    assert got is not None
-    return got
+    return use_loops(monkeypatch, "native")
 
 
 @pytest.fixture(autouse=True)
@@ -97,29 +91,38 @@ def test_the_source_builds_without_a_warning(compiled, tmp_path, monkeypatch):
     assert path.parent == tmp_path and path.is_file()
 
 
-CROSS = shutil.which("aarch64-linux-gnu-gcc")
-QEMU = shutil.which("qemu-aarch64")
 HARNESS = Path(__file__).with_name("flight_kernel_harness.c")
 
 
 def _harness(cc: str, out: Path, *flags: str) -> Path:
-    subprocess.run([cc, "-O3", "-std=gnu11", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(out),
-                    str(HARNESS), str(kernel.SOURCE), "-lm"], check=True, capture_output=True, text=True, timeout=120)
-    return out
+    return build_c_program(cc, out, [HARNESS, kernel.SOURCE], *flags)
 
 
-@pytest.mark.skipif(CROSS is None or QEMU is None or shutil.which("gcc") is None,
+@pytest.mark.skipif(CROSS_AARCH64 is None or QEMU_AARCH64 is None or shutil.which("gcc") is None,
                     reason="no gcc, aarch64 cross-compiler or qemu-aarch64 (Debian: gcc-aarch64-linux-gnu, qemu-user)")
 @pytest.mark.parametrize("code", [1, 2], ids=["sigmoid", "tanh"])
 def test_the_aarch64_build_runs_and_agrees(tmp_path, code):
     """recurrence.c compiled for aarch64 with -Werror and run under qemu gives this machine's build's
     free run, deltas and adjoint (1808 numbers of the harness's fixed arrays) to rounding."""
-    arm = _harness(CROSS, tmp_path / "arm", "-march=armv8-a", "-static")
+    arm = _harness(CROSS_AARCH64, tmp_path / "arm", "-march=armv8-a", "-static")
     here = _harness("gcc", tmp_path / "here", "-march=native")
-    got = np.array(subprocess.run([QEMU, str(arm), str(code)], capture_output=True, text=True, check=True,
+    got = np.array(subprocess.run([QEMU_AARCH64, str(arm), str(code)], capture_output=True, text=True, check=True,
                                   timeout=120).stdout.split(), dtype=float)
     want = np.array(subprocess.run([str(here), str(code)], capture_output=True, text=True, check=True,
                                    timeout=60).stdout.split(), dtype=float)
     assert len(got) == len(want) == 2 * 2 * 41 * 6 + 2 * 2 * 40 * 5 + 2 * 2 * 6
     assert len(np.unique(want)) > 1500                          # the numbers move: a stuck loop would repeat them
     assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+
+
+def test_a_shape_wider_than_the_c_code_takes_is_left_to_numpy(compiled):
+    """recurrence.c refuses a state wider than its MAXDIM (256) before writing; the bindings say None and
+    bptt runs numpy's loops."""
+    K, B, M, H, nx = 1, 1, 3, 2, 257
+    z = np.zeros
+    assert compiled.forward(z((K, B, M, H)), z((K, B, nx)), z((K, nx, H)), z((K, nx, nx)), z((K, H, nx)),
+                            z((K, nx)), "tanh") is None
+    assert compiled.adjoint(z((K, B, M, H)), z((K, B, M, 2)), z((K, nx, H)), z((K, nx, nx)), z((K, H, nx)),
+                            "tanh") is None
+    assert compiled.forward(z((K, B, M, H)), z((K, B, 4)), z((K, 4, H)), z((K, 4, 4)), z((K, H, 4)),
+                            z((K, 4)), "tanh") is not None

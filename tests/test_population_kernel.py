@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import CROSS_AARCH64, QEMU_AARCH64, build_c_program
 
 from pipeline.errors import ConfigError
 from pipeline.training import kernel_choice, native
@@ -318,15 +319,9 @@ def test_compiler_warnings_are_logged_and_fatal_under_werror(fresh_build, monkey
         native.population_kernel(werror=True)
 
 
-CROSS = shutil.which("aarch64-linux-gnu-gcc")
-QEMU = shutil.which("qemu-aarch64")
-
-
 def _harness(cc: str, out: Path, *flags: str) -> Path:
-    src = Path(native.__file__).with_name("population_kernel.c")
-    subprocess.run([cc, "-O3", "-fno-math-errno", "-std=gnu11", "-Wall", "-Wextra", "-Werror", *flags, "-o", str(out),
-                    str(HERE / "kernel_harness.c"), str(src), "-lm"], check=True, capture_output=True, text=True)
-    return out
+    return build_c_program(cc, out, [HERE / "kernel_harness.c", Path(native.__file__).with_name("population_kernel.c")],
+                           *flags)
 
 
 def _numbers(text: str) -> tuple[str, list[float]]:
@@ -334,14 +329,14 @@ def _numbers(text: str) -> tuple[str, list[float]]:
     return lines[0], [float(v) for line in lines[1:] for v in line.split()[1:]]
 
 
-@pytest.mark.skipif(CROSS is None or QEMU is None, reason="no aarch64 cross-compiler or qemu-aarch64 "
+@pytest.mark.skipif(CROSS_AARCH64 is None or QEMU_AARCH64 is None, reason="no aarch64 cross-compiler or qemu-aarch64 "
                                                           "(Debian: gcc-aarch64-linux-gnu, qemu-user)")
 def test_the_aarch64_build_runs_neon_and_agrees(tmp_path, default_kernel):
     """The kernel compiles for aarch64 with -Werror (NEON, 4 floats per vector) and, run under
     qemu, its 40 steps give this machine's build's losses and weights to float32 rounding."""
-    arm = _harness(CROSS, tmp_path / "harness-arm", "-march=armv8-a", "-static")
+    arm = _harness(CROSS_AARCH64, tmp_path / "harness-arm", "-march=armv8-a", "-static")
     here = _harness("gcc", tmp_path / "harness-here", "-march=native")
-    info_arm, arm_values = _numbers(subprocess.run([QEMU, str(arm)], capture_output=True, text=True, check=True,
+    info_arm, arm_values = _numbers(subprocess.run([QEMU_AARCH64, str(arm)], capture_output=True, text=True, check=True,
                                                    timeout=120).stdout)
     info_here, here_values = _numbers(subprocess.run([str(here)], capture_output=True, text=True, check=True,
                                                      timeout=60).stdout)

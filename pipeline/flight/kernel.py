@@ -18,7 +18,8 @@ and without ``-ffast-math``: float64 IEEE arithmetic, so its results equal numpy
 :meth:`Loops.forward` and :meth:`Loops.adjoint` are the loops of :func:`pipeline.flight.bptt._forward`
 and :func:`~pipeline.flight.bptt._adjoint` for networks of one hidden layer (every network the
 flight case builds), the arrays' layout in ``recurrence.c``'s header comment. They return ``None``
-for a shape the C code does not take (a state or layer wider than 256), and the caller runs numpy's.
+for a shape the C code does not take (a state or layer wider than its ``MAXDIM``, 256), and the caller
+runs numpy's.
 
 Why: the loops are a handful of products of a few dozen numbers per time step, where numpy's cost
 per call, not arithmetic, is the time (docs/flight.md, *Training speed*); in C a training epoch of
@@ -46,7 +47,6 @@ ENV = "RIGTWIN_FLIGHT_KERNEL"
 SOURCE = Path(__file__).with_name("recurrence.c")
 FLAGS = ("-O3", "-std=gnu11", "-fno-math-errno", "-march=native")
 _CODES = {"sigmoid": 1, "tanh": 2}
-_MAXDIM = 256                                  # recurrence.c's MAXDIM
 
 
 class FlightKernelError(RigtwinError, RuntimeError):
@@ -69,12 +69,11 @@ class Loops:
 
     def forward(self, pre: np.ndarray, x0: np.ndarray, P: np.ndarray, A: np.ndarray, C: np.ndarray,
                 U: np.ndarray, act: str) -> tuple[np.ndarray, np.ndarray] | None:
-        """``X`` (K, B, M+1, nx) and the activations (K, B, M, H); ``None`` for a shape too wide."""
+        """``X`` (K, B, M+1, nx) and the activations (K, B, M, H); ``None`` for a shape too wide
+        (recurrence.c's ``MAXDIM`` says which, and refuses it before writing)."""
         pre, x0, P, A, C, U = (_c(a) for a in (pre, x0, P, A, C, U))
         K, B, M, H = pre.shape
         nx = x0.shape[2]
-        if nx > _MAXDIM or H > _MAXDIM:
-            return None
         X, acts = np.empty((K, B, M + 1, nx)), np.empty((K, B, M, H))
         rc = self.lib.rec_forward(K, B, M, nx, H, _CODES[act], int(U.ndim == 4), pre.ctypes.data, x0.ctypes.data,
                                   P.ctypes.data, A.ctypes.data, C.ctypes.data, U.ctypes.data, X.ctypes.data,
@@ -88,8 +87,6 @@ class Loops:
         acts, g_out, P, A, C = (_c(a) for a in (acts, g_out, P, A, C))
         K, B, M, H = acts.shape
         nx, ny = A.shape[1], g_out.shape[3]
-        if nx > _MAXDIM or H > _MAXDIM or ny > nx:
-            return None
         deltas, lam_all, lam = np.empty((K, B, M, H)), np.empty((K, B, M, nx)), np.empty((K, B, nx))
         rc = self.lib.rec_adjoint(K, B, M, nx, H, ny, _CODES[act], acts.ctypes.data, g_out.ctypes.data,
                                   P.ctypes.data, A.ctypes.data, C.ctypes.data, deltas.ctypes.data,
