@@ -4,6 +4,7 @@ the params, the log catalog, and the whole chain of stages on the hover recorder
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -225,6 +226,48 @@ def test_restarts_keep_the_best_of_independent_trainings():
         F.FitSettings(restarts=0)
 
 
+def test_the_horizon_trains_on_windows_of_the_records_and_keeps_the_restart_by_the_whole_records():
+    u, y = np.arange(20.0).reshape(-1, 1), np.arange(40.0).reshape(-1, 2)
+    wins = F.horizon_windows([(u, y), (u[:9], y[:9])], horizon=5, stride=3, k0=3)
+    # span k0 + 1 + horizon = 9: starts 0, 3, 6, 9 in the first record (12 + 9 > 20); the second is one span
+    assert [(int(w[0][0, 0]), len(w[0])) for w in wins] == [(0, 9), (3, 9), (6, 9), (9, 9), (0, 9)]
+    assert all(np.array_equal(wy, y[int(wu[0, 0]):int(wu[0, 0]) + 9]) for wu, wy in wins[:4])
+    assert len(F.horizon_windows([(u, y)], horizon=5, stride=1, k0=3)) == 12
+    train, _ = _records()
+    # a horizon as long as the records: the plain training, to the bit
+    whole = F.build_network("narx", NARX, NAMES, TS, train)
+    F.fit_network(whole, train, F.FitSettings(epochs=15, lr=0.01, seed=2), k0=3)
+    long = F.build_network("narx", NARX, NAMES, TS, train)
+    F.fit_network(long, train, F.FitSettings(epochs=15, lr=0.01, seed=2, horizon=len(train[0][0]) - 4), k0=3)
+    assert all(torch.equal(a, b) for a, b in zip(whole.parameters(), long.parameters()))
+    # a shorter horizon trains on the windows: other weights, and its restart kept by the whole records' free run
+    for family, structure, lr in (("narx", NARX, 0.01), ("mnn", MNN, 0.03)):
+        plain = F.build_network(family, structure, NAMES, TS, train)
+        F.fit_network(plain, train, F.FitSettings(epochs=15, lr=lr, seed=2, restarts=2), k0=3)
+        short = F.build_network(family, structure, NAMES, TS, train)
+        res = F.fit_network(short, train, F.FitSettings(epochs=15, lr=lr, seed=2, horizon=10, horizon_stride=4,
+                                                        restarts=2), k0=3)
+        assert not all(torch.equal(a, b) for a, b in zip(plain.parameters(), short.parameters()))
+        crit = [r["criterion"] for r in res.restarts]
+        assert np.mean(F.scores(short, train, 3)["nrmse"]) == pytest.approx(min(crit), rel=1e-9)
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.horizon: expected None or an integer >= 1, got 0"):
+        F.FitSettings(horizon=0)
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.horizon: expected None with mode 'series_parallel'"):
+        F.FitSettings(horizon=10, mode="series_parallel")
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.horizon_stride: expected an integer >= 1, got 0"):
+        F.FitSettings(horizon=10, horizon_stride=0)
+    with pytest.raises(F.FlightFitError, match=r"horizon_windows: stride: expected an integer >= 1, got 0"):
+        F.horizon_windows([(u, y)], horizon=5, stride=0, k0=3)
+
+
+def test_the_case_trains_in_spawned_workers_with_one_blas_thread(monkeypatch):
+    from pipeline.flight import case
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "7")
+    out, n = case._map(os.getenv, ["OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"], 2)
+    assert n == 2 and out == ["1", "1", "1"]
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "7"                  # the parent's own setting is restored
+
+
 def test_a_diverging_fit_keeps_finite_weights_and_says_so():
     train, _ = _records()
     model = F.build_network("narx", NARX, NAMES, TS, train)
@@ -272,6 +315,12 @@ def test_the_case_params_file_holds_the_defaults_and_refuses_unknown_keys(tmp_pa
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"families": {"narx": {"lr": 0.01, "structure": {}, "restarts": 0}}}}))
     with pytest.raises(ConfigError, match=r"flight.families.narx.restarts: expected an int >= 1, got 0"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"mode": "series_parallel"}}))   # the defaults' horizons need a free run
+    with pytest.raises(ConfigError, match=r"flight.families.narx.horizon: expected null with mode 'series_parallel'"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"families": {"mnn": {"lr": 0.03, "structure": {}, "horizon": 0}}}}))
+    with pytest.raises(ConfigError, match=r"flight.families.mnn.horizon: expected null or an int >= 1, got 0"):
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"lr_decay": 2}}))
     with pytest.raises(ConfigError, match=r"flight.lr_decay: expected null or a number in \(0, 1\], got 2"):

@@ -9,8 +9,10 @@ flight:
   lr_decay: 0.1           # each family's lr (the seed's) decays by a cosine to lr x 0.1 over the epochs; null: constant.
                           # Chosen on the 3 % validation doublets, seeds 0-1: mean attitude fit 46.6 -> 64.0 % (docs/flight.md)
   families:               # seed 001 Table 1; increment: the step of the outputs (not the seed's form: false), chosen on
-    narx: {lr: 0.01, restarts: 3, structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid, increment: true}}
-    mnn: {lr: 0.03, weight_decay: 0.1, structure: {hidden: 10, n_out_memory: 2, activation: tanh, increment: true}}
+    narx: {lr: 0.01, restarts: 3, horizon: 90, horizon_stride: 3,
+           structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid, increment: true}}
+    mnn: {lr: 0.03, weight_decay: 0.1, horizon: 60, horizon_stride: 3,
+          structure: {hidden: 10, n_out_memory: 2, activation: tanh, increment: true}}
     # validation doublets (3 %, noise seeds no pipeline record uses), seeds 0-1: every attitude fit better (docs/flight.md).
     # restarts: trainings from independent initial weights, the lowest training free-run error kept (the validation
     # error where there are validation records); weight_decay: AdamW's decoupled decay (0: Adam). Both chosen on the
@@ -19,6 +21,10 @@ flight:
     # 0.3 73.8, 1 58.8 %), one training (its training error does not tell its minima apart; docs/flight.md).
     # activation (the seed names none): the MNN's tanh, chosen the same way with its decay (seeds 0-2): sigmoid/0.1 78.1,
     # tanh 0 71.5, 0.03 77.3, 0.1 81.2, 0.3 80.4, 1 73.1 %; the Narendra network's stays sigmoid (tanh 71.2-73.0 vs 76.1 %)
+    # horizon: the free-run loss over windows of that many predictions of the training steps, one starting every
+    # horizon_stride samples, each from its measured past (null: the whole records). Chosen the same way (seeds 0-2):
+    # Narendra whole 76.0, 5 47.7, 10 51.6, 20 63.2, 40 77.6, 60 78.7, 90 78.9, 120 78.8 %; MNN whole 81.2, 40 67.2,
+    # 60 82.9, 90 81.6 %
   networks:               # N1: longitudinal, N2: lateral (seed 001 section 3.2)
     hover:
       N1: {input: d_beta_pct, outputs: [q, theta]}

@@ -33,6 +33,7 @@ from __future__ import annotations
 import io
 import json
 import logging
+import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -239,7 +240,8 @@ def _fit_job(job: dict):
     settings = FitSettings(epochs=job["epochs"], lr=lr, mode=params.mode, val_every=params.val_every,
                            seed=job["seed"], threads=1,
                            lr_final=None if params.lr_decay is None else lr * params.lr_decay,
-                           restarts=job["restarts"], weight_decay=job["weight_decay"])
+                           restarts=job["restarts"], weight_decay=job["weight_decay"],
+                           horizon=job["horizon"], horizon_stride=job["horizon_stride"])
     res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=job["label"])
     return model, res
 
@@ -252,6 +254,7 @@ def _train_one(job: dict) -> dict:
                "structure": job["structure"], "tuned": job["tuned"],
                "k0": job["k0"], "weights": weight_count(model), "parameters": model.parameter_counts(),
                "weight_decay": job["weight_decay"], "restarts": job["restarts"],
+               "horizon": job["horizon"], "horizon_stride": job["horizon_stride"],
                "chosen_restart": res.chosen_restart, "restart_runs": res.restarts,
                "history": res.history}
     save_model(model.float(), job["out"], metrics=metrics)
@@ -286,16 +289,48 @@ def _jobs(params: FlightParams, sizes: FlightSizes, records: dict, doc: dict, da
                                  "k0": k0, "label": f"{src}/{net}/{family}/seed{seed}", "tuned": chosen is not None,
                                  "structure": dict(chosen["structure"] if chosen else setup.structure),
                                  "lr": float(chosen["lr"] if chosen else setup.lr), "restarts": setup.restarts,
-                                 "weight_decay": setup.weight_decay})
+                                 "weight_decay": setup.weight_decay, "horizon": setup.horizon,
+                                 "horizon_stride": setup.horizon_stride})
     return jobs
 
 
+#: The worker processes' thread counts: one BLAS thread each. A worker is one training, single-threaded
+#: (``torch.set_num_threads(1)``); numpy's BLAS threads beside it oversubscribe the cores (with the
+#: horizon's windows, products of a few thousand rows, two workers ran 4-5 times slower; docs/flight.md).
+_WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def _worker_init(level: int | None) -> None:
+    """A spawned worker's logging: the parent's progress lines (``pipeline`` logger, stderr) where it had them."""
+    ours = logging.getLogger("pipeline")
+    if level is not None and not ours.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        ours.addHandler(handler)
+        ours.setLevel(level)
+
+
 def _map(fn, jobs: list[dict], workers: int | None) -> tuple[list, int]:
+    """``fn`` over ``jobs`` on ``workers`` processes (default: one per core, at most one per job). The
+    workers are spawned with :data:`_WORKER_ENV` (a BLAS reads its thread count when it loads, so a forked
+    worker would keep the parent's)."""
     n = workers or max(1, min(len(os.sched_getaffinity(0)), len(jobs)))
     if n == 1:
         return [fn(j) for j in jobs], n
-    with ProcessPoolExecutor(max_workers=n) as pool:
-        return list(pool.map(fn, jobs)), n
+    ours = logging.getLogger("pipeline")
+    level = ours.getEffectiveLevel() if ours.handlers else None
+    saved = {k: os.environ.get(k) for k in _WORKER_ENV}
+    os.environ.update(_WORKER_ENV)
+    try:
+        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_worker_init, initargs=(level,)) as pool:
+            return list(pool.map(fn, jobs)), n
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def tune_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.PathLike, out: str | os.PathLike,
@@ -439,6 +474,7 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                     "seconds": m["seconds"],
                     "tuned": bool(how.get("tuned")), "structure": how.get("structure"), "lr": how.get("lr"),
                     "restarts": int(how.get("restarts", 1)), "weight_decay": float(how.get("weight_decay", 0.0)),
+                    "horizon": how.get("horizon"), "horizon_stride": int(how.get("horizon_stride", 1)),
                     "seeds": per_seed,
                 }
             if "narx" in params.families:

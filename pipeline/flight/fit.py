@@ -21,7 +21,12 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
   written out by hand in :mod:`pipeline.flight.bptt`; autograd through ``step`` for a model it does
   not support);
   ``mode="series_parallel"`` the one-step error with the measured outputs fed back (the seed's
-  training configuration). The loss is the mean squared error in the normalised units. With
+  training configuration). With ``horizon`` (simulation mode only) the free-run error is taken over
+  windows of the training records instead of the whole records (:func:`horizon_windows`: ``horizon``
+  predictions from each window's measured past, a window starting every ``horizon_stride`` samples):
+  between the one-step error (``horizon`` 1) and the whole record's free run, and more initial
+  states than the records' starts (docs/flight.md). The restart kept, and the error reported, are the
+  whole records' free run's either way. The loss is the mean squared error in the normalised units. With
   ``val`` records the weights with the lowest free-run validation error (checked every
   ``val_every`` epochs) are kept; without, the weights after the last epoch: no test record is
   ever seen. Seeded: the same call gives the same weights. A non-finite loss stops training
@@ -62,8 +67,8 @@ from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
 
 __all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "narx_lags", "start_index", "build_network",
-           "fit_network", "restart_seed", "predict", "score_predictions", "scores", "weight_count", "Record",
-           "NORM_RANGE"]
+           "fit_network", "horizon_windows", "restart_seed", "predict", "score_predictions", "scores", "weight_count",
+           "Record", "NORM_RANGE"]
 
 _log = logging.getLogger(__name__)
 
@@ -97,13 +102,16 @@ class FitSettings:
     lr_final: float | None = None      # cosine decay from lr to lr_final over the epochs; None: constant (the seed's)
     restarts: int = 1                  # trainings from independent initial weights; the best is kept
     weight_decay: float = 0.0          # decoupled weight decay (AdamW) on every parameter; 0: Adam (the seed's)
+    horizon: int | None = None         # free-run windows of this many predictions (simulation mode); None: whole records
+    horizon_stride: int = 1            # samples between two windows' starts
 
     def __post_init__(self) -> None:
         if self.lr_final is not None and (isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float))
                                           or not (math.isfinite(self.lr_final) and 0 < self.lr_final <= self.lr)):
             raise FlightFitError(f"FitSettings.lr_final: expected None or a number in (0, lr = {self.lr}], "
                                  f"got {self.lr_final!r}")
-        for name, low in (("epochs", 1), ("val_every", 1), ("seed", 0), ("threads", 1), ("restarts", 1)):
+        for name, low in (("epochs", 1), ("val_every", 1), ("seed", 0), ("threads", 1), ("restarts", 1),
+                          ("horizon_stride", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise FlightFitError(f"FitSettings.{name}: expected an integer >= {low}, got {v!r}")
@@ -116,6 +124,12 @@ class FitSettings:
                 raise FlightFitError(f"FitSettings.{name}: expected a finite number > 0, got {v!r}")
         if self.mode not in ("simulation", "series_parallel"):
             raise FlightFitError(f"FitSettings.mode: expected 'simulation' or 'series_parallel', got {self.mode!r}")
+        if self.horizon is not None:
+            if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
+                raise FlightFitError(f"FitSettings.horizon: expected None or an integer >= 1, got {self.horizon!r}")
+            if self.mode != "simulation":
+                raise FlightFitError(f"FitSettings.horizon: expected None with mode {self.mode!r} (a horizon is a "
+                                     f"free run's), got {self.horizon!r}")
 
 
 @dataclass
@@ -147,6 +161,25 @@ def start_index(structures: Sequence[tuple[str, dict]]) -> int:
             n_u, n_y = narx_lags(s)
             k0 = max(k0, n_y - 1, n_u)
     return k0
+
+
+def horizon_windows(records: Sequence[Record], horizon: int, stride: int, k0: int) -> list[Record]:
+    """The training windows of :func:`fit_network`'s ``horizon``: from each record, the spans
+    ``[s, s + k0 + 1 + horizon)`` for ``s = 0, stride, 2 stride, ...`` that fit in it, each predicted from its
+    own measured past (samples ``s .. s + k0``) for ``horizon`` steps; a record too short for one window is
+    kept whole."""
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise FlightFitError(f"horizon_windows: horizon: expected an integer >= 1, got {horizon!r}")
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        raise FlightFitError(f"horizon_windows: stride: expected an integer >= 1, got {stride!r}")
+    span = k0 + 1 + horizon
+    out: list[Record] = []
+    for u, y in records:
+        if len(u) <= span:
+            out.append((u, y))
+            continue
+        out.extend((u[s:s + span], y[s:s + span]) for s in range(0, len(u) - span + 1, stride))
+    return out
 
 
 def _check_records(records: Sequence[Record], nu: int, ny: int, k0: int, what: str) -> None:
@@ -363,7 +396,9 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
     old_threads = torch.get_num_threads()
     torch.set_num_threads(s.threads)
     try:
-        batches = _tensors(train)
+        # the loss's records: the whole training records, or their windows of ``horizon`` predictions; the
+        # restart kept is still chosen on the whole records' free run (below), the error the networks are judged by
+        batches = _tensors(train if s.horizon is None else horizon_windows(train, s.horizon, s.horizon_stride, k0))
         seeds = [restart_seed(s.seed, j) for j in range(s.restarts)]
         members, seconds = _fit_members(model, batches, s, seeds, k0, val, label)
         share = seconds / len(members)               # the restarts train together: each an equal share

@@ -11,8 +11,10 @@ construction, an error naming the key's path, the expected and the actual value
   names no activation; lr 0.03); both in the increment form (``increment``:
   the network gives the step of its outputs, chosen on validation doublets; false: the seed's form).
   ``restarts``: trainings per network and seed from independent initial weights, the best kept
-  (Narendra: 3); ``weight_decay``: AdamW's decoupled decay (MNN: 0.1); both chosen on the
-  validation doublets (docs/flight.md).
+  (Narendra: 3); ``weight_decay``: AdamW's decoupled decay (MNN: 0.1); ``horizon``: the free-run
+  loss over windows of that many predictions of the training records, one starting every
+  ``horizon_stride`` samples (Narendra 90, MNN 60, every 3; ``null``: the whole records); all
+  chosen on the validation doublets (docs/flight.md).
 - ``lr_decay``: each family's learning rate (the seed's) decays by a cosine to ``lr x lr_decay``
   over the epochs (``null``: constant; 0.1, chosen on the 3 % validation doublets: docs/flight.md).
 - ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
@@ -59,6 +61,8 @@ class FamilySetup:
     structure: dict[str, Any]
     restarts: int = 1              # trainings from independent initial weights per network and seed; the best is kept
     weight_decay: float = 0.0      # AdamW's decoupled weight decay; 0: Adam, as the seed
+    horizon: int | None = None     # the free-run loss over windows of this many predictions; None: whole records
+    horizon_stride: int = 1        # samples between two windows' starts
 
 
 @dataclass(frozen=True)
@@ -105,11 +109,11 @@ class FlightSizes:
 
 def _families() -> dict[str, FamilySetup]:
     # increment: the networks give the step of their outputs (not the seed's form; docs/flight.md)
-    # restarts (Narendra), weight_decay and tanh (MNN): chosen on the validation doublets (docs/flight.md)
+    # restarts (Narendra), weight_decay and tanh (MNN), the horizons: chosen on the validation doublets (docs/flight.md)
     return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid",
-                                       "increment": True}, restarts=3),
+                                       "increment": True}, restarts=3, horizon=90, horizon_stride=3),
             "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "tanh", "increment": True},
-                               weight_decay=0.1)}
+                               weight_decay=0.1, horizon=60, horizon_stride=3)}
 
 
 def _networks() -> dict[str, dict[str, NetworkSpec]]:
@@ -151,6 +155,13 @@ class FlightParams:
             _need(not isinstance(f.weight_decay, bool) and isinstance(f.weight_decay, (int, float))
                   and math.isfinite(f.weight_decay) and f.weight_decay >= 0,
                   f"{w}.families.{name}.weight_decay", "a finite number >= 0", f.weight_decay)
+            _need(f.horizon is None or (not isinstance(f.horizon, bool) and isinstance(f.horizon, int)
+                                        and f.horizon >= 1),
+                  f"{w}.families.{name}.horizon", "null or an int >= 1", f.horizon)
+            _need(not isinstance(f.horizon_stride, bool) and isinstance(f.horizon_stride, int) and f.horizon_stride >= 1,
+                  f"{w}.families.{name}.horizon_stride", "an int >= 1", f.horizon_stride)
+            _need(f.horizon is None or self.mode == "simulation", f"{w}.families.{name}.horizon",
+                  f"null with mode {self.mode!r} (a horizon is a free run's)", f.horizon)
         _need(set(self.networks) <= set(SOURCES), f"{w}.networks", f"keys from {list(SOURCES)}", sorted(self.networks))
         for src, nets in self.networks.items():
             _need(set(nets) == {"N1", "N2"}, f"{w}.networks.{src}", "exactly the networks N1 and N2", sorted(nets))

@@ -151,6 +151,7 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                 one = "; ".join(f"{o} {_num(x, '.1f')} %" for o, x in v["one_step"]["fit_percent"].items())
                 how = (["increment form"] if (v.get("structure") or {}).get("increment") else []) + (
                     [f"best of {v['restarts']} restarts"] if v.get("restarts", 1) > 1 else []) + (
+                    [f"{v['horizon']}-step windows"] if v.get("horizon") else []) + (
                     ["baseline: the Narendra regressors, least squares"] if not v["seeds"] else [])
                 form = f" ({', '.join(how)})" if how else ""
                 rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
@@ -168,7 +169,10 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                                f"not defined in the paper. Increment form: the network gives the step of its "
                                f"outputs, y(k+1) = y(k) + N(...), with the seed's weights (docs/models.md). Best of n "
                                f"restarts: trained from n initial weights, the lowest training (or validation) "
-                               f"error kept; the training time counts all n. Linear ARX: the Narendra network's "
+                               f"error kept; the training time counts all n. H-step windows: the free-run "
+                               f"error trained on is taken over windows of H predictions of the training records, "
+                               f"each from its measured past (a window every few samples); every figure here is the "
+                               f"whole record's free run. Linear ARX: the Narendra network's "
                                f"regressors (past inputs and outputs) without its hidden layer, one linear map fitted "
                                f"by least squares on the training records, no seeds (pipeline/flight/linear.py).")]
         if src == "px4" and about:
