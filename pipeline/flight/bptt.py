@@ -55,7 +55,7 @@ import torch
 from scipy.special import expit
 from torch import Tensor, nn
 
-from pipeline.flight.kernel import loops
+from pipeline.flight.kernel import Loops, loops
 from pipeline.models.base import DynamicalModel
 from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
@@ -181,12 +181,18 @@ def _T(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.swapaxes(a, -1, -2))
 
 
+def _compiled(r: dict) -> Loops | None:
+    """The compiled loops for ``r``'s networks: :func:`pipeline.flight.kernel.loops` where the network has
+    one hidden layer (``recurrence.c``'s), else ``None`` (numpy's loops)."""
+    return None if r["layers"] else loops()
+
+
 def _forward(r: dict, act: str) -> tuple[np.ndarray, list[np.ndarray]]:
     """``X`` (K, B, M+1, nx) and every layer's activations (K, B, M, H_l) of ``K`` networks of one
     structure at once (every array of ``r`` has the members' axis first); the compiled loops
     (:mod:`pipeline.flight.kernel`) where they are loaded and take the shape, else numpy's."""
     pre, x0, P, A, C, U = r["pre"], r["x0"], r["P"], r["A"], r["C"], r["U"]
-    lib = loops() if not r["layers"] else None
+    lib = _compiled(r)
     compiled = lib.forward(pre, x0, P, A, C, U, act) if lib is not None else None
     if compiled is not None:
         return compiled[0], [compiled[1]]
@@ -241,7 +247,7 @@ def _adjoint(r: dict, act: str, X: np.ndarray, acts: list[np.ndarray], g_out: np
     member; the loop compiled (:mod:`pipeline.flight.kernel`) where it is loaded and takes the shape."""
     K, M = g_out.shape[0], g_out.shape[2]
     L = len(acts)
-    lib = loops() if not r["layers"] else None
+    lib = _compiled(r)
     compiled = lib.adjoint(acts[0], g_out, r["P"], r["A"], r["C"], act) if lib is not None else None
     if compiled is not None:
         deltas, lam_all, lam = [compiled[0]], compiled[1], compiled[2]
