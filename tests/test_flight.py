@@ -169,7 +169,7 @@ def test_validation_records_pick_the_weights_and_series_parallel_trains_one_step
     train, test = _records()
     model = F.build_network("mnn", MNN, NAMES, TS, train)
     res = F.fit_network(model, train, F.FitSettings(epochs=40, lr=0.03, val_every=10), k0=3, val=test)
-    assert [h["epoch"] for h in res.history] == [10, 20, 30, 40]
+    assert [h["epoch"] for h in res.history] == [0, 10, 20, 30, 40]        # the initial weights are checked too
     best = min(res.history, key=lambda h: h["val_nrmse"])
     assert res.best_epoch == best["epoch"] and res.best_val_nrmse == pytest.approx(best["val_nrmse"])
     assert np.mean(F.scores(model, test, 3)["nrmse"]) == pytest.approx(best["val_nrmse"], rel=1e-6)
@@ -224,6 +224,42 @@ def test_restarts_keep_the_best_of_independent_trainings():
     assert np.mean(F.scores(vm, test, 3)["nrmse"]) == pytest.approx(min(crit), rel=1e-6)
     with pytest.raises(F.FlightFitError, match=r"FitSettings.restarts: expected an integer >= 1, got 0"):
         F.FitSettings(restarts=0)
+
+
+def test_the_linear_start_trains_from_the_linear_model_and_validation_can_keep_it():
+    train, test = _records()
+    structure = NARX | {"increment": True}
+    start = F.build_network("narx", structure, NAMES, TS, train)
+    F.fit_network(start, train, F.FitSettings(epochs=1, lr=1e-12, start="linear", start_horizon=5), k0=3)
+    lin = start.state_dict()
+    # the start is the linear model: the plant is linear, so it free-runs the unseen doublet nearly exactly
+    assert min(F.scores(start, test, 3)["fit_percent"]) > 95
+    assert start.net[2].weight[:, 2:].abs().max() < 1e-11        # the other units feed nothing (one tiny step)
+    trained = F.build_network("narx", structure, NAMES, TS, train)
+    alone = F.fit_network(trained, train, F.FitSettings(epochs=30, lr=0.01, start="linear", start_horizon=5, seed=3),
+                          k0=3)
+    assert alone.best_epoch == 30 and not torch.equal(trained.net[2].weight, lin["net.2.weight"])
+    # the restarts share the linear units and keep their own seeded other units, so they train apart
+    pair = F.build_network("narx", structure, NAMES, TS, train)
+    res = F.fit_network(pair, train, F.FitSettings(epochs=30, lr=0.01, start="linear", start_horizon=5, seed=3,
+                                                   restarts=2), k0=3)
+    assert res.restarts[0]["final_loss"] != res.restarts[1]["final_loss"]
+    assert res.restarts[0]["final_loss"] == pytest.approx(alone.final_loss, rel=1e-9)   # restart 0: seed 3's own
+    # with validation records, a training that only makes the start worse (a far too large rate) keeps the start
+    kept = F.build_network("narx", structure, NAMES, TS, train)
+    res = F.fit_network(kept, train, F.FitSettings(epochs=20, lr=1.0, start="linear", start_horizon=5, seed=3,
+                                                   val_every=5), k0=3, val=test)
+    assert res.best_epoch == 0 and [h["epoch"] for h in res.history] == [0, 5, 10, 15, 20]
+    assert res.history[0]["val_nrmse"] < min(h["val_nrmse"] for h in res.history[1:])
+    assert all(torch.allclose(kept.state_dict()[k], lin[k], atol=1e-12) for k in lin if k.startswith("net.2"))
+    mnn = F.build_network("mnn", MNN, NAMES, TS, train)
+    with pytest.raises(F.FlightFitError, match=r"linear start \(mnn\): expected a Narendra \(narx\) network, "
+                                               r"got family 'mnn'"):
+        F.fit_network(mnn, train, F.FitSettings(epochs=1, start="linear"), k0=3)
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.start: expected 'random' or 'linear', got 'zero'"):
+        F.FitSettings(start="zero")
+    with pytest.raises(F.FlightFitError, match=r"FitSettings.start_horizon: expected None or an integer >= 1, got 0"):
+        F.FitSettings(start_horizon=0)
 
 
 def test_the_horizon_trains_on_windows_of_the_records_and_keeps_the_restart_by_the_whole_records():
@@ -321,6 +357,17 @@ def test_the_case_params_file_holds_the_defaults_and_refuses_unknown_keys(tmp_pa
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"families": {"mnn": {"lr": 0.03, "structure": {}, "horizon": 0}}}}))
     with pytest.raises(ConfigError, match=r"flight.families.mnn.horizon: expected null or an int >= 1, got 0"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"families": {"mnn": {"lr": 0.03, "structure": {}, "start": "linear"}}}}))
+    with pytest.raises(ConfigError, match=r"flight.families.mnn.start: expected 'random' \(the linear start is the "
+                                          r"Narendra network's\), got 'linear'"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"families": {"narx": {"lr": 0.01, "structure": {}, "start": "lin"}}}}))
+    with pytest.raises(ConfigError, match=r"flight.families.narx.start: expected 'random' or 'linear', got 'lin'"):
+        load_flight_params(bad)
+    bad.write_text(yaml.safe_dump({"flight": {"families": {"narx": {"lr": 0.01, "structure": {},
+                                                                    "start_horizon": 0}}}}))
+    with pytest.raises(ConfigError, match=r"flight.families.narx.start_horizon: expected null or an int >= 1, got 0"):
         load_flight_params(bad)
     bad.write_text(yaml.safe_dump({"flight": {"lr_decay": 2}}))
     with pytest.raises(ConfigError, match=r"flight.lr_decay: expected null or a number in \(0, 1\], got 2"):
@@ -433,8 +480,10 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
                 assert list(v["fit_percent"]) == outs and list(v["one_step"]["fit_percent"]) == outs
     data = json.loads(Path("records/data.json").read_text())
     hover = data["sources"]["hover"]["networks"]
-    assert sorted(r["record"] for r in hover["N1"]["records"]) == ["lon_doublet", "lon_step_m5", "lon_step_p5"]
+    assert sorted(r["record"] for r in hover["N1"]["records"]) == ["lon_doublet", "lon_doublet_3", "lon_step_m5",
+                                                                    "lon_step_p5"]
     assert [r["role"] for r in hover["N2"]["records"] if r["record"] == "lat_doublet"] == ["test"]
+    assert [r["role"] for r in hover["N2"]["records"] if r["record"] == "lat_doublet_3"] == ["val"]   # the default
     from pipeline.flight.case import load_records
     seen, _ = load_records("records", ("train", "val"))          # what training and tuning load
     assert all(set(roles) <= {"train", "val"} for nets in seen.values() for roles in nets.values())
@@ -445,6 +494,7 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     # per source and network the first test record (the seed's Figures 1-4) and the first training record
     assert "seed 001, Table 2" in page and page.count("<img") == 8 and "predicted training response" in page
     assert "best of 3 restarts" in page                    # the Narendra network's restarts (params.yaml)
+    assert page.count("linear start, 10-step fit") == 4    # the Narendra network's start, per source and network
     assert page.count("linear ARX (baseline: the Narendra regressors, least squares)") == 4   # a row per network
     with np.load("pred.npz") as z:
         train0 = (z["hover/N1/train/0/u"], z["hover/N1/train/0/measured"], z["hover/N1/train/0/narx/seed0"])

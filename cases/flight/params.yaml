@@ -9,7 +9,7 @@ flight:
   lr_decay: 0.1           # each family's lr (the seed's) decays by a cosine to lr x 0.1 over the epochs; null: constant.
                           # Chosen on the 3 % validation doublets, seeds 0-1: mean attitude fit 46.6 -> 64.0 % (docs/flight.md)
   families:               # seed 001 Table 1; increment: the step of the outputs (not the seed's form: false), chosen on
-    narx: {lr: 0.01, restarts: 3, horizon: 90, horizon_stride: 3,
+    narx: {lr: 0.01, restarts: 3, horizon: 90, horizon_stride: 3, start: linear, start_horizon: 10,
            structure: {n_u_past: 2, n_y_past: 4, hidden: [20], activation: sigmoid, increment: true}}
     mnn: {lr: 0.03, weight_decay: 0.1, horizon: 60, horizon_stride: 3,
           structure: {hidden: 10, n_out_memory: 2, activation: tanh, increment: true}}
@@ -25,6 +25,10 @@ flight:
     # horizon_stride samples, each from its measured past (null: the whole records). Chosen the same way (seeds 0-2):
     # Narendra whole 76.0, 5 47.7, 10 51.6, 20 63.2, 40 77.6, 60 78.7, 90 78.9, 120 78.8 %; MNN whole 81.2, 40 67.2,
     # 60 82.9, 90 81.6 %
+    # start: linear (Narendra): every restart starts as the linear model of its regressors, fitted on the error
+    # start_horizon steps ahead (pipeline/flight/linear.py); random: the seeded weights alone. Chosen with hover.val on
+    # a choice set of doublets neither validation nor test (docs/flight.md), seeds 0-2, mean of both outputs N1+N2:
+    # random 76.5, random + validation 78.0, linear + validation 82.4 %
   networks:               # N1: longitudinal, N2: lateral (seed 001 section 3.2)
     hover:
       N1: {input: d_beta_pct, outputs: [q, theta]}
@@ -35,7 +39,9 @@ flight:
   hover:
     seed: 0
     train: [lon_step_p5, lon_step_m5, lat_step_p5, lat_step_m5]   # +-5 % cyclic steps from trim
-    val: []               # not in the seed's protocol; [lon_doublet_3, lat_doublet_3] (3 % doublets) for flight.tune
+    val: [lon_doublet_3, lat_doublet_3]   # not in the seed's protocol: 3 % doublets; the weights kept are the ones with
+                                          # the lowest validation error (early stopping, the start included), and
+                                          # flight.tune chooses on them; []: the last epoch's, the seed's protocol
     test: [lon_doublet, lat_doublet]                              # 5 % doublets
     plant: {}             # overrides of the plant's parameters (docs/hover.md); empty: its defaults
   px4:

@@ -241,7 +241,8 @@ def _fit_job(job: dict):
                            seed=job["seed"], threads=1,
                            lr_final=None if params.lr_decay is None else lr * params.lr_decay,
                            restarts=job["restarts"], weight_decay=job["weight_decay"],
-                           horizon=job["horizon"], horizon_stride=job["horizon_stride"])
+                           horizon=job["horizon"], horizon_stride=job["horizon_stride"],
+                           start=job["start"], start_horizon=job["start_horizon"])
     res = fit_network(model, recs["train"], settings, k0=job["k0"], val=recs.get("val") or None, label=job["label"])
     return model, res
 
@@ -255,6 +256,7 @@ def _train_one(job: dict) -> dict:
                "k0": job["k0"], "weights": weight_count(model), "parameters": model.parameter_counts(),
                "weight_decay": job["weight_decay"], "restarts": job["restarts"],
                "horizon": job["horizon"], "horizon_stride": job["horizon_stride"],
+               "start": job["start"], "start_horizon": job["start_horizon"],
                "chosen_restart": res.chosen_restart, "restart_runs": res.restarts,
                "history": res.history}
     save_model(model.float(), job["out"], metrics=metrics)
@@ -290,7 +292,8 @@ def _jobs(params: FlightParams, sizes: FlightSizes, records: dict, doc: dict, da
                                  "structure": dict(chosen["structure"] if chosen else setup.structure),
                                  "lr": float(chosen["lr"] if chosen else setup.lr), "restarts": setup.restarts,
                                  "weight_decay": setup.weight_decay, "horizon": setup.horizon,
-                                 "horizon_stride": setup.horizon_stride})
+                                 "horizon_stride": setup.horizon_stride, "start": setup.start,
+                                 "start_horizon": setup.start_horizon})
     return jobs
 
 
@@ -460,12 +463,13 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                                      "test_fit_percent": te["fit_percent"], "test_rmse": te["rmse"],
                                      "one_step_fit_percent": one["fit_percent"], "one_step_nrmse": one["nrmse"],
                                      "seconds": fit_doc["seconds"], "diverged": fit_doc["diverged"],
-                                     "chosen_restart": int(fit_doc.get("chosen_restart", 0))})
+                                     "chosen_restart": int(fit_doc.get("chosen_restart", 0)),
+                                     "best_epoch": int(fit_doc.get("best_epoch", 0))})
                     for role, role_preds in (("test", test_preds), ("train", train_preds)):
                         for i, p in enumerate(role_preds):
                             preds[f"{src}/{net}/{role}/{i}/{family}/seed{seed}"] = p
                 m = {k: _mean([s[k] for s in per_seed]) for k in per_seed[0]
-                     if k not in ("seed", "diverged", "chosen_restart")}
+                     if k not in ("seed", "diverged", "chosen_restart", "best_epoch")}
                 doc.setdefault(src, {}).setdefault(net, {})[family] = {
                     "weights": weights,
                     **_figures(outputs, m["train_nrmse"],
@@ -475,6 +479,7 @@ def validate_all(params: FlightParams, sizes: FlightSizes, data_dir: str | os.Pa
                     "tuned": bool(how.get("tuned")), "structure": how.get("structure"), "lr": how.get("lr"),
                     "restarts": int(how.get("restarts", 1)), "weight_decay": float(how.get("weight_decay", 0.0)),
                     "horizon": how.get("horizon"), "horizon_stride": int(how.get("horizon_stride", 1)),
+                    "start": how.get("start", "random"), "start_horizon": how.get("start_horizon"),
                     "seeds": per_seed,
                 }
             if "narx" in params.families:

@@ -26,9 +26,12 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
   predictions from each window's measured past, a window starting every ``horizon_stride`` samples):
   between the one-step error (``horizon`` 1) and the whole record's free run, and more initial
   states than the records' starts (docs/flight.md). The restart kept, and the error reported, are the
-  whole records' free run's either way. The loss is the mean squared error in the normalised units. With
-  ``val`` records the weights with the lowest free-run validation error (checked every
-  ``val_every`` epochs) are kept; without, the weights after the last epoch: no test record is
+  whole records' free run's either way. The loss is the mean squared error in the normalised units.
+  ``start="linear"`` (Narendra networks) starts every restart from the linear model of the network's
+  regressors fitted on the ``start_horizon``-step error (:func:`pipeline.flight.linear.linear_start`)
+  instead of the seeded weights alone. With ``val`` records the weights with the lowest free-run
+  validation error are kept (checked on the initial weights, then every ``val_every`` epochs: early
+  stopping, the start included); without, the weights after the last epoch: no test record is
   ever seen. Seeded: the same call gives the same weights. A non-finite loss stops training
   with the best (or initial) weights and ``diverged`` set. With ``restarts`` > 1 the network is
   trained that many times, from the initial weights of seeds :func:`restart_seed` (``seed``,
@@ -54,7 +57,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import torch
@@ -65,6 +68,9 @@ from pipeline.flight import bptt
 from pipeline.models.base import DynamicalModel
 from pipeline.models.mnn import MNNModel
 from pipeline.models.narx import NARXModel
+
+if TYPE_CHECKING:                                   # pipeline.flight.linear imports this module
+    from pipeline.flight.linear import LinearStart
 
 __all__ = ["FlightFitError", "FitSettings", "FitResult", "FAMILIES", "narx_lags", "start_index", "build_network",
            "fit_network", "horizon_windows", "restart_seed", "predict", "score_predictions", "scores", "weight_count",
@@ -104,6 +110,8 @@ class FitSettings:
     weight_decay: float = 0.0          # decoupled weight decay (AdamW) on every parameter; 0: Adam (the seed's)
     horizon: int | None = None         # free-run windows of this many predictions (simulation mode); None: whole records
     horizon_stride: int = 1            # samples between two windows' starts
+    start: Literal["random", "linear"] = "random"   # initial weights: seeded random, or the linear start (Narendra)
+    start_horizon: int | None = 10     # the linear start's fit: the error this many steps ahead; None: one step
 
     def __post_init__(self) -> None:
         if self.lr_final is not None and (isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float))
@@ -122,6 +130,12 @@ class FitSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise FlightFitError(f"FitSettings.{name}: expected a finite number > 0, got {v!r}")
+        if self.start not in ("random", "linear"):
+            raise FlightFitError(f"FitSettings.start: expected 'random' or 'linear', got {self.start!r}")
+        if self.start_horizon is not None and (isinstance(self.start_horizon, bool) or not isinstance(
+                self.start_horizon, int) or self.start_horizon < 1):
+            raise FlightFitError(f"FitSettings.start_horizon: expected None or an integer >= 1, got "
+                                 f"{self.start_horizon!r}")
         if self.mode not in ("simulation", "series_parallel"):
             raise FlightFitError(f"FitSettings.mode: expected 'simulation' or 'series_parallel', got {self.mode!r}")
         if self.horizon is not None:
@@ -297,9 +311,11 @@ class _Member:
     history: list[dict[str, float | int | None]] = field(default_factory=list)
 
 
-def _member(model: DynamicalModel, s: FitSettings, seed: int) -> _Member:
+def _member(model: DynamicalModel, s: FitSettings, seed: int, start: LinearStart | None) -> _Member:
     torch.manual_seed(seed)
     net = type(model).from_config(model.config()).double()     # seeded initial weights, same normalisation
+    if start is not None:                                        # the linear start over the seeded weights
+        start.apply(net)
     opt = (torch.optim.AdamW(net.parameters(), lr=s.lr, weight_decay=s.weight_decay) if s.weight_decay > 0
            else torch.optim.Adam(net.parameters(), lr=s.lr))
     sched = (None if s.lr_final is None else
@@ -309,12 +325,20 @@ def _member(model: DynamicalModel, s: FitSettings, seed: int) -> _Member:
 
 
 def _fit_members(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: FitSettings, seeds: Sequence[int],
-                 k0: int, val: Sequence[Record] | None, label: str) -> tuple[list[_Member], float]:
-    """One training per seed, from that seed's initial weights, all in one loop over the epochs (the
-    hand-written gradient computes them together: :func:`pipeline.flight.bptt.backward_members`); each
-    member ends with the weights it keeps. Returns the members and the wall time of them all."""
+                 k0: int, val: Sequence[Record] | None, label: str,
+                 start: LinearStart | None = None) -> tuple[list[_Member], float]:
+    """One training per seed, from that seed's initial weights (with ``start`` written over them), all
+    in one loop over the epochs (the hand-written gradient computes them together:
+    :func:`pipeline.flight.bptt.backward_members`); each member ends with the weights it keeps.
+    Returns the members and the wall time of them all."""
     teacher = s.mode == "series_parallel"
-    members = [_member(model, s, seed) for seed in seeds]
+    members = [_member(model, s, seed, start) for seed in seeds]
+    if val:                      # the initial weights are the first candidate of the validation check
+        for m in members:
+            v = float(np.mean(scores(m.model, val, k0)["nrmse"]))
+            m.history.append({"epoch": 0, "loss": None, "val_nrmse": v})
+            if math.isfinite(v):
+                m.best_val = v
     # the free run's gradient by the hand-written back-propagation through time (pipeline.flight.bptt),
     # else by autograd, one member after the other
     fast = not teacher and bptt.supports(model)
@@ -400,7 +424,12 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
         # restart kept is still chosen on the whole records' free run (below), the error the networks are judged by
         batches = _tensors(train if s.horizon is None else horizon_windows(train, s.horizon, s.horizon_stride, k0))
         seeds = [restart_seed(s.seed, j) for j in range(s.restarts)]
-        members, seconds = _fit_members(model, batches, s, seeds, k0, val, label)
+        start, t_start = None, time.monotonic()
+        if s.start == "linear":                      # one linear model, written into every restart's weights
+            from pipeline.flight.linear import linear_start     # (linear imports this module)
+            start = linear_start(model, train, k0, s.start_horizon)
+        members, _ = _fit_members(model, batches, s, seeds, k0, val, label, start)
+        seconds = time.monotonic() - t_start         # all of it: the linear fit, the initial weights, the epochs
         share = seconds / len(members)               # the restarts train together: each an equal share
         tried: list[dict[str, float | int | bool | None]] = []
         crits = []

@@ -14,14 +14,18 @@ construction, an error naming the key's path, the expected and the actual value
   (Narendra: 3); ``weight_decay``: AdamW's decoupled decay (MNN: 0.1); ``horizon``: the free-run
   loss over windows of that many predictions of the training records, one starting every
   ``horizon_stride`` samples (Narendra 90, MNN 60, every 3; ``null``: the whole records); all
-  chosen on the validation doublets (docs/flight.md).
+  chosen on the validation doublets (docs/flight.md). ``start``: ``random`` (the seeded weights) or
+  ``linear`` (Narendra only: the linear model of its regressors fitted on the error ``start_horizon``
+  steps ahead, :mod:`pipeline.flight.linear`; the Narendra default, chosen on a choice set of doublets
+  that are neither validation nor test records, docs/flight.md).
 - ``lr_decay``: each family's learning rate (the seed's) decays by a cosine to ``lr x lr_decay``
   over the epochs (``null``: constant; 0.1, chosen on the 3 % validation doublets: docs/flight.md).
 - ``networks``: N1 (longitudinal: one input -> rate, attitude) and N2 (lateral), named per data
   source: ``hover`` (the simulated Lynx's flight data recorder) and ``px4`` (the PX4 log's grid,
   :mod:`pipeline.flight.px4`).
 - ``hover``: the recorder's seed, which experiments train, validate and test (seed 001: +-5 % steps
-  train, 5 % doublets test, none validate), and overrides of the plant's parameters
+  train, 5 % doublets test, none validate; rigtwin validates on 3 % doublets: early stopping and the
+  restart kept, and flight.tune's choice), and overrides of the plant's parameters
   (:class:`pipeline.plants.hover.HoverParams`, empty: its defaults).
 - ``px4``: the log (``null``: ``$RIGTWIN_DATA/ulog/sample_log_small.ulg``), its expected SHA-256
   (``null``: the catalog's, :data:`pipeline.flight.catalog.LOGS`, for a log it knows), the grid
@@ -63,6 +67,8 @@ class FamilySetup:
     weight_decay: float = 0.0      # AdamW's decoupled weight decay; 0: Adam, as the seed
     horizon: int | None = None     # the free-run loss over windows of this many predictions; None: whole records
     horizon_stride: int = 1        # samples between two windows' starts
+    start: str = "random"          # initial weights: random (seeded), or linear (Narendra: the linear model's)
+    start_horizon: int | None = 10  # the linear start's fit: the error this many steps ahead (null: one step)
 
 
 @dataclass(frozen=True)
@@ -75,7 +81,7 @@ class NetworkSpec:
 class HoverSetup:
     seed: int = 0
     train: tuple[str, ...] = ("lon_step_p5", "lon_step_m5", "lat_step_p5", "lat_step_m5")
-    val: tuple[str, ...] = ()            # not in the seed's protocol; e.g. the 3 % doublets, for tuning
+    val: tuple[str, ...] = ("lon_doublet_3", "lat_doublet_3")   # not in the seed's protocol: 3 % doublets
     test: tuple[str, ...] = ("lon_doublet", "lat_doublet")
     plant: dict[str, Any] = field(default_factory=dict)
 
@@ -109,9 +115,11 @@ class FlightSizes:
 
 def _families() -> dict[str, FamilySetup]:
     # increment: the networks give the step of their outputs (not the seed's form; docs/flight.md)
-    # restarts (Narendra), weight_decay and tanh (MNN), the horizons: chosen on the validation doublets (docs/flight.md)
+    # restarts (Narendra), weight_decay and tanh (MNN), the horizons: chosen on the validation doublets; the
+    # Narendra network's linear start on a choice set of other doublets (docs/flight.md)
     return {"narx": FamilySetup(0.01, {"n_u_past": 2, "n_y_past": 4, "hidden": [20], "activation": "sigmoid",
-                                       "increment": True}, restarts=3, horizon=90, horizon_stride=3),
+                                       "increment": True}, restarts=3, horizon=90, horizon_stride=3,
+                                 start="linear", start_horizon=10),
             "mnn": FamilySetup(0.03, {"hidden": 10, "n_out_memory": 2, "activation": "tanh", "increment": True},
                                weight_decay=0.1, horizon=60, horizon_stride=3)}
 
@@ -160,6 +168,12 @@ class FlightParams:
                   f"{w}.families.{name}.horizon", "null or an int >= 1", f.horizon)
             _need(not isinstance(f.horizon_stride, bool) and isinstance(f.horizon_stride, int) and f.horizon_stride >= 1,
                   f"{w}.families.{name}.horizon_stride", "an int >= 1", f.horizon_stride)
+            _need(f.start in ("random", "linear"), f"{w}.families.{name}.start", "'random' or 'linear'", f.start)
+            _need(f.start == "random" or name == "narx", f"{w}.families.{name}.start",
+                  "'random' (the linear start is the Narendra network's)", f.start)
+            _need(f.start_horizon is None or (not isinstance(f.start_horizon, bool) and isinstance(f.start_horizon, int)
+                                              and f.start_horizon >= 1),
+                  f"{w}.families.{name}.start_horizon", "null or an int >= 1", f.start_horizon)
             _need(f.horizon is None or self.mode == "simulation", f"{w}.families.{name}.horizon",
                   f"null with mode {self.mode!r} (a horizon is a free run's)", f.horizon)
         _need(set(self.networks) <= set(SOURCES), f"{w}.networks", f"keys from {list(SOURCES)}", sorted(self.networks))

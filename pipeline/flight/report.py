@@ -152,6 +152,7 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                 how = (["increment form"] if (v.get("structure") or {}).get("increment") else []) + (
                     [f"best of {v['restarts']} restarts"] if v.get("restarts", 1) > 1 else []) + (
                     [f"{v['horizon']}-step windows"] if v.get("horizon") else []) + (
+                    [f"linear start, {v.get('start_horizon') or 1}-step fit"] if v.get("start") == "linear" else []) + (
                     ["baseline: the Narendra regressors, least squares"] if not v["seeds"] else [])
                 form = f" ({', '.join(how)})" if how else ""
                 rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
@@ -172,7 +173,10 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                                f"error kept; the training time counts all n. H-step windows: the free-run "
                                f"error trained on is taken over windows of H predictions of the training records, "
                                f"each from its measured past (a window every few samples); every figure here is the "
-                               f"whole record's free run. Linear ARX: the Narendra network's "
+                               f"whole record's free run. Linear start: the Narendra network starts as the linear "
+                               f"model of its regressors fitted on the error n steps ahead, carried by two of "
+                               f"its hidden units (pipeline/flight/linear.py). With validation records the weights "
+                               f"kept are those of the lowest validation error, the start's included. Linear ARX: the Narendra network's "
                                f"regressors (past inputs and outputs) without its hidden layer, one linear map fitted "
                                f"by least squares on the training records, no seeds (pipeline/flight/linear.py).")]
         if src == "px4" and about:
