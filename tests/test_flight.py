@@ -495,6 +495,9 @@ def test_the_stages_from_recorder_and_log_to_the_report(tmp_path, monkeypatch):
     assert "seed 001, Table 2" in page and page.count("<img") == 8 and "predicted training response" in page
     assert "best of 3 restarts" in page                    # the Narendra network's restarts (params.yaml)
     assert page.count("linear start, 10-step fit") == 4    # the Narendra network's start, per source and network
+    # the lateral network's training never beats its start on the 3 % doublet (docs/flight.md): the row says so
+    assert doc["hover"]["N2"]["narx"]["seeds"][0]["best_epoch"] == 0
+    assert "the validation check kept the start on every seed" in page
     assert page.count("linear ARX (baseline: the Narendra regressors, least squares)") == 4   # a row per network
     with np.load("pred.npz") as z:
         train0 = (z["hover/N1/train/0/u"], z["hover/N1/train/0/measured"], z["hover/N1/train/0/narx/seed0"])

@@ -153,6 +153,8 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                     [f"best of {v['restarts']} restarts"] if v.get("restarts", 1) > 1 else []) + (
                     [f"{v['horizon']}-step windows"] if v.get("horizon") else []) + (
                     [f"linear start, {v.get('start_horizon') or 1}-step fit"] if v.get("start") == "linear" else []) + (
+                    ["the validation check kept the start on every seed"]
+                    if v["seeds"] and all(x.get("best_epoch") == 0 for x in v["seeds"]) else []) + (
                     ["baseline: the Narendra regressors, least squares"] if not v["seeds"] else [])
                 form = f" ({', '.join(how)})" if how else ""
                 rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
