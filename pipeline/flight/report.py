@@ -154,7 +154,8 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                     [f"{v['horizon']}-step windows"] if v.get("horizon") else []) + (
                     [f"linear start, {v.get('start_horizon') or 1}-step fit"] if v.get("start") == "linear" else []) + (
                     ["the validation check kept the start on every seed"]
-                    if v["seeds"] and all(x.get("best_epoch") == 0 for x in v["seeds"]) else []) + (
+                    if v["seeds"] and all(x.get("best_epoch") == 0 and not x.get("diverged") for x in v["seeds"])
+                    else []) + (
                     ["baseline: the Narendra regressors, least squares"] if not v["seeds"] else [])
                 form = f" ({', '.join(how)})" if how else ""
                 rows.append((net, _FAMILY.get(fam, fam) + form, v["weights"], f"{v['seconds']:.1f}",
@@ -178,7 +179,8 @@ def build_flight_report(metrics: str | os.PathLike, predictions: str | os.PathLi
                                f"whole record's free run. Linear start: the Narendra network starts as the linear "
                                f"model of its regressors fitted on the error n steps ahead, carried by two of "
                                f"its hidden units (pipeline/flight/linear.py). With validation records the weights "
-                               f"kept are those of the lowest validation error, the start's included. Linear ARX: the Narendra network's "
+                               f"kept are those of the lowest validation error, the start's included. Linear ARX: "
+                               f"the Narendra network's "
                                f"regressors (past inputs and outputs) without its hidden layer, one linear map fitted "
                                f"by least squares on the training records, no seeds (pipeline/flight/linear.py).")]
         if src == "px4" and about:
