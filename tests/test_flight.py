@@ -243,8 +243,10 @@ def test_the_linear_start_trains_from_the_linear_model_and_validation_can_keep_i
     pair = F.build_network("narx", structure, NAMES, TS, train)
     res = F.fit_network(pair, train, F.FitSettings(epochs=30, lr=0.01, start="linear", start_horizon=5, seed=3,
                                                    restarts=2), k0=3)
-    assert res.restarts[0]["final_loss"] != res.restarts[1]["final_loss"]
-    assert res.restarts[0]["final_loss"] == pytest.approx(alone.final_loss, rel=1e-9)   # restart 0: seed 3's own
+    assert res.restarts[0]["final_loss"] != pytest.approx(res.restarts[1]["final_loss"], rel=1e-4)
+    # restart 0 is seed 3's own training (not to the bit: scipy's Levenberg-Marquardt can differ in the last
+    # digits with the memory layout of its arrays; pipeline/flight/linear.py)
+    assert res.restarts[0]["final_loss"] == pytest.approx(alone.final_loss, rel=1e-6)
     # with validation records, a training that only makes the start worse (a far too large rate) keeps the start
     kept = F.build_network("narx", structure, NAMES, TS, train)
     res = F.fit_network(kept, train, F.FitSettings(epochs=20, lr=1.0, start="linear", start_horizon=5, seed=3,

@@ -32,7 +32,8 @@ scored on exactly the same samples ``y(k0+1 .. N-1)``.
   instead of the seeded weights alone. With ``val`` records the weights with the lowest free-run
   validation error are kept (checked on the initial weights, then every ``val_every`` epochs: early
   stopping, the start included); without, the weights after the last epoch: no test record is
-  ever seen. Seeded: the same call gives the same weights. A non-finite loss stops training
+  ever seen. Seeded: the same call gives the same weights (the linear start: to scipy's
+  Levenberg-Marquardt's last digits, :mod:`pipeline.flight.linear`). A non-finite loss stops training
   with the best (or initial) weights and ``diverged`` set. With ``restarts`` > 1 the network is
   trained that many times, from the initial weights of seeds :func:`restart_seed` (``seed``,
   ``seed + 1000``, ...), and the restart with the lowest validation error is kept — without

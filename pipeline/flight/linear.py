@@ -20,7 +20,11 @@ predictions from every training sample's measured past (the windows of
 criterion between the one-step error and the whole record's free run that the networks'
 ``horizon`` is (docs/flight.md). Units matter here, as the channels' errors are summed:
 :func:`linear_start` passes the network's normalised records. A window whose free run leaves the
-finite numbers counts as a residual of 1e3 per sample, so the search steps back.
+finite numbers counts as a residual of 1e3 per sample, so the search steps back. The residuals
+are summed in a fixed order, not by a matrix product whose rounding can depend on where its arrays
+lie in memory; scipy's Levenberg-Marquardt itself (1.17) can still end in other last digits for the
+same input (measured: only coefficients near 1e-20 of a fit whose optimum is its start; the hover
+networks' fits were the same to the bit in six calls).
 
 :meth:`ARX.predict` gives ``yhat(k0+1 .. N-1)`` per record, free run from the measured
 ``y(k0-n_y_past+1 .. k0)`` and ``u(k0-n_u_past .. k0)`` (the start :mod:`pipeline.flight.fit` gives
@@ -146,6 +150,16 @@ def fit_arx(train: Sequence[Record], n_u_past: int, n_y_past: int, *, k0: int | 
 _DIVERGED_RESIDUAL = 1e3
 
 
+def _affine(z: np.ndarray, theta: np.ndarray, bias: np.ndarray) -> np.ndarray:
+    """``z @ theta.T + bias`` (M, ny), summed feature by feature in a fixed order: a matrix product's
+    rounding can depend on the arrays' alignment in memory, and Levenberg-Marquardt's finite
+    differences would carry that into the fit, so two calls could differ in the last digits."""
+    out = np.broadcast_to(bias, (z.shape[0], theta.shape[0])).copy()
+    for j in range(theta.shape[1]):
+        out += z[:, j, None] * theta[:, j]
+    return out
+
+
 def _window_errors(theta: np.ndarray, bias: np.ndarray, groups: list[tuple[np.ndarray, np.ndarray]], k0: int,
                    n_u_past: int, n_y_past: int) -> np.ndarray:
     """The free-run errors of ``y(k0+1 ..)`` of every window, all windows of a length at once."""
@@ -156,7 +170,7 @@ def _window_errors(theta: np.ndarray, bias: np.ndarray, groups: list[tuple[np.nd
             for k in range(k0, u.shape[1] - 1):
                 z = np.concatenate([u[:, k - j] for j in range(n_u_past + 1)]
                                    + [yy[:, k - j] for j in range(n_y_past)], axis=1)
-                yy[:, k + 1] = z @ theta.T + bias
+                yy[:, k + 1] = _affine(z, theta, bias)
             e = (yy[:, k0 + 1:] - y[:, k0 + 1:]).ravel()
             out.append(np.where(np.isfinite(e), np.clip(e, -_DIVERGED_RESIDUAL, _DIVERGED_RESIDUAL),
                                 _DIVERGED_RESIDUAL))
@@ -226,7 +240,7 @@ def linear_start(model: NARXModel, train: Sequence[Record], k0: int, horizon: in
         theta[np.arange(ny), first_y + np.arange(ny)] -= 1.0
     z = np.concatenate([np.stack([_regressors(u, y, k, model.n_u_past, model.n_y_past)
                                   for k in range(k0, len(u) - 1)]) for u, y in normed])
-    reach = np.abs(z @ theta.T).max(axis=0)                   # (ny,): the largest |theta_i z| on the training data
+    reach = np.abs(_affine(z, theta, np.zeros(ny))).max(axis=0)   # (ny,): the largest |theta_i z| on the data
     scale = LINEAR_START_SPAN / np.where(reach > 1e-12, reach, 1.0)
     value0, slope0 = _AT_ZERO[model.activation]
     gain = 1.0 / (scale * slope0)                              # undoes the scale and the slope
