@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from test_flight import _plant
 
 from pipeline.flight import fit as F
 from pipeline.flight.fit import FlightFitError, horizon_windows, score_predictions
@@ -101,18 +102,9 @@ def test_the_h_step_fit_lowers_the_h_step_error_and_keeps_an_exact_model():
 
 
 def _pitch_records():
-    """Step records of a pitch-like plant (q' = -2 q + 3 u, theta' = q), 26 Hz."""
+    """Step records of test_flight's pitch-like plant (q' = -2 q + 3 u, theta' = q, 26 Hz), a little noise."""
     t = np.arange(80) / 26
-    out = []
-    for a in (5.0, -5.0):
-        u = np.where(t >= 0.5, a, 0.0)
-        q = th = 0.0
-        ys = []
-        for uk in u:
-            ys.append((q, th))
-            q, th = q + (-2 * q + 3 * uk) / 26, th + q / 26
-        out.append((u.reshape(-1, 1), np.array(ys) + np.random.default_rng(int(a) + 7).normal(0, 0.01, (80, 2))))
-    return out
+    return [_plant(np.where(t >= 0.5, a, 0.0), noise=0.01, seed=int(a) + 7) for a in (5.0, -5.0)]
 
 
 @pytest.mark.parametrize("activation, increment", [("sigmoid", True), ("sigmoid", False), ("tanh", True)])

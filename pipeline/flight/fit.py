@@ -311,6 +311,17 @@ class _Member:
     diverged: bool = False
     history: list[dict[str, float | int | None]] = field(default_factory=list)
 
+    def check(self, epoch: int, loss: float | None, val: Sequence[Record] | None, k0: int) -> None:
+        """One history entry for ``epoch``; with ``val`` records its validation error, and these weights
+        kept where that error is the lowest yet."""
+        entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss}
+        if val:
+            v = float(np.mean(scores(self.model, val, k0)["nrmse"]))
+            entry["val_nrmse"] = v
+            if math.isfinite(v) and v < self.best_val:
+                self.best_val, self.best_epoch, self.best_state = v, epoch, _copy_state(self.model)
+        self.history.append(entry)
+
 
 def _member(model: DynamicalModel, s: FitSettings, seed: int, start: LinearStart | None) -> _Member:
     torch.manual_seed(seed)
@@ -327,19 +338,15 @@ def _member(model: DynamicalModel, s: FitSettings, seed: int, start: LinearStart
 
 def _fit_members(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s: FitSettings, seeds: Sequence[int],
                  k0: int, val: Sequence[Record] | None, label: str,
-                 start: LinearStart | None = None) -> tuple[list[_Member], float]:
+                 start: LinearStart | None = None) -> list[_Member]:
     """One training per seed, from that seed's initial weights (with ``start`` written over them), all
     in one loop over the epochs (the hand-written gradient computes them together:
-    :func:`pipeline.flight.bptt.backward_members`); each member ends with the weights it keeps.
-    Returns the members and the wall time of them all."""
+    :func:`pipeline.flight.bptt.backward_members`); each member ends with the weights it keeps."""
     teacher = s.mode == "series_parallel"
     members = [_member(model, s, seed, start) for seed in seeds]
     if val:                      # the initial weights are the first candidate of the validation check
         for m in members:
-            v = float(np.mean(scores(m.model, val, k0)["nrmse"]))
-            m.history.append({"epoch": 0, "loss": None, "val_nrmse": v})
-            if math.isfinite(v):
-                m.best_val = v
+            m.check(0, None, val, k0)
     # the free run's gradient by the hand-written back-propagation through time (pipeline.flight.bptt),
     # else by autograd, one member after the other
     fast = not teacher and bptt.supports(model)
@@ -379,13 +386,7 @@ def _fit_members(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s:
             if not val:
                 m.best_epoch = epoch
             if epoch % s.val_every == 0 or epoch == s.epochs:
-                entry: dict[str, float | int | None] = {"epoch": epoch, "loss": loss_v}
-                if val:
-                    v = float(np.mean(scores(m.model, val, k0)["nrmse"]))
-                    entry["val_nrmse"] = v
-                    if math.isfinite(v) and v < m.best_val:
-                        m.best_val, m.best_epoch, m.best_state = v, epoch, _copy_state(m.model)
-                m.history.append(entry)
+                m.check(epoch, loss_v, val, k0)
             still.append(m)
         active = still
         now = time.monotonic()
@@ -397,7 +398,7 @@ def _fit_members(model: DynamicalModel, batches: list[tuple[Tensor, Tensor]], s:
         if val or m.diverged:
             m.model.load_state_dict(m.best_state)
         m.model.eval()
-    return members, time.monotonic() - t0
+    return members
 
 
 def _copy_state(model: DynamicalModel) -> dict[str, Tensor]:
@@ -429,7 +430,7 @@ def fit_network(model: DynamicalModel, train: Sequence[Record], settings: FitSet
         if s.start == "linear":                      # one linear model, written into every restart's weights
             from pipeline.flight.linear import linear_start     # (linear imports this module)
             start = linear_start(model, train, k0, s.start_horizon)
-        members, _ = _fit_members(model, batches, s, seeds, k0, val, label, start)
+        members = _fit_members(model, batches, s, seeds, k0, val, label, start)
         seconds = time.monotonic() - t_start         # all of it: the linear fit, the initial weights, the epochs
         share = seconds / len(members)               # the restarts train together: each an equal share
         tried: list[dict[str, float | int | bool | None]] = []

@@ -60,7 +60,7 @@ import numpy as np
 import torch
 from scipy.optimize import least_squares
 
-from pipeline.flight.fit import FlightFitError, Record, _check_records, horizon_windows, start_index
+from pipeline.flight.fit import FlightFitError, Record, _check_records, _tensors, horizon_windows, start_index
 from pipeline.models.narx import NARXModel
 
 __all__ = ["ARX", "fit_arx", "linear_start", "LinearStart", "LINEAR_START_SPAN"]
@@ -179,11 +179,7 @@ def _window_errors(theta: np.ndarray, bias: np.ndarray, groups: list[tuple[np.nd
 
 def _refine(arx: ARX, train: Sequence[Record], k0: int, horizon: int) -> ARX:
     """``arx`` refined by Levenberg-Marquardt on the ``horizon``-step-ahead free-run error (module docstring)."""
-    by_len: dict[int, list[Record]] = {}
-    for u, y in horizon_windows(train, horizon, 1, k0):
-        by_len.setdefault(len(u), []).append((u, y))
-    groups = [(np.stack([np.asarray(r[0], dtype=np.float64) for r in g]),
-               np.stack([np.asarray(r[1], dtype=np.float64) for r in g])) for _, g in sorted(by_len.items())]
+    groups = [(u.numpy(), y.numpy()) for u, y in _tensors(horizon_windows(train, horizon, 1, k0))]   # by length
     ny, nf = arx.theta.shape
 
     def residuals(p: np.ndarray) -> np.ndarray:
